@@ -50,6 +50,8 @@ class NumpyNamespace:
     @staticmethod
     def asarrays(*xs: Any) -> tuple[np.ndarray, ...]:
         """Each input as a floating ndarray; non-floating inputs take the first floating array's dtype."""
+        if all(type(x) is np.ndarray and x.dtype.kind == "f" for x in xs):
+            return xs  # the common case, kept cheap: per-frame decoding calls this thousands of times a second
         floating = (x.dtype for x in xs if isinstance(x, np.ndarray) and np.issubdtype(x.dtype, np.floating))
         dtype = next(floating, np.float64)
         out = []
@@ -61,7 +63,8 @@ class NumpyNamespace:
     @staticmethod
     def stack(xs: Sequence[Any], axis: int = -1) -> np.ndarray:
         """Stack after broadcasting the inputs to one shape."""
-        return np.stack(np.broadcast_arrays(*xs), axis=axis)
+        shapes = {np.shape(x) for x in xs}
+        return np.stack(xs if len(shapes) == 1 else np.broadcast_arrays(*xs), axis=axis)
 
     @staticmethod
     def concat(xs: Sequence[np.ndarray], axis: int = -1) -> np.ndarray:
@@ -75,8 +78,11 @@ class NumpyNamespace:
 
     @staticmethod
     def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Cross product over the last axis (length 3), broadcasting the rest."""
-        return np.cross(a, b)
+        """Cross product over the last axis (length 3), broadcasting the rest (by components: np.cross's
+        axis handling costs more than the arithmetic on the small arrays of one frame)."""
+        a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+        b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+        return NumpyNamespace.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
 
     @staticmethod
     def sum(x: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:

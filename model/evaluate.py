@@ -240,7 +240,7 @@ def generate_batch(model: PretrainedModel, audio: Sequence[np.ndarray], embeddin
     for i, a in enumerate(audio):
         feats[i, :len(a)] = model.audio_features(a)
     with torch.no_grad():
-        pred = model.model.generate(feats, embeddings, model.initial_pose())
+        pred = model.inference_model.generate(feats, embeddings, model.initial_pose())
     return [model.motion_norm.invert(pred[i, :n].double().numpy()) for i, n in enumerate(lengths)]
 
 
@@ -372,11 +372,11 @@ def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: t
     histograms: list[np.ndarray] = []
     peak = torch.zeros(())
     with torch.no_grad():
-        speech = model.model.speech_encoder(feats[None]).expand(streams, -1, -1)
-        state = model.model.generator.init_state(streams, embeddings, model.initial_pose())
+        speech = model.inference_model.speech_encoder(feats[None]).expand(streams, -1, -1)
+        state = model.inference_model.generator.init_state(streams, embeddings, model.initial_pose())
         chunk = torch.empty(streams, minute, model.layout.dim)
         for t in range(frames):
-            y, state = model.model.generator.step(speech[:, t], state)
+            y, state = model.inference_model.generator.step(speech[:, t], state)
             peak = torch.maximum(peak, y.abs().amax())
             chunk[:, t % minute] = y
             if t % minute == minute - 1 or t == frames - 1:

@@ -21,7 +21,7 @@ def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torc
     """Raw pose features (T, D) for 16 kHz mono audio and a style embedding (same math as streaming)."""
     feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
     with torch.no_grad():
-        pred = model.model.generate(feats[None], embedding, model.initial_pose())[0]
+        pred = model.inference_model.generate(feats[None], embedding, model.initial_pose())[0]
     return model.motion_norm.invert(pred.double().numpy())
 
 

@@ -3,6 +3,7 @@ turn audio into poses on the model's skeleton (normalisers, feature layout, skel
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -16,6 +17,7 @@ from gesturecast.model.config import ModelConfig
 from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.motion_features import FeatureLayout, Normalizer, motion_to_features
 from gesturecast.model.networks import GestureModel
+from gesturecast.model.packed import pack_model
 from gesturecast.model.skeleton import Skeleton, resample, select_joints
 
 DEFAULT_MODEL = "default"
@@ -111,6 +113,12 @@ class PretrainedModel:
         if layout.dim != loaded.model.pose_dim or loaded.skeleton.num_joints != layout.num_joints:
             raise InputFileError(path, "inconsistent checkpoint: feature layout does not match the networks")
         return loaded
+
+    @functools.cached_property
+    def inference_model(self) -> GestureModel:
+        """The networks as fp32 inference runs them (generator weights pre-transposed: model/packed.py),
+        built on first use; streaming, offline generation and evaluation all step this one."""
+        return pack_model(self.model)
 
     def style_distribution(self, style: str) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of a style: a name stored in the checkpoint, or a BVH exemplar clip."""

@@ -179,13 +179,19 @@ def _save(run: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.opt
     save_checkpoint(run / LAST, {**content, "training": training})
 
 
+def _without_cadence(config: dict[str, Any]) -> dict[str, Any]:
+    """The config less how often it logs and checkpoints, which a resumed run may change freely."""
+    train = {k: v for k, v in config["train"].items() if k not in ("log_every", "checkpoint_every")}
+    return {**config, "train": train}
+
+
 def _restore(path: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.optim.Optimizer,
              schedule: Any, sampler: WindowSampler) -> int:
     """Load RUN/last.pt into the live objects; returns the step it was written at."""
     content = load_checkpoint(path)
     if "training" not in content:
         raise InputFileError(path, "holds no training state (resume needs last.pt)")
-    if content["config"] != cfg.to_dict():
+    if _without_cadence(content["config"]) != _without_cadence(cfg.to_dict()):
         raise InputFileError(path, "was trained with a different config")
     model.load_state_dict(content["state_dict"])
     training = content["training"]

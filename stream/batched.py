@@ -99,7 +99,7 @@ class BatchedGenerator:
 
     def __init__(self, model: PretrainedModel, backend: StepBackend | None = None) -> None:
         self.model = model
-        self.backend: StepBackend = model.model if backend is None else backend
+        self.backend: StepBackend = model.inference_model if backend is None else backend
         y0 = model.initial_pose()
         probe = torch.zeros(model.model.style_encoder.head.out_features // 2)
         one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)

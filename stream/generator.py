@@ -66,7 +66,7 @@ class StepBackend(Protocol):
 
 def make_step_backend(model: PretrainedModel, backend: str = "torch", precision: str = "fp32",
                       threads: int = 1) -> StepBackend:
-    """The step backend for `model`: torch fp32 (the model itself), torch int8 (dynamic quantisation) or onnx."""
+    """The step backend for `model`: torch fp32 (its packed inference copy), torch int8 (dynamic quantisation) or onnx."""
     if backend not in BACKENDS:
         raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     if precision not in PRECISIONS:
@@ -81,7 +81,7 @@ def make_step_backend(model: PretrainedModel, backend: str = "torch", precision:
         from gesturecast.model.quantize import quantize_model
 
         return quantize_model(model.model)
-    return model.model
+    return model.inference_model
 
 
 class RootIntegrator:
@@ -150,7 +150,7 @@ class StreamingGenerator:
 
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
     intra-op threads for the process (one is best for latency: DESIGN §7). `backend` steps the networks
-    (default: the model itself, torch fp32; see `make_step_backend`). Deterministic for given inputs.
+    (default: the packed fp32 inference model; see `make_step_backend`). Deterministic for given inputs.
     """
 
     def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,
@@ -164,7 +164,7 @@ class StreamingGenerator:
             raise GesturecastError(f"threads must be >= 1, got {threads}")
         torch.set_num_threads(threads)
         self.model = model
-        self.backend: StepBackend = model.model if backend is None else backend
+        self.backend: StepBackend = model.inference_model if backend is None else backend
         self.root_mode = root_mode
         self.crossfade_frames = crossfade_frames
         self.fps = model.fps

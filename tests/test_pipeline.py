@@ -15,6 +15,7 @@ from bvh import Bvh  # an independent BVH reader from PyPI
 from gesturecast.model.bvh import read_bvh, write_bvh
 from gesturecast.model.config import load_config
 from gesturecast.model.dataset import PreparedData
+from gesturecast.model.errors import InputFileError
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.prepare import PrepareOptions, prepare_dataset
 from gesturecast.model.skeleton import Motion
@@ -92,7 +93,9 @@ def test_resume_continues_exactly(prepared_zeggs, trained_run, tmp_path):
     cfg = with_overrides(load_config("small"), batch=8, log_every=1, checkpoint_every=15)
     run = tmp_path / "run"
     train(cfg, prepared_zeggs, run, max_steps=15)
-    train(cfg, prepared_zeggs, run, max_steps=17, resume=True)
+    with pytest.raises(InputFileError, match="different config"):
+        train(with_overrides(cfg, lr=1e-3), prepared_zeggs, run, max_steps=17, resume=True)
+    train(with_overrides(cfg, checkpoint_every=1000), prepared_zeggs, run, max_steps=17, resume=True)  # cadence may change
     resumed = {r["step"]: r["loss"] for r in _metrics(run)}
     reference = {r["step"]: r["loss"] for r in _metrics(trained_run)}
     assert sorted(resumed) == list(range(1, 18))
