@@ -25,12 +25,13 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.rotations import (
     quat_apply,
     quat_from_axis_angle,
+    quat_from_matrix,
     quat_identity,
     quat_inv,
     quat_log,
     quat_mul,
     quat_to_sixd,
-    sixd_to_quat,
+    sixd_to_matrix,
 )
 from gesturecast.model.skeleton import Motion, Skeleton, forward_kinematics
 
@@ -214,6 +215,12 @@ def features_to_local(features: Any, layout: FeatureLayout, skeleton: Skeleton) 
 
     Joints without position channels take their rest offset (bones keep their length).
     """
+    matrices, positions = features_to_local_matrices(features, layout, skeleton)
+    return quat_from_matrix(matrices), positions
+
+
+def features_to_local_matrices(features: Any, layout: FeatureLayout, skeleton: Skeleton) -> tuple[Any, Any]:
+    """features_to_local with the rotations as matrices (..., J, 3, 3), for matrix forward kinematics."""
     if features.shape[-1] != layout.dim or skeleton.num_joints != layout.num_joints:
         raise GesturecastError(
             f"features have {features.shape[-1]} values for {skeleton.num_joints} joints; layout expects {layout.dim}"
@@ -222,7 +229,7 @@ def features_to_local(features: Any, layout: FeatureLayout, skeleton: Skeleton) 
     offsets, animated = _like(features, np.array(skeleton.offsets), animated)
     positions = layout.joints(features, layout.positions)
     positions = animated * positions + (1.0 - animated) * offsets
-    return sixd_to_quat(layout.joints(features, layout.rotations)), positions
+    return sixd_to_matrix(layout.joints(features, layout.rotations)), positions
 
 
 def integrate_root(

@@ -1,8 +1,8 @@
 """B live streams of one model stepped in ONE network call per frame (issue 7: many avatars per process).
 
-Each stream keeps its own StreamingGenerator as a *lane*: audio features, style crossfade, root modes and
-pose decoding stay per stream (`listen`, `advance_style`, `decode`); only the network step is shared,
-on one state of batch B whose row r belongs to lane r.
+Each stream keeps its own StreamingGenerator as a *lane*: audio features, style crossfade and root modes
+stay per stream (`listen`, `advance_style`); the network step is shared, on one state of batch B whose
+row r belongs to lane r, and so is pose decoding (`decode_streams`: one batch of FK for all lanes).
 
 Joining: a joiner's row is a fresh batch-1 state concatenated onto the batch. The speech encoder's ring
 buffers share one write position across the batch (networks.ConvState.pos); a fresh ring holds only
@@ -29,7 +29,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.networks import ConvState
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.streaming import StreamState
-from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator
+from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
@@ -181,11 +181,12 @@ class BatchedGenerator:
             y, _ = self.backend.step(feats, self._state)
             if missing:
                 hold_rows(self._state, before, missing, self._dims)
-        poses = {}
-        for row, (name, lane) in enumerate(self._lanes.items()):
-            if lane.pending:
-                index, _, level = lane.pending.popleft()
-                poses[name] = lane.generator.decode(index, y[row], level)
+        rows = [row for row, lane in enumerate(lanes) if lane.pending]
+        frames = [lanes[row].pending.popleft() for row in rows]
+        decoded = decode_streams([lanes[row].generator for row in rows], [index for index, _, _ in frames], y[rows],
+                                 [level for _, _, level in frames])
+        names = list(self._lanes)
+        poses = {names[row]: pose for row, pose in zip(rows, decoded)}
         self.step_seconds.append(time.perf_counter() - started)
         return poses
 

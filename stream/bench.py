@@ -30,13 +30,13 @@ from gesturecast.model.config import load_config
 from gesturecast.model.errors import GesturecastError
 from gesturecast.model.generate import features_to_full_motion, generate_features
 from gesturecast.model.humanoid import humanoid_skeleton
-from gesturecast.model.motion_features import Normalizer, features_to_local, motion_to_features
+from gesturecast.model.motion_features import Normalizer, motion_to_features
 from gesturecast.model.networks import GestureModel, parameter_counts
 from gesturecast.model.pretrained import DEFAULT_MODEL, PretrainedModel, default_model_path
-from gesturecast.model.skeleton import Motion, forward_kinematics
+from gesturecast.model.skeleton import Motion
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
 from gesturecast.stream.engine import Engine
-from gesturecast.stream.generator import Pose, RootIntegrator, StepBackend, StreamingGenerator, make_step_backend, place_roots
+from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams, make_step_backend
 from gesturecast.stream.osc_publisher import OscPublisher
 from gesturecast.stream.session import pick_skeleton_map, stream_info
 from gesturecast.stream.sources import AudioBlock, AudioSource
@@ -207,17 +207,6 @@ def _clock(timings: dict[str, list[float]], name: str, start: float) -> float:
     return now
 
 
-def _decode(model: PretrainedModel, root: RootIntegrator, roots: np.ndarray, y: torch.Tensor, index: int) -> Pose:
-    """The generator's decoding of one normalised output into a Pose (free root), from public functions."""
-    features = model.motion_norm.invert(y[0].double().numpy())
-    root_rotation, root_position = root.step(features)
-    rotations, positions = features_to_local(features, model.layout, model.skeleton)
-    rotations, positions = place_roots(rotations, positions, root_rotation, root_position, roots)
-    world_rotations, world_positions = forward_kinematics(rotations, positions, model.skeleton.parents)
-    return Pose(index, index / model.fps, features, rotations, positions, root_rotation, root_position,
-                world_rotations, world_positions, 0.0, RANDOM_STYLE)
-
-
 def component_costs(model: PretrainedModel, backend: StepBackend, chunks: list[np.ndarray], warmup: int,
                     rig: FrameRig) -> dict[str, dict[str, float] | None]:
     """p50/p99 of each part of the frame, stepping the parts one by one on the same audio."""
@@ -225,8 +214,7 @@ def component_costs(model: PretrainedModel, backend: StepBackend, chunks: list[n
     embedding = model.style_embedding(next(iter(model.styles)))
     state = backend.init_state(1, embedding, model.initial_pose())
     split = isinstance(backend, GestureModel)
-    root = RootIntegrator(model.layout, model.fps)
-    roots = np.array([j for j, p in enumerate(model.skeleton.parents) if p < 0])
+    decoder = StreamingGenerator(model, next(iter(model.styles)), root_mode="free", backend=backend)
     timings: dict[str, list[float]] = {name: [] for name in COMPONENTS}
     with torch.no_grad():
         for index, chunk in enumerate(chunks):
@@ -242,7 +230,7 @@ def component_costs(model: PretrainedModel, backend: StepBackend, chunks: list[n
             else:
                 y, _ = backend.step(feats, state)
             now = _clock(timings, "model_step", step_start)
-            pose = _decode(model, root, roots, y, index)
+            pose = decoder.decode(index, y[0], 0.0)
             now = _clock(timings, "decode", now)
             frame = rig.engine.fill(pose)
             now = _clock(timings, "retarget", now)
@@ -314,19 +302,20 @@ def batched_costs(model: PretrainedModel, backend: StepBackend, settings: BenchS
 
 
 def batched_decode_costs(model: PretrainedModel, settings: BenchSettings) -> dict[str, Any]:
-    """p50/p99 of decoding B streams' outputs at once (features -> local transforms -> FK, batched
-    over a leading axis; root integration, a few scalar operations per stream, left out)."""
+    """p50/p99 of decoding one frame of B streams at once (`decode_streams`, as the batched runner does:
+    denormalise, each stream's root, local transforms and FK for all B in one batch)."""
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
+    style = next(iter(model.styles))
     for batch in BATCHES:
-        outputs = rng.standard_normal((8, batch, model.layout.dim))
+        generators = [StreamingGenerator(model, style, root_mode="free") for _ in range(batch)]
+        outputs = torch.from_numpy(rng.standard_normal((8, batch, model.layout.dim)).astype(np.float32))
         timings: list[float] = []
         deadline = time.perf_counter() + settings.batch_seconds / 4
         while len(timings) < settings.batch_min_iterations or time.perf_counter() < deadline:
+            index = len(timings)
             start = time.perf_counter()
-            features = model.motion_norm.invert(outputs[len(timings) % 8])
-            rotations, positions = features_to_local(features, model.layout, model.skeleton)
-            forward_kinematics(rotations, positions, model.skeleton.parents)
+            decode_streams(generators, [index] * batch, outputs[index % 8], [0.0] * batch)
             timings.append(time.perf_counter() - start)
         out[str(batch)] = percentiles(timings)
     return out

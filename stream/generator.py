@@ -16,10 +16,10 @@ import numpy as np
 import torch
 
 from gesturecast.model.errors import GesturecastError
-from gesturecast.model.motion_features import FeatureLayout, axis_vector, features_to_local
+from gesturecast.model.motion_features import FeatureLayout, axis_vector, features_to_local_matrices
 from gesturecast.model.pretrained import PretrainedModel
-from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_identity, quat_mul
-from gesturecast.model.skeleton import Skeleton, forward_kinematics
+from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
+from gesturecast.model.skeleton import Skeleton, forward_kinematics_matrices
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
 
 ROOT_MODES = ("free", "anchored", "locked")
@@ -119,14 +119,44 @@ def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: flo
     return moved * (radius / norm) if norm > radius else moved
 
 
-def place_roots(rotations: np.ndarray, positions: np.ndarray, root_rotation: np.ndarray,
-                root_position: np.ndarray, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Root-relative local transforms (J, 4), (J, 3) -> BVH-style ones: the skeleton's root joints
-    (indices `roots`) re-expressed from the root frame in the world; other joints unchanged."""
-    rotations, positions = rotations.copy(), positions.copy()
-    rotations[roots] = quat_mul(root_rotation, rotations[roots])
-    positions[roots] = root_position + quat_apply(root_rotation, positions[roots])
-    return rotations, positions
+def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations: np.ndarray,
+                    root_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Raw features (B, D) of B frames and their roots (B, 4), (B, 3) -> local rotations (B, J, 4) and
+    positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), and world rotations and
+    positions, by matrix FK: one batch of array operations however many streams are decoded."""
+    skeleton = model.skeleton
+    roots = [j for j, p in enumerate(skeleton.parents) if p < 0]
+    matrices, positions = features_to_local_matrices(features, model.layout, skeleton)
+    root_matrices = quat_to_matrix(root_rotations)[:, None]
+    matrices[:, roots] = root_matrices @ matrices[:, roots]
+    positions[:, roots] = root_positions[:, None] + (root_matrices @ positions[:, roots, :, None])[..., 0]
+    world_matrices, world_positions = forward_kinematics_matrices(matrices, positions, skeleton.parents)
+    quaternions = quat_from_matrix(np.concatenate([matrices, world_matrices], axis=1))
+    joints = skeleton.num_joints
+    return quaternions[:, :joints], positions, quaternions[:, joints:], world_positions
+
+
+def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
+                   levels: Sequence[float]) -> list[Pose]:
+    """The Poses of one frame of several streams of one model from their normalised outputs (B, D),
+    decoded in one batch (`StreamingGenerator.decode` for each, in one go); paused streams hold."""
+    poses: list[Pose | None] = [None] * len(generators)
+    active = []
+    for k, generator in enumerate(generators):
+        if generator.paused:
+            poses[k] = generator.held_pose(indices[k], levels[k])
+        else:
+            active.append(k)
+    if active:
+        model = generators[active[0]].model
+        features = model.motion_norm.invert(outputs[active].double().numpy())
+        roots = [generators[k].advance_root(features[row]) for row, k in enumerate(active)]
+        root_rotations, root_positions = np.stack([r for r, _ in roots]), np.stack([p for _, p in roots])
+        transforms = pose_transforms(model, features, root_rotations, root_positions)
+        for row, k in enumerate(active):
+            poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
+                                                 *(t[row] for t in transforms), levels[k])
+    return poses
 
 
 def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -169,7 +199,6 @@ class StreamingGenerator:
         self.crossfade_frames = crossfade_frames
         self.fps = model.fps
         self._skeleton: Skeleton = model.skeleton
-        self._roots = np.array([j for j, p in enumerate(self._skeleton.parents) if p < 0])
         self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
         self._speech_dim = model.model.speech_encoder.in_dim
         self._root = RootIntegrator(model.layout, model.fps)
@@ -285,8 +314,8 @@ class StreamingGenerator:
             self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to
         return self._embedding
 
-    def _root_transform(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate the root one frame and apply the root mode."""
+    def advance_root(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate the root one frame from raw features (D,) and apply the root mode: rotation (4,), position (3,)."""
         rotation, position = self._root.step(features)
         delta = position - self._free_position
         self._free_position = position
@@ -297,26 +326,28 @@ class StreamingGenerator:
             return rotation, self._anchor.copy()
         return quat_identity(()), np.zeros(3)
 
-    def _pose_of(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
-                level: float) -> Pose:
-        """Raw features (D,) and a root -> a Pose with local and world transforms."""
-        rotations, positions = features_to_local(features, self.model.layout, self._skeleton)
-        rotations, positions = place_roots(rotations, positions, root_rotation, root_position, self._roots)
-        world_rotations, world_positions = forward_kinematics(rotations, positions, self._skeleton.parents)
-        _read_only(features, rotations, positions, root_rotation, root_position, world_rotations, world_positions)
-        return Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
-                    world_rotations, world_positions, level, self._label)
+    def finish_pose(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
+                    rotations: np.ndarray, positions: np.ndarray, world_rotations: np.ndarray,
+                    world_positions: np.ndarray, level: float) -> Pose:
+        """Wrap one frame's decoded arrays (see `pose_transforms`) in a read-only Pose and remember it as the last."""
+        arrays = (features, root_rotation, root_position, rotations, positions, world_rotations, world_positions)
+        _read_only(*arrays)
+        self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
+                          world_rotations, world_positions, level, self._label)
+        return self._last
+
+    def held_pose(self, index: int, level: float) -> Pose:
+        """The last pose again, stamped as frame `index` (what a paused stream sends)."""
+        return replace(self._last, index=index, time=index / self.fps, audio_level=level, style=self._label)
 
     def _rest_pose(self) -> Pose:
         """What a stream paused before its first frame holds: the mean pose at the origin."""
         features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
-        return self._pose_of(-1, features, quat_identity(()), np.zeros(3), SILENCE_DBFS)
+        rotation, position = quat_identity((1,)), np.zeros((1, 3))
+        transforms = pose_transforms(self.model, features[None], rotation, position)
+        return self.finish_pose(-1, features, rotation[0], position[0], *(t[0] for t in transforms), SILENCE_DBFS)
 
     def decode(self, index: int, y: torch.Tensor, level: float) -> Pose:
         """The Pose of frame `index` from the model's normalised output y (D,) (advancing the root), or
         the held pose when paused. Called once per frame, in order, by whoever stepped the network."""
-        if self._paused:
-            return replace(self._last, index=index, time=index / self.fps, audio_level=level, style=self._label)
-        features = self.model.motion_norm.invert(y.double().numpy())
-        self._last = self._pose_of(index, features, *self._root_transform(features), level)
-        return self._last
+        return decode_streams([self], [index], y[None], [level])[0]

@@ -14,6 +14,7 @@ from gesturecast.model.bvh import read_bvh
 from gesturecast.model.errors import GesturecastError
 from gesturecast.model.rotations import quat_to_matrix
 from gesturecast.model.skeleton import (
+    forward_kinematics_matrices,
     END_PATTERNS,
     FINGER_PATTERNS,
     Motion,
@@ -67,6 +68,20 @@ def test_fk_numpy_equals_torch_and_is_differentiable() -> None:
     (pos_t.square().sum() + rot_t.sum()).backward()
     assert torch.isfinite(rotations.grad).all() and rotations.grad.abs().sum() > 0
     assert torch.isfinite(positions.grad).all() and positions.grad.abs().sum() > 0
+
+
+def test_matrix_fk_equals_quaternion_fk_in_numpy_and_torch() -> None:
+    motion = _random_motion()
+    parents = motion.skeleton.parents
+    world_rot, world_pos = forward_kinematics(motion.rotations, motion.positions, parents)
+    matrices, positions = forward_kinematics_matrices(quat_to_matrix(motion.rotations), motion.positions, parents)
+    assert matrices.shape == motion.rotations.shape[:-1] + (3, 3)
+    np.testing.assert_allclose(matrices, quat_to_matrix(world_rot), atol=1e-12)
+    np.testing.assert_allclose(positions, world_pos, atol=1e-10)
+    torch_matrices, torch_positions = forward_kinematics_matrices(
+        torch.tensor(quat_to_matrix(motion.rotations)), torch.tensor(motion.positions), parents)
+    np.testing.assert_allclose(torch_matrices.numpy(), matrices, atol=1e-12)
+    np.testing.assert_allclose(torch_positions.numpy(), positions, atol=1e-10)
 
 
 def test_fk_chain_by_hand() -> None:
