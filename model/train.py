@@ -25,6 +25,7 @@ from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.losses import GestureLoss, WorldScales
 from gesturecast.model.motion_features import FeatureLayout, Normalizer
 from gesturecast.model.networks import GestureModel
+from gesturecast.model.pretrained import weights_mismatch
 from gesturecast.model.progress import Progress
 from gesturecast.model.skeleton import Skeleton
 
@@ -104,9 +105,10 @@ def _distributed() -> tuple[int, int, torch.device]:
 
 
 def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps: int | None = None,
-          resume: bool = False, device: str | None = None,
+          resume: bool = False, device: str | None = None, init: str | Path | None = None,
           on_log: Callable[[dict[str, float]], None] | None = None) -> Path:
-    """Train (or resume) a model; returns the path of the final checkpoint RUN/model.pt."""
+    """Train (or resume) a model; returns the path of the final checkpoint RUN/model.pt. `init` starts
+    from another checkpoint's weights (fine-tuning: same networks, fresh optimiser and schedule)."""
     run = Path(run_dir)
     rank, world, dev = _distributed()
     if device is not None and world == 1:
@@ -115,7 +117,12 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
     steps = max_steps if max_steps is not None else tc.steps
     setup = TrainingSetup.from_data(PreparedData.load(data_dir))
     torch.manual_seed(tc.seed + rank)
-    model = GestureModel(cfg, setup.layout.dim).to(dev)
+    model = GestureModel(cfg, setup.layout.dim)
+    if init is not None:
+        if resume:
+            raise GesturecastError("--init starts a new run from other weights; it cannot be combined with --resume")
+        _load_weights(Path(init), model)
+    model = model.to(dev)
     optimizer = torch.optim.RAdam(model.parameters(), lr=tc.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
     sampler = WindowSampler(setup.data, tc.window, tc.style_min, tc.style_max, setup.audio_norm,
@@ -177,6 +184,15 @@ def _save(run: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.opt
     training = {"step": step, "optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
                 "sampler": sampler.state(), "torch_rng": torch_rng}
     save_checkpoint(run / LAST, {**content, "training": training})
+
+
+def _load_weights(path: Path, model: GestureModel) -> None:
+    """Copy a checkpoint's network weights into `model` (an error names the file when they do not fit)."""
+    weights = load_checkpoint(path).get("state_dict")
+    problem = weights_mismatch(model.state_dict(), weights)
+    if problem is not None:
+        raise InputFileError(path, f"its weights do not fit this config and data: {problem}")
+    model.load_state_dict(weights)
 
 
 def _without_cadence(config: dict[str, Any]) -> dict[str, Any]:

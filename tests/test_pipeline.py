@@ -82,7 +82,7 @@ def test_training_lowers_the_loss_and_logs_every_term(trained_run):
     records = _metrics(trained_run)
     assert [r["step"] for r in records] == list(range(1, TRAIN_STEPS + 1))
     for term in ("local_pos", "local_rot", "local_vel", "local_ang_vel", "world_pos", "world_vel", "fd_vel",
-                 "facing", "kl", "loss"):
+                 "speed_profile", "facing", "kl", "loss"):
         assert all(np.isfinite(r[term]) for r in records), term
     losses = [r["loss"] for r in records]
     assert np.mean(losses[-10:]) < np.mean(losses[:10])
@@ -100,6 +100,18 @@ def test_resume_continues_exactly(prepared_zeggs, trained_run, tmp_path):
     reference = {r["step"]: r["loss"] for r in _metrics(trained_run)}
     assert sorted(resumed) == list(range(1, 18))
     assert resumed[16] == reference[16] and resumed[17] == reference[17]
+
+
+def test_init_starts_from_another_runs_weights(prepared_zeggs, trained_run, tmp_path):
+    torch.set_num_threads(1)
+    cfg = with_overrides(load_config("small"), batch=8, log_every=1)
+    train(cfg, prepared_zeggs, tmp_path / "fresh", max_steps=1)
+    train(cfg, prepared_zeggs, tmp_path / "tuned", max_steps=1, init=trained_run / "model.pt")
+    fresh, tuned = _metrics(tmp_path / "fresh")[0], _metrics(tmp_path / "tuned")[0]
+    reference = _metrics(trained_run)
+    assert tuned["loss"] < fresh["loss"] and tuned["loss"] < reference[0]["loss"]  # it starts where that run ended
+    with pytest.raises(InputFileError, match="do not fit"):
+        train(load_config("paper"), prepared_zeggs, tmp_path / "other", max_steps=1, init=trained_run / "model.pt")
 
 
 def test_checkpoint_loads_with_weights_only_and_has_styles(trained_run):

@@ -11,12 +11,14 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from gesturecast.model.config import load_config
+    from gesturecast.model.pretrained import DEFAULT_MODEL, default_model_path
     from gesturecast.model.train import train, with_overrides
 
     torch.set_num_threads(args.threads)
     cfg = with_overrides(load_config(args.config), log_every=args.log_every, checkpoint_every=args.checkpoint_every,
                          batch=args.batch)
-    final = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, device=args.device)
+    final = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, device=args.device,
+                  init=default_model_path() if args.init == DEFAULT_MODEL else args.init)
     if os.environ.get("RANK", "0") == "0":  # under torchrun only rank 0 writes and reports
         print(f"model written to {final}")
     return 0
@@ -30,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="run folder: metrics.jsonl, model.pt, last.pt")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (default: the config's train.steps)")
     p.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
+    p.add_argument("--init", help="start from the weights of this checkpoint, or 'default' "
+                                  "(fine-tuning: same config's networks, fresh optimiser)")
     p.add_argument("--log-every", type=int, help="override train.log_every")
     p.add_argument("--checkpoint-every", type=int, help="override train.checkpoint_every")
     p.add_argument("--batch", type=int, help="override train.batch")
