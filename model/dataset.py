@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from gesturecast.model.errors import InputFileError
+from gesturecast.model.json_file import read_json
 
 MANIFEST = "manifest.json"
 FORMAT = "gesturecast-prepared"
@@ -45,10 +46,9 @@ class PreparedData:
         path = root / MANIFEST
         if not path.is_file():
             raise InputFileError(root, f"not a prepared dataset (no {MANIFEST}; run `gesturecast prepare` first)")
-        try:
-            manifest = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputFileError(path, f"invalid manifest: {exc}") from None
+        manifest = read_json(path)
+        if not isinstance(manifest, dict):
+            raise InputFileError(path, "not a manifest (expected a JSON object)")
         if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
             raise InputFileError(path, f"not a {FORMAT} v{VERSION} manifest")
         takes = []

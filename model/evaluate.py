@@ -19,6 +19,7 @@ from scipy.signal import find_peaks
 from gesturecast.model.audio_io import MODEL_SR, load_audio
 from gesturecast.model.dataset import PreparedData
 from gesturecast.model.errors import GesturecastError, InputFileError
+from gesturecast.model.json_file import read_json
 from gesturecast.model.generate import generate_features
 from gesturecast.model.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
 from gesturecast.model.motion_features import features_to_motion
@@ -179,10 +180,7 @@ def _synth_manifest(corpus: Path) -> dict[str, Any]:
     path = corpus / SYNTH_MANIFEST
     if not path.is_file():
         raise InputFileError(corpus, f"not a `gesturecast synth` corpus (no {SYNTH_MANIFEST})")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(path, f"invalid JSON: {exc}") from None
+    manifest = read_json(path)
     if not isinstance(manifest, dict) or not isinstance(manifest.get("takes"), dict):
         raise InputFileError(path, "no 'takes' object")
     return manifest["takes"]

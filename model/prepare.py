@@ -24,6 +24,7 @@ from gesturecast.model.bvh import read_bvh
 from gesturecast.model.config import DataConfig
 from gesturecast.model.dataset import write_manifest
 from gesturecast.model.errors import GesturecastError, InputFileError
+from gesturecast.model.json_file import read_json
 from gesturecast.model.loudness import normalize_loudness
 from gesturecast.model.losses import WorldScales
 from gesturecast.model.mirror import mirror_motion
@@ -129,11 +130,7 @@ def _folder_styles(src: Path) -> dict[str, str]:
     path = src / "styles.json"
     if not path.is_file():
         return {}
-    import json
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputFileError(path, f"invalid JSON: {exc.msg}", line=exc.lineno) from None
+    data = read_json(path)
     if not isinstance(data, dict):
         raise InputFileError(path, "expected an object mapping take names to style labels")
     return {str(k): str(v) for k, v in data.items()}

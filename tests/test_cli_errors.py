@@ -27,8 +27,9 @@ class _RunsCode:
 
 
 @pytest.fixture()
-def bad_files(tmp_path, data_dir, trained_run):
+def bad_files(tmp_path, data_dir, trained_run, prepared_zeggs):
     files = {
+        "prepared": prepared_zeggs,
         "model": trained_run / "model.pt",
         "wav": data_dir / "speech/arctic_a0007.wav",
         "notaudio": tmp_path / "notaudio.wav",
@@ -40,6 +41,7 @@ def bad_files(tmp_path, data_dir, trained_run):
         "emptywav": tmp_path / "empty.wav",
         "out": tmp_path / "out.bvh",
         "emptydir": tmp_path / "empty",
+        "brokenprep": tmp_path / "brokenprep",
     }
     files["notaudio"].write_text("this is not audio")
     files["corrupt"].write_bytes(np.random.default_rng(0).bytes(5000))
@@ -47,6 +49,8 @@ def bad_files(tmp_path, data_dir, trained_run):
     files["badtoml"].write_text("name = 'x'\n[train\nlr = 1\n")
     sf.write(files["emptywav"], np.zeros(0, dtype=np.float32), 16000)
     files["emptydir"].mkdir()
+    files["brokenprep"].mkdir()
+    (files["brokenprep"] / "manifest.json").write_text('{"format": "gesturecast-prepared",\n  "version": 1,,}')
     return files
 
 
@@ -63,6 +67,12 @@ CASES = [
     ("prepare not a folder", ["prepare", "{wav}", "--format", "folder", "--out", "{emptydir}/p"], "arctic_a0007.wav"),
     ("prepare no takes", ["prepare", "{emptydir}", "--format", "zeggs", "--out", "{emptydir}/p"], "no .bvh"),
     ("train unprepared data", ["train", "--config", "small", "--data", "{emptydir}", "--out", "{emptydir}/run"], "manifest"),
+    ("train broken manifest", ["train", "--config", "small", "--data", "{brokenprep}", "--out", "{emptydir}/run"],
+     "manifest.json:2: invalid JSON"),
+    ("train init corrupt", ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run",
+                            "--init", "{corrupt}"], "corrupt.pt"),
+    ("train init pickled", ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run",
+                            "--init", "{pickled}"], "refused"),
     ("train bad toml", ["train", "--config", "{badtoml}", "--data", "{emptydir}", "--out", "{emptydir}/run"], "bad.toml"),
     ("model-info missing config", ["model-info", "--config", "{emptydir}/c.toml"], "c.toml"),
 ]
