@@ -44,7 +44,7 @@ from gesturecast.stream.vmc_publisher import VmcPublisher
 
 #: The step variants measured: name -> (backend, precision).
 VARIANTS = {"fp32": ("torch", "fp32"), "int8": ("torch", "int8"), "onnx": ("onnx", "fp32")}
-BATCHES = (1, 2, 4, 8, 16, 24, 32, 48, 64)  # the sizes plus 24, the fp32 target
+BATCHES = (1, 2, 4, 8, 16, 24, 32, 48, 64, 100, 128)  # the sizes plus 24 (the fp32 target) and 100 (the default model's)
 COMPONENTS = ("audio_features", "speech_encoder", "generator", "model_step", "decode", "retarget", "publish")
 FRAME_BUDGET_MS = 1000.0 / 30.0
 RANDOM_STYLE = "random"

@@ -192,6 +192,8 @@ class StreamingGenerator:
             raise GesturecastError(f"crossfade frames must be >= 0, got {crossfade_frames}")
         if threads < 1:
             raise GesturecastError(f"threads must be >= 1, got {threads}")
+        if temperature < 0:
+            raise GesturecastError(f"temperature must be >= 0, got {temperature}")
         torch.set_num_threads(threads)
         self.model = model
         self.backend: StepBackend = model.inference_model if backend is None else backend

@@ -47,6 +47,7 @@ class SessionOptions:
     record: str | None = None
     root: str = "anchored"
     seed: int = 0
+    temperature: float = 0.0
     skeleton_map: str | None = None
     vmc_root: bool = True
     token: str | None = None
@@ -106,7 +107,8 @@ def build_engine(options: SessionOptions, model: PretrainedModel | None = None) 
     style = options.style or next(iter(model.styles), None)
     if style is None:
         raise GesturecastError(f"{model.path} has no named styles: give --style CLIP.bvh")
-    generator = StreamingGenerator(model, style, seed=options.seed, root_mode=options.root,
+    generator = StreamingGenerator(model, style, seed=options.seed, temperature=options.temperature,
+                                   root_mode=options.root,
                                    backend=make_step_backend(model, options.backend, options.precision))
     retargeter = pick_skeleton_map(model, options.skeleton_map)
     if addresses["vmc"] is not None and retargeter is None:

@@ -37,6 +37,18 @@ def test_stream_matches_generate(data_dir, trained_run, tmp_path):
     np.testing.assert_allclose(streamed.world()[1], offline.world()[1], atol=1e-3)
 
 
+def test_temperature_streams_the_sample_generate_makes(data_dir, trained_run, tmp_path):
+    model, wav = str(trained_run / "model.pt"), str(data_dir / "speech/arctic_a0007.wav")
+    for seed in ("1", "2"):
+        assert main(["stream", "--model", model, "--wav", wav, "--fast", "--record", str(tmp_path / f"s{seed}.bvh"),
+                     "--seed", seed, "--temperature", "1", "--root", "free"]) == 0
+    assert main(["generate", "--model", model, "--wav", wav, "--out", str(tmp_path / "g.bvh"), "--seed", "1",
+                 "--variations", "2", "--temperature", "1"]) == 0
+    sampled, other, offline = (read_bvh(tmp_path / name).world()[1] for name in ("s1.bvh", "s2.bvh", "g_01.bvh"))
+    np.testing.assert_allclose(sampled, offline, atol=1e-3)  # the same sample of the style: seed 1, temperature 1
+    assert np.abs(sampled - other).max() > 0.1  # another seed, another sample
+
+
 def test_ten_seconds_over_real_udp(data_dir, trained_run, tmp_path):
     """Raw OSC and VMC from the CLI into real sockets, decoded independently of the publishers."""
     osc, vmc = UdpCollector(), UdpCollector()
@@ -87,7 +99,9 @@ def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
     (["--style", "{freebvh}"], "test_freebvh.bvh"),
     (["--wav", "{missing}"], "missing.wav"),
     (["--record", "{nofolder}/x.bvh"], "x.bvh"),
-], ids=["bad-port", "port-range", "unknown-style", "foreign-skeleton", "unreadable-wav", "unwritable-record"])
+    (["--temperature", "-1"], "temperature"),
+], ids=["bad-port", "port-range", "unknown-style", "foreign-skeleton", "unreadable-wav", "unwritable-record",
+        "negative-temperature"])
 def test_bad_input_is_one_line(data_dir, trained_run, tmp_path, capsys, extra, needle):
     values = {"freebvh": data_dir / "bvh/test_freebvh.bvh", "missing": tmp_path / "missing.wav",
               "nofolder": tmp_path / "nofolder"}

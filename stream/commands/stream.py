@@ -21,7 +21,8 @@ def run(args: argparse.Namespace) -> int:
 
     options = SessionOptions(model=args.model, style=args.style, wav=args.wav, mic=args.mic, device=args.device,
                              fast=args.fast, loop=args.loop, osc=args.osc, vmc=args.vmc, ws=args.ws,
-                             record=args.record, root=args.root, seed=args.seed, skeleton_map=args.skeleton_map,
+                             record=args.record, root=args.root, seed=args.seed, temperature=args.temperature,
+                             skeleton_map=args.skeleton_map,
                              vmc_root=not args.no_vmc_root, backend=args.backend, precision=args.precision,
                              token=args.token or os.environ.get(TOKEN_VARIABLE))
     engine, lines = build_engine(options)
@@ -61,7 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "out of the process list)")
     p.add_argument("--record", metavar="OUT.bvh", help="record the stream as BVH (complete even after Ctrl-C)")
     p.add_argument("--root", default="anchored", choices=("free", "anchored", "locked"), help="root motion mode")
-    p.add_argument("--seed", type=int, default=0, help="seed of style sampling")
+    p.add_argument("--seed", type=int, default=0, help="seed of style sampling (with --temperature)")
+    p.add_argument("--temperature", type=float, default=0.0,
+                   help="start from a sample of the style, mu + T sigma eps (0: its mean, as `generate` without "
+                        "--variations; 1: as one of `generate --variations`)")
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")
     p.add_argument("--no-vmc-root", action="store_true", help="VMC: do not send /VMC/Ext/Root/Pos")
