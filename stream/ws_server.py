@@ -8,7 +8,8 @@ served from `static_dir` (the browser viewer), refusing anything outside it.
 Access: the server listens on loopback unless given a token; with a token, a WebSocket client must
 present it (`?token=` or `Authorization: Bearer`) or is refused with 401/403 before the handshake
 completes. Browsers are held to the same origin (a page served by this server) and, on loopback, to
-a loopback Host header (no DNS rebinding). Control messages are rate-limited per client.
+a loopback Host header (no DNS rebinding). Control messages are rate-limited per client, and at most
+`max_clients` connect at once (later ones get 503 until one leaves).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ DEFAULT_PORT = 8765
 BUFFER_LIMIT = 64 * 1024  # bytes waiting in a client's transport above which its frames are skipped
 KERNEL_SEND_BUFFER = 64 * 1024  # SO_SNDBUF per client: without it Linux autotunes up to 4 MB of stale frames
 MAX_MESSAGE = 64 * 1024  # larger client messages close that connection (websockets' max_size)
+MAX_CLIENTS = 64  # further connection attempts are refused with 503 until a client leaves
 LOGGED_REJECTIONS = 10  # per client; later rejected control messages are only counted
 START_TIMEOUT = 10.0
 CONTROL_RATE = 20.0  # control messages per second and client; the excess is ignored and counted
@@ -231,15 +233,18 @@ class WebSocketServer:
         token: str | None = None,
         allowed_origins: tuple[str, ...] = (),
         control_rate: float = CONTROL_RATE,
+        max_clients: int = MAX_CLIENTS,
     ) -> None:
         """`on_control` runs in the server thread for every valid control message: keep it short, thread-safe.
-        A host other than loopback requires `token`; `allowed_origins` adds browser origins (e.g. a dev server)."""
+        A host other than loopback requires `token`; `allowed_origins` adds browser origins (e.g. a dev server);
+        at most `max_clients` are connected at once (each costs a send buffer and a share of every frame)."""
         check_exposure(host, token)
         self.host = host
         self.port = port
         self._token = token
         self._allowed_origins = tuple(allowed_origins)
         self._control_rate = float(control_rate)
+        self._max_clients = int(max_clients)
         self._refused: dict[int, int] = {}
         self._hello = hello_message(info)
         self._static_dir = Path(static_dir) if static_dir is not None else None
@@ -379,12 +384,18 @@ class WebSocketServer:
         if not origin_allowed(request.headers.get("Origin"), host_header, self._allowed_origins):
             return HTTPStatus.FORBIDDEN, f"Origin {request.headers.get('Origin')!r} is not allowed"
         if self._token is None:
-            return None
+            return self._capacity_refusal()
         token = presented_token(request)
         if token is None:
             return HTTPStatus.UNAUTHORIZED, "a token is required (?token=... or Authorization: Bearer ...)"
         if not hmac.compare_digest(token.encode("utf-8", "surrogatepass"), self._token.encode()):
             return HTTPStatus.FORBIDDEN, "wrong token"
+        return self._capacity_refusal()
+
+    def _capacity_refusal(self) -> tuple[HTTPStatus, str] | None:
+        """Refuse a permitted client while `max_clients` are connected."""
+        if len(self._clients) >= self._max_clients:
+            return HTTPStatus.SERVICE_UNAVAILABLE, f"{self._max_clients} clients are connected, the most this server takes"
         return None
 
     async def _handle(self, connection: ServerConnection) -> None:

@@ -324,6 +324,35 @@ def _control_counts(server: WebSocketServer) -> tuple[int, int, int]:
     return stats.controls_accepted, stats.controls_rejected, stats.controls_limited
 
 
+def test_clients_beyond_the_cap_are_refused_until_one_leaves(info: StreamInfo) -> None:
+    with WebSocketServer("127.0.0.1", 0, info=info, max_clients=2) as server:
+        url = f"ws://127.0.0.1:{server.port}/"
+
+        async def scenario() -> tuple[list[int], dict]:
+            first = await connect(url, compression=None, proxy=None)
+            second = await connect(url, compression=None, proxy=None)
+            await first.recv(), await second.recv()
+            statuses = []
+            try:
+                await connect(url, compression=None, proxy=None)
+            except InvalidStatus as refused:
+                statuses.append(refused.response.status_code)
+            await first.close()
+            for _ in range(100):  # the server drops the first client once its close handshake is done
+                if len(server.stats.per_client) < 2:
+                    break
+                await asyncio.sleep(0.02)
+            async with connect(url, compression=None, proxy=None) as third:
+                hello = json.loads(await third.recv())
+            await second.close()
+            return statuses, hello
+
+        statuses, hello = asyncio.run(scenario())
+    assert statuses == [503]
+    assert hello["type"] == "hello"
+    assert server.stats.refused == {503: 1}
+
+
 def test_oversized_message_closes_only_that_connection(info: StreamInfo) -> None:
     with WebSocketServer("127.0.0.1", 0, info=info) as server:
         async def scenario() -> tuple[int | None, list[int]]:
