@@ -49,8 +49,11 @@ COMPONENTS = ("audio_features", "speech_encoder", "generator", "model_step", "de
 FRAME_BUDGET_MS = 1000.0 / 30.0
 RANDOM_STYLE = "random"
 #: The issue's acceptance figures (paper size, one thread).
+#: The issue's acceptance figures: for the paper size, and for the shipped default model.
 TARGETS = {"generator_p50_ms_fp32": 3.0, "generator_p50_ms_int8": 1.2, "frame_p99_ms_fp32": 6.0,
            "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
+DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "streams_best": 100}
+HIGHER_IS_BETTER = {"streams_int8", "streams_fp32", "streams_best", "offline_x_real_time"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -433,18 +436,23 @@ def model_summary(spec: str, model: PretrainedModel, random_weights: bool) -> di
 
 
 def target_checks(report: dict[str, Any]) -> dict[str, Any]:
-    """The issue's acceptance figures next to the measured ones (they are stated for the paper size)."""
+    """The issue's acceptance figures next to the measured ones: the default model's for the default
+    config, else the paper size's (which apply only to a paper-size run)."""
     frame, batched, offline = report["frame"], report["batched"], report["offline"]
-    measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
-                "generator_p50_ms_int8": frame["int8"]["components"]["generator"]["p50_ms"],
-                "frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"],
-                "streams_int8": batched["int8"]["streams_at_30fps_with_batched_decode"],
-                "streams_fp32": batched["fp32"]["streams_at_30fps_with_batched_decode"],
-                "offline_x_real_time": offline["fp32"]["x_real_time"]}
-    higher_is_better = {"streams_int8", "streams_fp32", "offline_x_real_time"}
-    return {"applies": report["model"]["config"] == "paper",
-            "checks": {name: {"target": TARGETS[name], "measured": value,
-                              "met": value >= TARGETS[name] if name in higher_is_better else value <= TARGETS[name]}
+    streams = {name: b["streams_at_30fps_with_batched_decode"] for name, b in batched.items()}
+    if report["model"]["config"] == "default":
+        stated_for, targets = "default", DEFAULT_TARGETS
+        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams.values())}
+    else:
+        stated_for, targets = "paper", TARGETS
+        measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
+                    "generator_p50_ms_int8": frame["int8"]["components"]["generator"]["p50_ms"],
+                    "frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"],
+                    "streams_int8": streams["int8"], "streams_fp32": streams["fp32"],
+                    "offline_x_real_time": offline["fp32"]["x_real_time"]}
+    return {"stated_for": stated_for, "applies": report["model"]["config"] == stated_for,
+            "checks": {name: {"target": targets[name], "measured": value,
+                              "met": value >= targets[name] if name in HIGHER_IS_BETTER else value <= targets[name]}
                        for name, value in measured.items()}}
 
 
@@ -535,7 +543,8 @@ def format_report(report: dict[str, Any]) -> str:
                                                    for name, l in report["launch"].items()),
               f"this process: RSS {report['process']['rss_mb']:.0f} MB, peak {report['process']['peak_rss_mb']:.0f} MB"]
     targets = report["targets"]
-    lines += ["", "targets (stated for the paper size" + ("" if targets["applies"] else "; this run is not paper size") + "):"]
+    size = f"the {targets['stated_for']} " + ("model" if targets["stated_for"] == "default" else "size")
+    lines += ["", f"targets (stated for {size}" + ("" if targets["applies"] else "; this run is not that size") + "):"]
     for name, check in targets["checks"].items():
         lines.append(f"  {name:<28} target {check['target']:>6}  measured {check['measured']:>8.3f}  "
                      + ("met" if check["met"] else "MISSED"))

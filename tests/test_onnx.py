@@ -20,7 +20,7 @@ from gesturecast.model.motion_features import features_to_world  # noqa: E402
 from gesturecast.model.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
 from gesturecast.model.pretrained import PretrainedModel  # noqa: E402
 from gesturecast.model.speech_features import SpeechFeatureConfig, speech_features  # noqa: E402
-from gesturecast.stream.bench import BATCHES, COMPONENTS, VARIANTS  # noqa: E402
+from gesturecast.stream.bench import BATCHES, COMPONENTS, VARIANTS, target_checks  # noqa: E402
 from gesturecast.stream.cli import main  # noqa: E402
 from gesturecast.stream.generator import make_step_backend  # noqa: E402
 from gesturecast.stream.onnx_backend import OnnxStepBackend  # noqa: E402
@@ -206,3 +206,13 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
     assert report["process"]["peak_rss_mb"] >= report["process"]["rss_mb"] > 0
     assert report["targets"]["applies"] is False and len(report["targets"]["checks"]) == 6
     assert len(report["load_average_start"]) == len(report["load_average_end"]) == 3
+
+
+def test_the_default_model_is_held_to_its_own_targets() -> None:
+    batched = {name: {"streams_at_30fps_with_batched_decode": n} for name, n in (("fp32", 64), ("int8", 128))}
+    report = {"model": {"config": "default"}, "frame": {"fp32": {"frame": {"p99_ms": 2.5}}}, "batched": batched,
+              "offline": {}}
+    targets = target_checks(report)
+    assert targets["stated_for"] == "default" and targets["applies"]
+    assert targets["checks"]["frame_p99_ms_fp32"] == {"target": 2.0, "measured": 2.5, "met": False}
+    assert targets["checks"]["streams_best"] == {"target": 100, "measured": 128, "met": True}
