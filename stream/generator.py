@@ -48,10 +48,15 @@ class Pose:
     local_positions: np.ndarray  # (J, 3)
     root_rotation: np.ndarray  # (4,) the root frame after the root mode
     root_position: np.ndarray  # (3,)
-    world_rotations: np.ndarray  # (J, 4)
+    world_matrices: np.ndarray  # (J, 3, 3) world rotations as matrices (FK's own form)
     world_positions: np.ndarray  # (J, 3)
     audio_level: float  # RMS dBFS of the 50 ms of input audio that ends where this frame's audio ends
     style: str
+
+    @property
+    def world_rotations(self) -> np.ndarray:
+        """World rotations (J, 4), converted on demand (the publishers do not need them)."""
+        return quat_from_matrix(self.world_matrices)
 
 
 class StepBackend(Protocol):
@@ -122,8 +127,8 @@ def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: flo
 def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations: np.ndarray,
                     root_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Raw features (B, D) of B frames and their roots (B, 4), (B, 3) -> local rotations (B, J, 4) and
-    positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), and world rotations and
-    positions, by matrix FK: one batch of array operations however many streams are decoded."""
+    positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), world rotation matrices
+    (B, J, 3, 3) and positions (B, J, 3), by matrix FK: one batch of array operations for any B."""
     skeleton = model.skeleton
     roots = [j for j, p in enumerate(skeleton.parents) if p < 0]
     matrices, positions = features_to_local_matrices(features, model.layout, skeleton)
@@ -131,9 +136,7 @@ def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations
     matrices[:, roots] = root_matrices @ matrices[:, roots]
     positions[:, roots] = root_positions[:, None] + (root_matrices @ positions[:, roots, :, None])[..., 0]
     world_matrices, world_positions = forward_kinematics_matrices(matrices, positions, skeleton.parents)
-    quaternions = quat_from_matrix(np.concatenate([matrices, world_matrices], axis=1))
-    joints = skeleton.num_joints
-    return quaternions[:, :joints], positions, quaternions[:, joints:], world_positions
+    return quat_from_matrix(matrices), positions, world_matrices, world_positions
 
 
 def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
@@ -329,13 +332,13 @@ class StreamingGenerator:
         return quat_identity(()), np.zeros(3)
 
     def finish_pose(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
-                    rotations: np.ndarray, positions: np.ndarray, world_rotations: np.ndarray,
+                    rotations: np.ndarray, positions: np.ndarray, world_matrices: np.ndarray,
                     world_positions: np.ndarray, level: float) -> Pose:
         """Wrap one frame's decoded arrays (see `pose_transforms`) in a read-only Pose and remember it as the last."""
-        arrays = (features, root_rotation, root_position, rotations, positions, world_rotations, world_positions)
+        arrays = (features, root_rotation, root_position, rotations, positions, world_matrices, world_positions)
         _read_only(*arrays)
         self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
-                          world_rotations, world_positions, level, self._label)
+                          world_matrices, world_positions, level, self._label)
         return self._last
 
     def held_pose(self, index: int, level: float) -> Pose:
