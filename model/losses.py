@@ -1,6 +1,6 @@
 """The training objective of the paper's Eq. 2: MAE terms on local and world (FK) poses and their
 velocities, finite-difference velocity terms, a facing-direction term, and the annealed KL term; plus
-an optional speed-profile term (not in the paper, off by default), see `speed_profile`.
+optional speed- and acceleration-profile terms (not in the paper, off by default), see `motion_profiles`.
 
 Local terms compare normalised features, so each is on the scale of one standard deviation. World
 terms are in skeleton units divided by the training data's spread of root-space joint positions and
@@ -42,17 +42,23 @@ def _diff(x: Tensor, fps: float) -> Tensor:
     return (x[:, 1:] - x[:, :-1]) * fps
 
 
-def speed_profile(pred_world: Tensor, target_world: Tensor, fps: float) -> Tensor:
-    """MAE between the sorted joint speeds of each window (B, T, J, 3 world positions -> per joint, its
-    T - 1 speeds in increasing order): how much each joint moves, whenever it moves.
+def motion_profiles(pred_world: Tensor, target_world: Tensor, fps: float) -> tuple[Tensor, Tensor]:
+    """MAE between the sorted joint speeds, and between the sorted joint accelerations, of each window
+    (world positions (B, T, J, 3) -> per joint, its speeds in increasing order, likewise accelerations):
+    how much and how abruptly each joint moves, whenever it does.
 
     A causal model cannot know when the next gesture starts, and MAE to a pose it cannot time is
-    smallest for holding still; this term scores the amount of motion without its timing, so holding
-    still is no longer free. It matches the GENEA speed-profile statistic the evaluation reports."""
-    def speeds(world: Tensor) -> Tensor:
-        velocity = _diff(world, fps)
-        return torch.sqrt(velocity.square().sum(dim=-1) + 1e-8).sort(dim=1).values
-    return _mae(speeds(pred_world), speeds(target_world))
+    smallest for holding still; the speed profile scores the amount of motion without its timing, so
+    holding still is no longer free, and the acceleration profile keeps that motion from being jitter
+    (which has speed at little positional cost). The speed profile is the GENEA statistic the
+    evaluation reports."""
+    def profile(world: Tensor, order: int) -> Tensor:
+        change = world
+        for _ in range(order):
+            change = _diff(change, fps)
+        return torch.sqrt(change.square().sum(dim=-1) + 1e-8).sort(dim=1).values
+    return (_mae(profile(pred_world, 1), profile(target_world, 1)),
+            _mae(profile(pred_world, 2), profile(target_world, 2)))
 
 
 @dataclass(frozen=True)
@@ -103,7 +109,9 @@ class GestureLoss:
         _, target_world = features_to_world(target_raw, lay, self.skeleton, self.fps)
         terms["world_pos"] = _mae(pred_world, target_world) / self.scales.position
         terms["world_vel"] = _mae(_diff(pred_world, self.fps), _diff(target_world, self.fps)) / self.scales.velocity
-        terms["speed_profile"] = speed_profile(pred_world, target_world, self.fps) / self.scales.velocity
+        speed, acceleration = motion_profiles(pred_world, target_world, self.fps)
+        terms["speed_profile"] = speed / self.scales.velocity
+        terms["accel_profile"] = acceleration / (self.scales.velocity * self.fps)
         pred_root, _ = integrate_root(pred_raw, lay, self.fps)
         target_root, _ = integrate_root(target_raw, lay, self.fps)
         forward = self.forward.to(pred.dtype)
