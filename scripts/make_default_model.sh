@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces the embedded default model (model/assets/default.pt) and the demo speech from scratch.
+# Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
 # Measured on the 2-core build machine: synth 21 s, prepare 30 s, training 70 min (its timeout; see README).
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
