@@ -52,9 +52,9 @@ def text_width(text: str, scale: int = 1) -> int:
 
 def encode_png(pixels: np.ndarray) -> bytes:
     """PNG bytes of an RGB image (H, W, 3) uint8: one IDAT, filter 0 on every row."""
-    pixels = np.ascontiguousarray(pixels, dtype=np.uint8)
-    if pixels.ndim != 3 or pixels.shape[2] != 3:
-        raise ValueError(f"expected an (H, W, 3) image, got shape {pixels.shape}")
+    if pixels.ndim != 3 or pixels.shape[2] != 3 or pixels.dtype != np.uint8:
+        raise ValueError(f"expected an (H, W, 3) uint8 image, got {pixels.shape} {pixels.dtype}")
+    pixels = np.ascontiguousarray(pixels)
     height, width = pixels.shape[:2]
     raw = np.concatenate([np.zeros((height, 1), np.uint8), pixels.reshape(height, width * 3)], axis=1).tobytes()
 

@@ -1,8 +1,8 @@
 """`gesturecast monitor`: receive a live stream (raw OSC, VMC or WebSocket) and report what arrives.
 
 Once a second it prints the frame rate, delay, jitter, gaps and datagram sizes, and a summary on exit;
-optionally it plots selected joints' world positions over stream time as a PNG (hand-rolled rasteriser
-and PNG writer: no plotting library needed).
+optionally it plots selected joints' world positions over stream time as a PNG (a small rasteriser here,
+the PNG encoding of gesturecast.model.png: no plotting library needed).
 
 What "delay" means. No transport carries the sender's wall clock, only each frame's stream time: seconds of
 audio since the stream started (raw OSC: the `f` after the frame index in every message; VMC: /VMC/Ext/T;
@@ -25,10 +25,8 @@ import contextlib
 import json
 import math
 import socket
-import struct
 import threading
 import time
-import zlib
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -39,6 +37,7 @@ import numpy as np
 
 from gesturecast.model.atomic import atomic_write
 from gesturecast.model.errors import GesturecastError, InputFileError
+from gesturecast.model.png import encode_png
 from gesturecast.model.rotations import quat_apply, quat_mul
 from gesturecast.stream.frame import parse_hostport
 from gesturecast.stream.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
@@ -953,7 +952,6 @@ class Monitor:
 
 # ---------------------------------------------------------------- PNG plot
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PLOT_WIDTH = 960
 PLOT_LEFT = 64  # room for value labels
 PLOT_RIGHT = 16
@@ -1079,19 +1077,3 @@ def plot_image(times: np.ndarray, positions: np.ndarray, names: Sequence[str], t
         draw_text(canvas, position - 3 * len(label), axis_y + 2, label, INK)
     draw_text(canvas, right - 5, axis_y + 12, "s", INK)
     return canvas
-
-
-def _png_chunk(kind: bytes, data: bytes) -> bytes:
-    """One PNG chunk: length, type, data, CRC-32 of type and data."""
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-
-def encode_png(pixels: np.ndarray) -> bytes:
-    """Encode an RGB uint8 image (H, W, 3) as a PNG file: 8-bit truecolour, filter 0 on every row."""
-    height, width, channels = pixels.shape
-    if channels != 3 or pixels.dtype != np.uint8:
-        raise ValueError(f"expected an (H, W, 3) uint8 image, got {pixels.shape} {pixels.dtype}")
-    rows = np.concatenate((np.zeros((height, 1), dtype=np.uint8), pixels.reshape(height, width * 3)), axis=1)
-    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return (PNG_SIGNATURE + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
-            + _png_chunk(b"IEND", b""))

@@ -27,13 +27,13 @@ from gesturecast.stream.monitor import (
     MonitorStats,
     OscAssembler,
     VmcAssembler,
-    encode_png,
     fk_plan,
     plot_image,
     tags_match,
     vmc_world_positions,
     websocket_url,
 )
+from gesturecast.model.png import encode_png
 from gesturecast.stream.osc_publisher import frame_datagrams, skeleton_chunks, skeleton_datagrams
 from gesturecast.stream.vmc_publisher import VmcPublisher, pose_rows
 
