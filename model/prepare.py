@@ -9,6 +9,7 @@ the data. Everything is written to a temporary folder that is renamed into place
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import shutil
@@ -285,7 +286,7 @@ def _write(root: Path, results: list[TakeResult], data: DataConfig, options: Pre
         "normalizers": {"audio": Normalizer.from_data(np.concatenate(kept_audio)).to_dict(),
                         "motion": Normalizer.from_data(motion).to_dict()},
         "world_scales": {"position": scales.position, "velocity": scales.velocity},
-        "options": {"max_silence": options.max_silence, "min_hand_speed": options.min_hand_speed,
+        "options": {"max_silence": options.max_silence if math.isfinite(options.max_silence) else None, "min_hand_speed": options.min_hand_speed,
                     "hand_joints": list(options.hand_joints), "mirror": options.mirror, "drop": list(data.drop),
                     "root_joint": data.root_joint},
         "takes": entries, "skipped": [{"name": n, "reason": w} for n, w in summary.skipped],

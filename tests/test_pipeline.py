@@ -59,6 +59,12 @@ def test_transcript_path_cuts_at_word_timings(data_dir, tmp_path):
     assert entry["timing"] == "transcript"
     first = entry["segments"][0]
     assert first[0] == pytest.approx((5.98 - 0.1) * 30, abs=1)  # the first word starts at 5.98 s
+    assert len(entry["segments"]) > 1  # pauses over 0.5 s cut
+    prepare_dataset("folder", src, tmp_path / "kept", load_config("small").data,
+                    PrepareOptions(workers=1, min_hand_speed=0, max_silence=float("inf")))
+    manifest = json.loads((tmp_path / "kept/manifest.json").read_text())
+    (kept,) = manifest["takes"][0]["segments"]  # every pause kept: one segment from the first word to the last
+    assert kept[0] == first[0] and manifest["options"]["max_silence"] is None  # null, not the non-JSON Infinity
 
 
 def test_prepare_skips_bad_pairs_and_reports(data_dir, tmp_path, capsys):

@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", required=True, choices=("zeggs", "genea", "folder"), help="dataset layout")
     p.add_argument("--out", required=True, help="output folder (written under a temporary name, then renamed)")
     p.add_argument("--config", default="small", help="model config whose [data] section applies (fps, dropped joints, root)")
-    p.add_argument("--max-silence", type=float, default=0.5, help="cut silences longer than this (s)")
+    p.add_argument("--max-silence", type=float, default=0.5,
+                   help="cut silences longer than this (s); inf keeps every pause inside a take")
     p.add_argument("--min-hand-speed", type=float, default=10.0, help="drop segments with slower mean hand speed (cm/s)")
     p.add_argument("--mirror", action="store_true", help="add left-right mirrored copies of every take")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
