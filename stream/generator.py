@@ -107,13 +107,23 @@ class RootIntegrator:
 
     def step(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Root rotation (4,) and position (3,) of the next frame, given its raw features (D,)."""
-        if self._frames > 0:
-            self._yaw += float(np.sum(features[self._rate] * self._up)) / self._fps
-        rotation = quat_from_axis_angle(self._up, np.float64(self._yaw))
-        if self._frames > 0:
-            self._position = self._position + quat_apply(rotation, features[self._velocity]) / self._fps
-        self._frames += 1
-        return rotation, self._position
+        rotations, positions = RootIntegrator.step_streams([self], features[None])
+        return rotations[0], positions[0]
+
+    @staticmethod
+    def step_streams(integrators: Sequence[RootIntegrator], features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`step` of several integrators (of one layout) at once, row r of features (B, D) for integrator r:
+        rotations (B, 4) and positions (B, 3), in one batch of array operations."""
+        first = integrators[0]
+        started = np.array([r._frames > 0 for r in integrators])
+        turn = np.sum(features[:, first._rate] * first._up, axis=-1) / first._fps
+        yaw = np.array([r._yaw for r in integrators]) + np.where(started, turn, 0.0)
+        rotations = quat_from_axis_angle(first._up, yaw)
+        moved = quat_apply(rotations, features[:, first._velocity]) / first._fps
+        positions = np.stack([r._position for r in integrators]) + np.where(started[:, None], moved, 0.0)
+        for r, y, p in zip(integrators, yaw, positions):
+            r._yaw, r._position, r._frames = float(y), p.copy(), r._frames + 1
+        return rotations, positions
 
 
 def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: float) -> np.ndarray:
@@ -153,8 +163,11 @@ def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[i
     if active:
         model = generators[active[0]].model
         features = model.motion_norm.invert(outputs[active].double().numpy())
-        roots = [generators[k].advance_root(features[row]) for row, k in enumerate(active)]
-        root_rotations, root_positions = np.stack([r for r, _ in roots]), np.stack([p for _, p in roots])
+        streams = [generators[k] for k in active]
+        root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
+        for row, generator in enumerate(streams):
+            root_rotations[row], root_positions[row] = generator.apply_root_mode(root_rotations[row],
+                                                                                 root_positions[row])
         transforms = pose_transforms(model, features, root_rotations, root_positions)
         for row, k in enumerate(active):
             poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
@@ -319,11 +332,11 @@ class StreamingGenerator:
             self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to
         return self._embedding
 
-    def advance_root(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate the root one frame from raw features (D,) and apply the root mode: rotation (4,), position (3,)."""
-        rotation, position = self._root.step(features)
+    def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The root this stream sends, from its integrated (free) root of this frame: free as is, anchored
+        pulled back towards the origin, locked at identity and the origin."""
         delta = position - self._free_position
-        self._free_position = position
+        self._free_position = position.copy()
         if self.root_mode == "free":
             return rotation, position.copy()
         if self.root_mode == "anchored":
