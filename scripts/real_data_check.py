@@ -13,7 +13,6 @@ import numpy as np
 import torch
 
 from gesturecast.model.audio_io import load_audio
-from gesturecast.model.bvh import read_bvh
 from gesturecast.model.dataset import PreparedData
 from gesturecast.model.generate import generate_features
 from gesturecast.model.loudness import normalize_loudness

@@ -3,12 +3,10 @@ SIGTERM, and one-line errors for bad input."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -195,7 +195,7 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
     args = dict(take_seconds=6.0, labels=("energetic", "random"), show_progress=False)
     summary = synthesize_corpus(tmp_path / "a", 0.2, seed=4, workers=2, **args)
     again = synthesize_corpus(tmp_path / "b", 0.2, seed=4, workers=1, **args)
-    other = synthesize_corpus(tmp_path / "c", 0.2, seed=5, workers=1, **args)
+    synthesize_corpus(tmp_path / "c", 0.2, seed=5, workers=1, **args)
     first = _tree(tmp_path / "a")
     assert summary.takes == again.takes == 2 and summary.styles == {"energetic": 1, "random": 1}
     assert first == _tree(tmp_path / "b")
