@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import librosa
@@ -38,10 +40,22 @@ def speech():
     """About 12 s of speech with many long pauses."""
     _espeak_or_skip()
     # a fresh process: espeak-ng's engine is not reliable after other tests used it in this one (the corpus
-    # writer forks a fresh child per take for the same reason)
-    with multiprocessing.get_context("spawn").Pool(1) as pool:
-        return pool.apply(synthesize_speech, (np.random.default_rng(11), 12.0, VoiceParams("en-us", 165, 50, 60)),
-                          {"long_pause_fraction": 0.7})
+    # writer forks a fresh child per take for the same reason). An executor, not a Pool: a child that dies
+    # (seen once in a run of this file after test_stream_cli) leaves Pool.apply waiting forever, while the
+    # executor reports it, and the synthesis is tried again in another fresh process.
+    for attempt in range(3):
+        executor = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        future = executor.submit(synthesize_speech, np.random.default_rng(11), 12.0,
+                                 VoiceParams("en-us", 165, 50, 60), long_pause_fraction=0.7)
+        try:
+            return future.result(timeout=120)
+        except (BrokenProcessPool, TimeoutError):
+            if attempt == 2:
+                raise
+        finally:
+            for process in list(executor._processes.values()):  # a hung child must not hang the test run
+                process.kill()
+            executor.shutdown(wait=False, cancel_futures=True)
 
 
 @pytest.fixture(scope="module")
