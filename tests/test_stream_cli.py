@@ -35,6 +35,13 @@ def test_stream_matches_generate(data_dir, trained_run, tmp_path):
     np.testing.assert_allclose(streamed.world()[1], offline.world()[1], atol=1e-3)
 
 
+def test_stream_leaves_the_callers_signal_handlers_as_they_were(data_dir, trained_run, tmp_path):
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    assert main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
+                 "--fast"]) == 0
+    assert {s: signal.getsignal(s) for s in before} == before  # not SIG_IGN: later child processes would inherit it
+
+
 def test_temperature_streams_the_sample_generate_makes(data_dir, trained_run, tmp_path):
     model, wav = str(trained_run / "model.pt"), str(data_dir / "speech/arctic_a0007.wav")
     for seed in ("1", "2"):
