@@ -7,6 +7,7 @@ modules are imported inside the handlers so `gesturecast --help` stays fast and 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable
 from importlib import import_module
@@ -51,5 +52,15 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run_and_exit() -> None:
+    """The console script: `main`, then SIGINT and SIGTERM ignored while the interpreter shuts down (a late
+    Ctrl-C must not kill a process whose work is done: Python resets its own handlers at exit; `main` itself
+    leaves no signal ignored, since in-process callers' later child processes would inherit that)."""
+    code = main()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run_and_exit()

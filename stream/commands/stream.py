@@ -27,21 +27,15 @@ def run(args: argparse.Namespace) -> int:
                              token=args.token or os.environ.get(TOKEN_VARIABLE))
     engine, lines = build_engine(options)
     stop = threading.Event()
-    # restored on return: an ignored SIGTERM would outlive the call in-process and be inherited by every
-    # process started afterwards (a multiprocessing Pool could then never terminate its workers)
-    previous = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        for signum in previous:
-            signal.signal(signum, lambda *_: stop.set())
-        for line in lines:
-            print(line, flush=True)
-        summary = engine.run(duration=args.duration, stop=stop)
-        for signum in previous:  # the recording is complete: a second Ctrl-C changes nothing
-            signal.signal(signum, signal.SIG_IGN)
-        print(summary.text(), flush=True)
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+    # Python-level handlers, also after the run (a second Ctrl-C while the summary prints changes nothing):
+    # never SIG_IGN, which would outlive this call in-process and be inherited by every process started
+    # afterwards (a multiprocessing Pool could then never terminate its workers).
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    for line in lines:
+        print(line, flush=True)
+    summary = engine.run(duration=args.duration, stop=stop)
+    print(summary.text(), flush=True)
     return 0
 
 
