@@ -19,7 +19,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.motion_features import FeatureLayout, axis_vector, features_to_local_matrices
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
-from gesturecast.model.skeleton import Skeleton, forward_kinematics_matrices
+from gesturecast.model.skeleton import forward_kinematics_matrices
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
 
 ROOT_MODES = ("free", "anchored", "locked")
@@ -216,12 +216,11 @@ class StreamingGenerator:
         self.root_mode = root_mode
         self.crossfade_frames = crossfade_frames
         self.fps = model.fps
-        self._skeleton: Skeleton = model.skeleton
         self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
         self._speech_dim = model.model.speech_encoder.in_dim
         self._root = RootIntegrator(model.layout, model.fps)
         self._decay = math.exp(-1.0 / (model.fps * ANCHOR_TAU_S))
-        self.anchor_radius = ANCHOR_RADIUS_M * UNITS_PER_METRE.get(self._skeleton.units, 100.0)
+        self.anchor_radius = ANCHOR_RADIUS_M * UNITS_PER_METRE.get(model.skeleton.units, 100.0)
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self.reset()
