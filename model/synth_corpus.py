@@ -38,6 +38,9 @@ FORMAT = "gesturecast-synth"
 VERSION = 1
 #: Style labels drawn in turn, take by take (the presets, then uniformly random styles).
 DEFAULT_LABELS = tuple(PRESETS) + (RANDOM_LABEL,)
+#: Share of pauses that are 2-5 s listening silences: a live microphone is often silent, and a model must learn to
+#: rest then (with none, the longest pause is 1.6 s, and the corpus's hands move as fast in pauses as in speech).
+DEFAULT_LISTENING = 0.15
 #: The label of takes whose style vector was given explicitly (`synthesize_corpus(styles=...)`).
 CUSTOM_LABEL = "custom"
 
@@ -67,6 +70,7 @@ class _TakeJob:
     folder: str
     library: str | None
     style: tuple[float, ...] | None = None
+    listening: float = DEFAULT_LISTENING
 
 
 def _round(value: float) -> float:
@@ -79,7 +83,8 @@ def make_take(job: _TakeJob) -> dict[str, Any]:
     rng = np.random.default_rng(job.seed)
     voice = sample_voice(rng)
     style = Style.from_vector(np.array(job.style)) if job.style is not None else sample_style(rng, job.label)
-    speech = synthesize_speech(rng, job.seconds * rng.uniform(0.85, 1.15), voice, library=job.library)
+    speech = synthesize_speech(rng, job.seconds * rng.uniform(0.85, 1.15), voice, listening_fraction=job.listening,
+                               library=job.library)
     phrases = [(a, b) for a, b, _ in speech.phrases]
     motion, events, prominences = synthesize_motion(speech.audio, speech.sample_rate, phrases, style, rng)
     folder = Path(job.folder)
@@ -106,17 +111,18 @@ def make_take(job: _TakeJob) -> dict[str, Any]:
 
 
 def _jobs(count: int, seed: int, take_seconds: float, labels: Sequence[str], folder: Path, library: str | None,
-          styles: Sequence[Style] | None = None) -> list[_TakeJob]:
+          styles: Sequence[Style] | None = None, listening: float = DEFAULT_LISTENING) -> list[_TakeJob]:
     """One job per take: names synth_0000…, seeds spawned from the corpus seed, labels (or explicit styles) in turn."""
     seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(count)]
     if styles:
         return [
             _TakeJob(f"synth_{i:04d}", i, seeds[i], CUSTOM_LABEL, take_seconds, str(folder), library,
-                     tuple(float(v) for v in styles[i % len(styles)].vector()))
+                     tuple(float(v) for v in styles[i % len(styles)].vector()), listening)
             for i in range(count)
         ]
     return [
-        _TakeJob(f"synth_{i:04d}", i, seeds[i], labels[i % len(labels)], take_seconds, str(folder), library)
+        _TakeJob(f"synth_{i:04d}", i, seeds[i], labels[i % len(labels)], take_seconds, str(folder), library,
+                 listening=listening)
         for i in range(count)
     ]
 
@@ -198,16 +204,20 @@ def synthesize_corpus(
     overwrite: bool = False,
     show_progress: bool = True,
     styles: Sequence[Style] | None = None,
+    listening: float = DEFAULT_LISTENING,
 ) -> Summary:
     """Write about `minutes` of procedural co-speech takes of ≈take_seconds each to out_dir; see module doc.
 
     `styles`, when given, replaces the labels: take i gets exactly styles[i % len(styles)], labelled "custom"
-    (e.g. test takes inside a style region held out of training).
+    (e.g. test takes inside a style region held out of training). `listening` is the share of pauses that are
+    2-5 s listening silences.
     """
     started = time.perf_counter()
     out_dir = Path(out_dir)
     if not minutes > 0 or not take_seconds >= 5.0:
         raise GesturecastError(f"synth needs minutes > 0 and take length >= 5 s; got {minutes} min, {take_seconds} s")
+    if not 0.0 <= listening < 1.0:
+        raise GesturecastError(f"synth needs a listening share in [0, 1), got {listening}")
     _check_labels(labels)
     _prepare_target(out_dir, overwrite)
     espeak_engine(library)
@@ -216,13 +226,13 @@ def synthesize_corpus(
     temporary = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     temporary.chmod(0o755)
     try:
-        jobs = _jobs(count, seed, take_seconds, labels, temporary, library, styles)
+        jobs = _jobs(count, seed, take_seconds, labels, temporary, library, styles, listening)
         progress = Progress(count, "synth") if show_progress else None
         entries = _run(jobs, workers, library, progress)
         takes = {job.name: entry for job, entry in zip(jobs, entries)}
         (temporary / STYLES).write_text(json.dumps({n: e["style_label"] for n, e in takes.items()}, indent=1) + "\n")
         manifest = {"format": FORMAT, "version": VERSION, "seed": seed, "fps": FPS, "sample_rate": MODEL_SR,
-                    "take_seconds": take_seconds, "axes": list(AXES), "takes": takes}
+                    "take_seconds": take_seconds, "listening": listening, "axes": list(AXES), "takes": takes}
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if progress:
             progress.close()

@@ -285,8 +285,16 @@ def _trim(audio: np.ndarray, rate: int, margin_s: float = 0.02) -> tuple[int, in
     return max(a * frame - margin, 0), min(b * frame + margin, len(audio))
 
 
-def _pause_length(rng: np.random.Generator, long_fraction: float) -> float:
-    """A pause between phrases: short (0.15-0.4 s) or, with probability long_fraction, long (0.6-1.6 s)."""
+#: Length range (s) of a listening silence: the speaker stops talking for a while, as a live microphone often does.
+LISTENING_S = (2.0, 5.0)
+
+
+def _pause_length(rng: np.random.Generator, long_fraction: float, listening_fraction: float) -> float:
+    """A pause between phrases: with probability listening_fraction a listening silence (LISTENING_S), otherwise
+    short (0.15-0.4 s) or, with probability long_fraction, long (0.6-1.6 s). No listening draw when it is 0, so a
+    fraction of 0 gives the same bytes as before listening silences existed."""
+    if listening_fraction > 0 and rng.random() < listening_fraction:
+        return float(rng.uniform(*LISTENING_S))
     return float(rng.uniform(0.6, 1.6) if rng.random() < long_fraction else rng.uniform(0.15, 0.4))
 
 
@@ -301,10 +309,13 @@ def synthesize_speech(
     voice: VoiceParams,
     *,
     long_pause_fraction: float = 0.4,
+    listening_fraction: float = 0.0,
     lead_in: float = 0.5,
     library: str | None = None,
 ) -> Speech:
     """Phrases from the grammar spoken by `voice` until about `duration` seconds, with exact pauses.
+
+    `listening_fraction` of the pauses are listening silences of 2-5 s (see `_pause_length`).
 
     The audio is 16 kHz float32 with a faint noise floor (-70 dBFS) so silence is realistic but clearly silent.
     """
@@ -335,7 +346,7 @@ def synthesize_speech(
             if s < length
         )
         phrases.append((start, start + length, text))
-        silence = np.zeros(int(round(_pause_length(rng, long_pause_fraction) * MODEL_SR)))
+        silence = np.zeros(int(round(_pause_length(rng, long_pause_fraction, listening_fraction) * MODEL_SR)))
         pieces.extend([audio, silence])
         cursor += len(audio)
         pauses.append((cursor / MODEL_SR, (cursor + len(silence)) / MODEL_SR))

@@ -21,7 +21,14 @@ from gesturecast.model.rotations import quat_identity
 from gesturecast.model.skeleton import forward_kinematics
 from gesturecast.model.synth_corpus import MANIFEST, STYLES, synthesize_corpus
 from gesturecast.model.synth_motion import FPS, KINDS, synthesize_motion
-from gesturecast.model.synth_speech import LIBRARY_ENV, MISSING_MESSAGE, Espeak, VoiceParams, synthesize_speech
+from gesturecast.model.synth_speech import (
+    LIBRARY_ENV,
+    LISTENING_S,
+    MISSING_MESSAGE,
+    Espeak,
+    VoiceParams,
+    synthesize_speech,
+)
 from gesturecast.model.synth_style import AXES, PRESETS, Style, measure_style, preset, sample_style
 from gesturecast.model.transcripts import read_words
 
@@ -35,18 +42,19 @@ def _espeak_or_skip() -> None:
         pytest.skip(str(exc))
 
 
-@pytest.fixture(scope="module")
-def speech():
-    """About 12 s of speech with many long pauses."""
+def _speech_in_child(seed: int, duration: float, **options):
+    """synthesize_speech in a fresh process.
+
+    espeak-ng's engine is not reliable after other tests used it in this one (the corpus writer forks a fresh child
+    per take for the same reason). An executor, not a Pool: a child that dies (seen once in a run of this file after
+    test_stream_cli) leaves Pool.apply waiting forever, while the executor reports it, and the synthesis is tried
+    again in another fresh process.
+    """
     _espeak_or_skip()
-    # a fresh process: espeak-ng's engine is not reliable after other tests used it in this one (the corpus
-    # writer forks a fresh child per take for the same reason). An executor, not a Pool: a child that dies
-    # (seen once in a run of this file after test_stream_cli) leaves Pool.apply waiting forever, while the
-    # executor reports it, and the synthesis is tried again in another fresh process.
     for attempt in range(3):
         executor = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-        future = executor.submit(synthesize_speech, np.random.default_rng(11), 12.0,
-                                 VoiceParams("en-us", 165, 50, 60), long_pause_fraction=0.7)
+        future = executor.submit(synthesize_speech, np.random.default_rng(seed), duration,
+                                 VoiceParams("en-us", 165, 50, 60), **options)
         try:
             return future.result(timeout=120)
         except (BrokenProcessPool, TimeoutError):
@@ -56,6 +64,18 @@ def speech():
             for process in list(executor._processes.values()):  # a hung child must not hang the test run
                 process.kill()
             executor.shutdown(wait=False, cancel_futures=True)
+
+
+@pytest.fixture(scope="module")
+def speech():
+    """About 12 s of speech with many long pauses."""
+    return _speech_in_child(11, 12.0, long_pause_fraction=0.7)
+
+
+@pytest.fixture(scope="module")
+def listening_speech():
+    """About 25 s of speech where half the pauses are listening silences."""
+    return _speech_in_child(12, 25.0, listening_fraction=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +133,23 @@ def test_long_pauses_exist_and_are_silent(speech):
     for a, b in long_pauses:
         assert _db(_samples(speech.audio, a, b)) < min(speech_level - 40.0, -60.0)
         assert not any(a < w.start < b for w in speech.words)
+
+
+def test_listening_silences_are_long_and_the_hands_rest_in_them(listening_speech):
+    lengths = np.array([b - a for a, b in listening_speech.pauses])
+    listening = [(a, b) for a, b in listening_speech.pauses if b - a >= LISTENING_S[0]]
+    assert listening and np.all((lengths <= 1.6) | ((lengths >= LISTENING_S[0]) & (lengths <= LISTENING_S[1])))
+    phrases = [(a, b) for a, b, _ in listening_speech.phrases]
+    motion = synthesize_motion(listening_speech.audio, SR, phrases, preset("energetic"), np.random.default_rng(2))[0]
+    _, world = motion.world()
+    names = motion.skeleton.names
+    hands = world[:, [names.index("LeftHand"), names.index("RightHand")]] - world[:, names.index("Chest")][:, None]
+    speed = np.linalg.norm(np.diff(hands, axis=0), axis=-1).mean(axis=1) * FPS
+    times = (np.arange(len(speed)) + 0.5) / FPS
+    speaking = np.any([(times >= a) & (times < b) for a, b in phrases], axis=0)
+    # after the retraction (at most 0.75 s) and before the next preparation (at most 0.6 s): only breathing and sway
+    resting = np.any([(times >= a + 1.0) & (times < b - 0.7) for a, b in listening], axis=0)
+    assert speed[resting].mean() < 0.15 * speed[speaking].mean(), (speed[resting].mean(), speed[speaking].mean())
 
 
 def test_missing_espeak_gives_the_clear_error(tmp_path, monkeypatch):
@@ -219,7 +256,7 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
     styles = json.loads(first[STYLES])
     manifest = json.loads(first[MANIFEST])
     assert styles == {"synth_0000": "energetic", "synth_0001": "random"}
-    assert manifest["axes"] == list(AXES) and set(manifest["takes"]) == set(styles)
+    assert manifest["axes"] == list(AXES) and set(manifest["takes"]) == set(styles) and manifest["listening"] == 0.15
     for name, take in manifest["takes"].items():
         assert set(take["style"]) == set(AXES) and take["style_label"] == styles[name]
         assert {"voice", "rate", "pitch", "pitch_range", "seed", "phrases", "pauses", "events"} <= set(take)

@@ -7,9 +7,10 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.synth_corpus import synthesize_corpus
+    from gesturecast.model.synth_corpus import DEFAULT_LISTENING, synthesize_corpus
 
     summary = synthesize_corpus(args.out, args.minutes, seed=args.seed, take_seconds=args.take_seconds,
+                                listening=DEFAULT_LISTENING if args.listening is None else args.listening,
                                 workers=args.workers, overwrite=args.force)
     print(f"wrote {summary.takes} takes ({summary.seconds / 60:.1f} min, {summary.words} words, "
           f"{summary.gestures} gestures) to {summary.out_dir} in {summary.elapsed:.0f} s")
@@ -27,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--minutes", type=float, required=True, help="minutes of speech to write")
     p.add_argument("--seed", type=int, default=0, help="same seed, same bytes")
     p.add_argument("--take-seconds", type=float, default=40.0, help="length of each take")
+    p.add_argument("--listening", type=float,
+                   help="share of pauses that are 2-5 s listening silences, when the speaker rests (default 0.15, "
+                        "synth_corpus.DEFAULT_LISTENING; 0: none, the corpus made before they existed)")
     p.add_argument("--workers", type=int, help="parallel processes (default: up to 2)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(handler=run)
