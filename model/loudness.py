@@ -6,7 +6,7 @@ integrated loudness (`normalize_loudness`) is only for data preparation and insp
 
 Causal rule, per block of BLOCK_S seconds (1600 samples at 16 kHz):
   1. K-weight the input (ITU-R BS.1770 stage 1 high shelf + stage 2 high pass, pyloudnorm's
-     filter definitions, scipy lfilter carrying its state across chunks).
+     filter definitions, applied as one 4th-order scipy lfilter carrying its state across chunks).
   2. Block mean square z_n of the K-weighted block; block loudness −0.691 + 10·log10(z_n).
   3. BS.1770's two gates, run as running averages: blocks at or above SPEECH_GATE_LUFS update a
      running mean square m_abs; those also above (loudness of m_abs) + REL_GATE_LU update m_rel,
@@ -121,7 +121,7 @@ def normalize_loudness(x: np.ndarray, sr: int, target_lufs: float = TARGET_LUFS)
 class CausalGainState:
     """Everything `CausalGain` remembers between chunks (fixed size, whatever the stream length)."""
 
-    zi: list[np.ndarray]
+    zi: np.ndarray
     block: np.ndarray
     pos: int = 0
     n_abs: int = 0
@@ -144,7 +144,10 @@ class CausalGain:
         self.target_lufs = float(target_lufs)
         self.block_len = max(1, int(round(BLOCK_S * sr)))
         block_s = self.block_len / self.sr
-        self._filters = k_weighting_filters(self.sr)
+        (b1, a1), (b2, a2) = k_weighting_filters(self.sr)
+        # the two biquads as one 4th-order filter: one lfilter call per segment (half the cost of two; it
+        # differs from the cascade by ~1e-12 relative, far below what a loudness estimate can notice)
+        self._b, self._a = np.convolve(b1, b2), np.convolve(a1, a2)
         self._ramp = np.arange(1, self.block_len + 1, dtype=np.float64) / self.block_len
         self._estimate_weight = block_s / ESTIMATE_TAU_S
         self._gate_weight = block_s / GATE_TAU_S
@@ -155,7 +158,7 @@ class CausalGain:
     def _initial_state(self) -> CausalGainState:
         """Silence before the stream: zero filter memory, empty block, unity gain."""
         return CausalGainState(
-            zi=[np.zeros(max(len(a), len(b)) - 1) for b, a in self._filters],
+            zi=np.zeros(len(self._a) - 1),
             block=np.zeros(self.block_len),
         )
 
@@ -169,11 +172,9 @@ class CausalGain:
         return self.state.gain_db
 
     def _k_weight(self, seg: np.ndarray) -> np.ndarray:
-        """K-weight one segment, carrying each biquad's state."""
-        st = self.state
-        for i, (b, a) in enumerate(self._filters):
-            seg, st.zi[i] = scipy.signal.lfilter(b, a, seg, zi=st.zi[i])
-        return seg
+        """K-weight one segment, carrying the filter state."""
+        out, self.state.zi = scipy.signal.lfilter(self._b, self._a, seg, zi=self.state.zi)
+        return out
 
     def _smoothed_gain_db(self) -> float:
         """One block's step of the smoothed gain towards the target: fast attack, slower release."""

@@ -166,5 +166,6 @@ class PretrainedModel:
         return torch.zeros(self.layout.dim)
 
     def audio_features(self, features: np.ndarray) -> torch.Tensor:
-        """Normalised speech features (T, 81) as a float tensor."""
-        return self.audio_norm.apply(torch.from_numpy(np.asarray(features, dtype=np.float32)))
+        """Normalised speech features (T, 81) as a float tensor (normalised in numpy: cheaper per frame, same
+        float32 arithmetic)."""
+        return torch.from_numpy(self.audio_norm.apply(np.asarray(features, dtype=np.float32)))

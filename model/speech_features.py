@@ -28,6 +28,7 @@ from functools import lru_cache
 
 import librosa
 import numpy as np
+import scipy.fft
 
 from gesturecast.model.errors import GesturecastError
 from gesturecast.model.loudness import TARGET_LUFS, CausalGain, apply_causal_gain
@@ -66,21 +67,22 @@ class SpeechFeatureConfig:
 
 @lru_cache(maxsize=8)
 def _analysis(cfg: SpeechFeatureConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The Hann window and the mel filterbank (n_mels, n_fft/2+1), float64, computed once per config."""
+    """The Hann window and the feature matrix (n_mels + 1, n_fft/2+1), float64, computed once per config:
+    the mel filterbank with a row of ones below it, so one product gives the bands and the total energy."""
     window = librosa.filters.get_window("hann", cfg.n_fft, fftbins=True).astype(np.float64)
     fb = librosa.filters.mel(
         sr=cfg.sr, n_fft=cfg.n_fft, n_mels=cfg.n_mels, fmin=cfg.fmin, fmax=cfg.fmax, dtype=np.float64
     )
+    matrix = np.vstack([fb, np.ones((1, fb.shape[1]))])
     window.setflags(write=False)
-    fb.setflags(write=False)
-    return window, fb
+    matrix.setflags(write=False)
+    return window, matrix
 
 
-def log_features(power: np.ndarray, fb: np.ndarray) -> np.ndarray:
-    """Log-mel bands and log energy from power spectra (bins, frames) -> (frames, n_mels + 1)."""
-    mel = fb @ power
-    energy = power.sum(axis=0, keepdims=True)
-    return np.log(np.concatenate([mel, energy], axis=0) + LOG_EPS).T
+def log_features(power: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Log-mel bands and log energy from power spectra (frames, bins) -> (frames, n_mels + 1), with
+    `matrix` the feature matrix of `_analysis`."""
+    return np.log(power @ matrix.T + LOG_EPS)
 
 
 def pose_frame_index(k: np.ndarray | int, cfg: SpeechFeatureConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,7 +126,7 @@ def mel_frames(x: np.ndarray, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) 
     window, fb = _analysis(cfg)
     padded = np.concatenate([np.zeros(cfg.n_fft), np.asarray(x, dtype=np.float64).reshape(-1)])
     stft = librosa.stft(padded, n_fft=cfg.n_fft, hop_length=cfg.hop, window=window, center=False)
-    return log_features(np.abs(stft) ** 2, fb)
+    return log_features((np.abs(stft) ** 2).T, fb)
 
 
 def resample_to_fps(mel: np.ndarray, n_pose: int, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) -> np.ndarray:
@@ -149,52 +151,43 @@ def speech_features(x: np.ndarray, cfg: SpeechFeatureConfig = SpeechFeatureConfi
 class StreamingSpeechFeatures:
     """Streaming twin of `speech_features`: push audio in chunks of any size, get 30 fps frames.
 
-    Memory is fixed: an n_fft-sample ring buffer, the last two mel frames and the gain state.
+    Memory is fixed: the last n_fft samples, the last mel frame and the gain state. Every mel frame a
+    chunk completes is computed in one batch (one FFT call, one product with the feature matrix).
     """
 
     def __init__(self, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) -> None:
         self.cfg = cfg
-        self._window, self._fb = _analysis(cfg)
+        self._window, self._matrix = _analysis(cfg)
         self._gain = CausalGain(cfg.sr, cfg.target_lufs) if cfg.causal_gain else None
-        self._ring = np.zeros(cfg.n_fft)
-        self._frame = np.zeros(cfg.n_fft)
-        self._mel = np.zeros((2, cfg.n_features))
-        self._zero_frame = log_features(np.zeros((cfg.n_fft // 2 + 1, 1)), self._fb)[0]
+        self._history = np.zeros(cfg.n_fft)
+        self._offsets = np.arange(cfg.n_fft)
+        self._last_mel = np.zeros(cfg.n_features)
+        self._zero_frame = log_features(np.zeros((1, cfg.n_fft // 2 + 1)), self._matrix)[0]
         self.reset()
 
     def reset(self) -> None:
         """Start a new stream: silence before it, no frames emitted."""
         if self._gain is not None:
             self._gain.reset()
-        self._ring[:] = 0.0
-        self._write = 0
+        self._history[:] = 0.0
         self._since_hop = 0
-        self._mel[:] = self._zero_frame
+        self._last_mel[:] = self._zero_frame
         self._n_mel = 1  # mel frame 0, the all-zero window, is complete before any sample
         self.frames_emitted = 0
         self._next = pose_frame_index_scalar(0, self.cfg)
 
-    def _mel_frame(self) -> np.ndarray:
-        """Features of the window held in the ring (oldest sample first)."""
-        n = self._write
-        self._frame[: self.cfg.n_fft - n] = self._ring[n:]
-        self._frame[self.cfg.n_fft - n :] = self._ring[:n]
-        spectrum = np.fft.rfft(self._frame * self._window)
-        power = spectrum.real**2 + spectrum.imag**2
-        return log_features(power[:, None], self._fb)[0]
-
-    def _pose_frames_ready(self) -> np.ndarray:
-        """Pose frames whose two mel frames are both complete, interpolated and marked emitted."""
-        last_mel = self._n_mel - 1
-        out = []
-        while self._next[1] <= last_mel:
-            lo, hi, w = self._next
-            # self._mel holds mel frames last_mel-1 (row 0) and last_mel (row 1); lo >= last_mel-1
-            # because pose frames are emitted as soon as their last mel frame completes.
-            out.append((1.0 - w) * self._mel[lo - last_mel + 1] + w * self._mel[hi - last_mel + 1])
-            self.frames_emitted += 1
-            self._next = pose_frame_index_scalar(self.frames_emitted, self.cfg)
-        return np.asarray(out, dtype=np.float32).reshape(len(out), self.cfg.n_features)
+    def _new_mel_frames(self, x: np.ndarray) -> np.ndarray:
+        """Features (k, n_features) of the k mel frames that x completes, oldest first; keeps the history."""
+        n_fft, hop = self.cfg.n_fft, self.cfg.hop
+        signal = np.concatenate([self._history, x])
+        ends = np.arange(n_fft + hop - self._since_hop, signal.shape[0] + 1, hop)
+        self._history[:] = signal[-n_fft:]
+        self._since_hop = (self._since_hop + x.shape[0]) % hop
+        if ends.shape[0] == 0:
+            return np.zeros((0, self.cfg.n_features))
+        windows = signal[(ends - n_fft)[:, None] + self._offsets]
+        spectrum = scipy.fft.rfft(windows * self._window, axis=-1)
+        return log_features(spectrum.real**2 + spectrum.imag**2, self._matrix)
 
     def push(self, chunk: np.ndarray) -> np.ndarray:
         """Feed mono 16 kHz samples (any length, also 0 or 1); returns the new 30 fps frames (n_new, 81)."""
@@ -203,18 +196,17 @@ class StreamingSpeechFeatures:
             raise GesturecastError("audio contains NaN or infinite samples")
         if self._gain is not None:
             x = self._gain.process(x)
-        frames = [self._pose_frames_ready()]
-        i = 0
-        while i < x.shape[0]:
-            take = min(self.cfg.hop - self._since_hop, self.cfg.n_fft - self._write, x.shape[0] - i)
-            self._ring[self._write : self._write + take] = x[i : i + take]
-            self._write = (self._write + take) % self.cfg.n_fft
-            self._since_hop += take
-            i += take
-            if self._since_hop == self.cfg.hop:
-                self._since_hop = 0
-                self._mel[0] = self._mel[1]
-                self._mel[1] = self._mel_frame()
-                self._n_mel += 1
-                frames.append(self._pose_frames_ready())
-        return np.concatenate(frames, axis=0)
+        new = self._new_mel_frames(x)
+        # mel frames first_mel-1 (the last one before this chunk), first_mel, ... as rows of `mel`
+        first_mel = self._n_mel
+        mel = np.concatenate([self._last_mel[None], new]) if new.shape[0] else self._last_mel[None]
+        self._n_mel += new.shape[0]
+        out = []
+        while self._next[1] <= self._n_mel - 1:
+            lo, hi, w = self._next
+            # pose frames are emitted as soon as their last mel frame completes, so lo >= first_mel - 1
+            out.append((1.0 - w) * mel[lo - first_mel + 1] + w * mel[hi - first_mel + 1])
+            self.frames_emitted += 1
+            self._next = pose_frame_index_scalar(self.frames_emitted, self.cfg)
+        self._last_mel[:] = mel[-1]
+        return np.asarray(out, dtype=np.float32).reshape(len(out), self.cfg.n_features)

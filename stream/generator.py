@@ -179,9 +179,9 @@ def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: np.ndarray) -> np.nd
     """RMS dBFS of the len(tail) samples ending at each of `ends` (indices into tail ++ chunk)."""
     window = tail.shape[0]
     buffer = np.concatenate([tail, chunk])
-    energy = np.concatenate([[0.0], np.cumsum(buffer * buffer)])
-    ends = np.clip(ends, window, buffer.shape[0])
-    mean_square = np.maximum(energy[ends] - energy[ends - window], 0.0) / window
+    # one dot product per end: a frame brings one or two ends, so this beats a running sum over the chunk
+    segments = (buffer[end - window : end] for end in np.clip(ends, window, buffer.shape[0]).tolist())
+    mean_square = np.array([np.dot(segment, segment) for segment in segments], dtype=np.float64) / window
     return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
 
 
