@@ -15,7 +15,6 @@ from typing import Literal, Protocol, TextIO
 
 import numpy as np
 
-from gesturecast.model.rotations import quat_apply, quat_inv, quat_mul
 from gesturecast.stream.frame import Frame, StreamInfo, allocate_frame
 from gesturecast.stream.generator import UNITS_PER_METRE, Pose, StreamingGenerator
 from gesturecast.stream.retarget import Retargeter
@@ -138,7 +137,7 @@ class Engine:
         self.summary = RunSummary()
         if retargeter is not None:
             self.frame.humanoid_positions[:] = retargeter.rest_positions
-        self._hips = np.zeros(3)
+        self._in_root = np.zeros((len(generator.model.skeleton.names), 4))
         self.pace = pace
         self._origin: float | None = None
 
@@ -171,11 +170,10 @@ class Engine:
         frame.audio_level, frame.style = pose.audio_level, pose.style
         if self.retargeter is not None:
             # VMC's Root/Pos carries the root; the Hips bone is expressed relative to it.
-            inverse = quat_inv(pose.root_rotation)
-            local = pose.local_rotations.copy()
-            local[0] = quat_mul(inverse, local[0])
-            self._hips[:] = quat_apply(inverse, pose.local_positions[0] - pose.root_position)
-            self.retargeter.retarget(local, self._hips, out_rotations=frame.humanoid_rotations)
+            local = self._in_root
+            local[:] = pose.local_rotations
+            local[0] = pose.base_rotation
+            self.retargeter.retarget(local, pose.base_position, out_rotations=frame.humanoid_rotations)
         return frame
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:

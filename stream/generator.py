@@ -50,6 +50,8 @@ class Pose:
     root_position: np.ndarray  # (3,)
     world_matrices: np.ndarray  # (J, 3, 3) world rotations as matrices (FK's own form)
     world_positions: np.ndarray  # (J, 3)
+    base_rotation: np.ndarray  # (4,) joint 0 relative to the root frame, before the root is applied
+    base_position: np.ndarray  # (3,) (what VMC's Hips bone carries: its Root/Pos carries the root)
     audio_level: float  # RMS dBFS of the 50 ms of input audio that ends where this frame's audio ends
     style: str
 
@@ -135,18 +137,21 @@ def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: flo
 
 
 def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations: np.ndarray,
-                    root_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                    root_positions: np.ndarray) -> tuple[np.ndarray, ...]:
     """Raw features (B, D) of B frames and their roots (B, 4), (B, 3) -> local rotations (B, J, 4) and
     positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), world rotation matrices
-    (B, J, 3, 3) and positions (B, J, 3), by matrix FK: one batch of array operations for any B."""
+    (B, J, 3, 3) and positions (B, J, 3), and joint 0 in the root frame (B, 4), (B, 3), by matrix FK:
+    one batch of array operations for any B."""
     skeleton = model.skeleton
-    roots = [j for j, p in enumerate(skeleton.parents) if p < 0]
+    roots = list(skeleton.children(-1))
     matrices, positions = features_to_local_matrices(features, model.layout, skeleton)
+    base_matrix, base_position = matrices[:, 0].copy(), positions[:, 0].copy()
     root_matrices = quat_to_matrix(root_rotations)[:, None]
     matrices[:, roots] = root_matrices @ matrices[:, roots]
     positions[:, roots] = root_positions[:, None] + (root_matrices @ positions[:, roots, :, None])[..., 0]
     world_matrices, world_positions = forward_kinematics_matrices(matrices, positions, skeleton.parents)
-    return quat_from_matrix(matrices), positions, world_matrices, world_positions
+    rotations = quat_from_matrix(np.concatenate([matrices, base_matrix[:, None]], axis=1))
+    return rotations[:, :-1], positions, world_matrices, world_positions, rotations[:, -1], base_position
 
 
 def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
@@ -345,12 +350,14 @@ class StreamingGenerator:
 
     def finish_pose(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
                     rotations: np.ndarray, positions: np.ndarray, world_matrices: np.ndarray,
-                    world_positions: np.ndarray, level: float) -> Pose:
+                    world_positions: np.ndarray, base_rotation: np.ndarray, base_position: np.ndarray,
+                    level: float) -> Pose:
         """Wrap one frame's decoded arrays (see `pose_transforms`) in a read-only Pose and remember it as the last."""
-        arrays = (features, root_rotation, root_position, rotations, positions, world_matrices, world_positions)
+        arrays = (features, root_rotation, root_position, rotations, positions, world_matrices, world_positions,
+                  base_rotation, base_position)
         _read_only(*arrays)
         self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
-                          world_matrices, world_positions, level, self._label)
+                          world_matrices, world_positions, base_rotation, base_position, level, self._label)
         return self._last
 
     def held_pose(self, index: int, level: float) -> Pose:

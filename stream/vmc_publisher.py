@@ -8,10 +8,12 @@ and stops for good after a too-short message. Coordinates are converted to Unity
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from gesturecast.stream.frame import Frame, StreamInfo, is_finger_bone
-from gesturecast.stream.osc_codec import BUNDLE_OVERHEAD, ELEMENT_OVERHEAD, encode_bundle, encode_message
+from gesturecast.stream.osc_codec import BUNDLE_HEAD, BUNDLE_OVERHEAD, ELEMENT_OVERHEAD, encode_bundle, encode_message
 from gesturecast.stream.osc_publisher import MAX_DATAGRAM, SendStats, UdpSender
 
 VMC_PORT = 39539
@@ -75,6 +77,36 @@ def plan_bundles(sizes: list[int], groups: list[int | None], limit: int = MAX_DA
     return bundles
 
 
+class _BundleTemplate:
+    """The bytes of one bundle of a frame, with the offsets of its variable parts: the 7 floats of each pose
+    message and the time of /VMC/Ext/T. Filling it costs a copy of the floats instead of encoding ~60 messages."""
+
+    def __init__(self, messages: list[bytes], indices: list[int]) -> None:
+        """`messages`: all messages of a frame (the last is T); `indices`: those of this bundle, in order."""
+        self._buffer = bytearray(encode_bundle(messages[index] for index in indices))
+        self._view = np.frombuffer(self._buffer, dtype=np.uint8)
+        poses, slots, offset = [], [], len(BUNDLE_HEAD) + 8
+        self._time_offset: int | None = None
+        for index in indices:
+            offset += 4  # the element's size
+            end = offset + len(messages[index])
+            if index < len(messages) - 2:
+                poses.append(index)
+                slots.append(np.arange(end - POSE_BYTES, end))
+            elif index == len(messages) - 1:
+                self._time_offset = end - 4
+            offset = end
+        self._rows = np.array(poses, dtype=np.intp)
+        self._slots = np.array(slots, dtype=np.intp).reshape(len(poses), POSE_BYTES)
+
+    def fill(self, data: np.ndarray, time: float) -> bytes:
+        """The bundle for pose rows `data` (messages, POSE_BYTES) uint8 and the frame time."""
+        self._view[self._slots] = data[self._rows]
+        if self._time_offset is not None:
+            struct.pack_into(">f", self._buffer, self._time_offset, time)
+        return bytes(self._buffer)
+
+
 class VmcPublisher:
     """Sends each frame's humanoid pose over the VMC protocol to one Marionette (receiver)."""
 
@@ -103,7 +135,8 @@ class VmcPublisher:
             sizes.insert(0, len(self._root_prefix) + POSE_BYTES)
             groups.insert(0, 0)
         sizes += [len(encode_message(OK_ADDRESS, LOADED)), len(encode_message(TIME_ADDRESS, 0.0))]
-        self._bundles = plan_bundles(sizes, groups + [None, None], max_datagram)
+        self._bundles = [_BundleTemplate(self._messages_of(np.zeros((len(sizes) - 2, 7), ">f4"), 0.0), bundle)
+                         for bundle in plan_bundles(sizes, groups + [None, None], max_datagram)]
         self._sender = UdpSender(host, port)
 
     @property
@@ -111,15 +144,19 @@ class VmcPublisher:
         """Frames, datagrams and bytes sent, and send errors counted so far."""
         return self._sender.stats
 
+    def _messages_of(self, rows: np.ndarray, time: float) -> list[bytes]:
+        """Every message of a frame: root (if sent), bones, OK and T, from its rows of 7 big-endian floats."""
+        prefixes = ([self._root_prefix] if self._send_root else []) + self._bone_prefixes
+        return pose_messages(prefixes, rows) + [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, time)]
+
     def frame_bundles(self, frame: Frame) -> list[bytes]:
-        """Encode one frame as VMC bundles, each <= the datagram limit."""
-        messages = []
+        """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
+        positions, rotations = frame.humanoid_positions[self._order], frame.humanoid_rotations[self._order]
         if self._send_root:
-            messages += pose_messages([self._root_prefix], pose_rows(frame.root_position, frame.root_rotation))
-        rows = pose_rows(frame.humanoid_positions[self._order], frame.humanoid_rotations[self._order])
-        messages += pose_messages(self._bone_prefixes, rows)
-        messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, float(frame.time))]
-        return [encode_bundle(messages[index] for index in bundle) for bundle in self._bundles]
+            positions = np.concatenate([frame.root_position[None], positions])
+            rotations = np.concatenate([frame.root_rotation[None], rotations])
+        data = pose_rows(positions, rotations).view(np.uint8)
+        return [bundle.fill(data, float(frame.time)) for bundle in self._bundles]
 
     def publish(self, frame: Frame) -> None:
         """Send one frame; send errors are counted in `stats`, never raised."""

@@ -17,6 +17,7 @@ from gesturecast.model.generate import generate_features
 from gesturecast.model.motion_features import FeatureLayout, features_to_motion, integrate_root
 from gesturecast.model.prepare import PrepareOptions, prepare_dataset
 from gesturecast.model.pretrained import PretrainedModel
+from gesturecast.model.rotations import quat_apply, quat_inv, quat_mul
 from gesturecast.model.speech_features import samples_needed
 from gesturecast.model.train import train, with_overrides
 from gesturecast.stream.generator import (
@@ -216,6 +217,18 @@ def test_root_modes_on_a_long_run(tiny_model: PretrainedModel, speech: np.ndarra
     assert np.abs(runs["free"][1][:, 2]).max() > 1e-4  # ... which really turns
     assert np.all(runs["locked"][0] == 0.0)
     np.testing.assert_array_equal(runs["locked"][1], np.tile([1.0, 0.0, 0.0, 0.0], (runs["locked"][1].shape[0], 1)))
+
+
+def test_base_is_joint_0_in_the_root_frame(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    looped = np.tile(speech, 3)[: 20 * SR]
+    poses = _stream(StreamingGenerator(tiny_model, _style(tiny_model), root_mode="free"), looped, 4096)
+    turned = [p for p in poses if abs(p.root_rotation[2]) > 1e-3 and np.linalg.norm(p.root_position) > 1.0]
+    assert turned  # the root really turns and moves, so the check below is not trivial
+    for pose in turned[:: max(1, len(turned) // 20)]:
+        inverse = quat_inv(pose.root_rotation)
+        np.testing.assert_allclose(pose.base_rotation, quat_mul(inverse, pose.local_rotations[0]), atol=1e-9)
+        np.testing.assert_allclose(pose.base_position,
+                                   quat_apply(inverse, pose.local_positions[0] - pose.root_position), atol=1e-9)
 
 
 def test_pause_holds_the_pose_while_time_runs(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
