@@ -291,6 +291,23 @@ def features_to_motion(features: np.ndarray, layout: FeatureLayout, skeleton: Sk
     return Motion(skeleton, rotations, positions, fps)
 
 
+def rest_pose(frames: np.ndarray, layout: FeatureLayout, quantile: float = 0.1) -> np.ndarray:
+    """The data's pose at rest (D,): of the frames (N, D) whose joints move least (the lowest `quantile` of the
+    summed local joint speeds), the one nearest their per-dimension median (in units of each dimension's spread),
+    its velocities set to zero. Streams start from it, so that a model does not open with a move from the mean
+    pose (halfway between rest and gesturing) to rest."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 2 or frames.shape[0] == 0 or frames.shape[1] != layout.dim:
+        raise GesturecastError(f"rest pose: need frames (N > 0, {layout.dim}), got {frames.shape}")
+    speed = np.linalg.norm(frames[:, layout.velocities].reshape(frames.shape[0], -1, 3), axis=-1).sum(axis=-1)
+    still = frames[speed <= np.quantile(speed, quantile)]
+    spread = np.maximum(frames.std(axis=0), 1e-6)
+    pose = still[np.argmin(np.abs((still - np.median(still, axis=0)) / spread).sum(axis=-1))].copy()
+    for block in (layout.velocities, layout.angular_velocities, layout.root_velocity, layout.root_angular_velocity):
+        pose[block] = 0.0
+    return pose
+
+
 @dataclass
 class Normalizer:
     """Per-dimension standardisation (x - mean) / std with a floor on std, for numpy and torch."""

@@ -87,6 +87,7 @@ class PretrainedModel:
     motion_norm: Normalizer
     styles: dict[str, tuple[torch.Tensor, torch.Tensor]]
     fps: float
+    rest_pose: torch.Tensor  # (D,) normalised; zeros (the mean pose) for checkpoints made before it was stored
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_MODEL) -> PretrainedModel:
@@ -107,10 +108,12 @@ class PretrainedModel:
                          Normalizer.from_dict(content["normalizers"]["motion"]),
                          {name: (torch.tensor(v["mu"], dtype=torch.float32), torch.tensor(v["logvar"], dtype=torch.float32))
                           for name, v in content["styles"].items()},
-                         float(data["fps"]))
+                         float(data["fps"]),
+                         torch.tensor(data.get("rest_pose", [0.0] * layout.dim), dtype=torch.float32))
         except (GesturecastError, RuntimeError, KeyError, TypeError, ValueError) as exc:
             raise InputFileError(path, f"inconsistent checkpoint: {str(exc).splitlines()[0]}") from None
-        if layout.dim != loaded.model.pose_dim or loaded.skeleton.num_joints != layout.num_joints:
+        if (layout.dim != loaded.model.pose_dim or loaded.skeleton.num_joints != layout.num_joints
+                or loaded.rest_pose.shape != (layout.dim,)):
             raise InputFileError(path, "inconsistent checkpoint: feature layout does not match the networks")
         return loaded
 
@@ -162,8 +165,8 @@ class PretrainedModel:
         return embedding
 
     def initial_pose(self) -> torch.Tensor:
-        """y_{-1}: the normalised mean pose (zeros), where every stream starts."""
-        return torch.zeros(self.layout.dim)
+        """y_{-1}, where every stream starts: the training data's normalised rest pose (`rest_pose`)."""
+        return self.rest_pose.clone()
 
     def audio_features(self, features: np.ndarray) -> torch.Tensor:
         """Normalised speech features (T, 81) as a float tensor (normalised in numpy: cheaper per frame, same

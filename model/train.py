@@ -23,7 +23,7 @@ from gesturecast.model.config import ModelConfig
 from gesturecast.model.dataset import PreparedData, WindowSampler
 from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.losses import GestureLoss, WorldScales
-from gesturecast.model.motion_features import FeatureLayout, Normalizer
+from gesturecast.model.motion_features import FeatureLayout, Normalizer, rest_pose
 from gesturecast.model.networks import GestureModel
 from gesturecast.model.pretrained import weights_mismatch
 from gesturecast.model.progress import Progress
@@ -34,7 +34,10 @@ FINAL = "model.pt"
 METRICS = "metrics.jsonl"
 STYLE_CLIPS = 8
 STYLE_CLIP_FRAMES = 256
-SEED_ZERO_POSE = 0.5
+#: Share of training windows that start from the rest pose instead of the frame before them (as a stream starts).
+SEED_REST_POSE = 0.5
+#: Every how many frames the rest pose search looks at (all of a large corpus would be slow and change nothing).
+REST_POSE_STRIDE = 4
 
 
 @dataclass
@@ -47,14 +50,17 @@ class TrainingSetup:
     audio_norm: Normalizer
     motion_norm: Normalizer
     scales: WorldScales
+    rest: torch.Tensor  # (D,) the normalised rest pose: y_{-1} of every stream and of the seeded training windows
 
     @classmethod
     def from_data(cls, data: PreparedData) -> TrainingSetup:
-        """Read skeleton, layout, normalisers and world scales from the manifest."""
+        """Read skeleton, layout, normalisers and world scales from the manifest; find the rest pose."""
         m = data.manifest
-        return cls(data, Skeleton.from_dict(m["skeleton"]), FeatureLayout.from_dict(m["layout"]),
-                   Normalizer.from_dict(m["normalizers"]["audio"]), Normalizer.from_dict(m["normalizers"]["motion"]),
-                   WorldScales(**m["world_scales"]))
+        layout, motion_norm = FeatureLayout.from_dict(m["layout"]), Normalizer.from_dict(m["normalizers"]["motion"])
+        frames = np.concatenate([take.motion[a:b:REST_POSE_STRIDE] for take in data.takes for a, b in take.segments])
+        rest = torch.from_numpy(motion_norm.apply(rest_pose(frames, layout))).float()
+        return cls(data, Skeleton.from_dict(m["skeleton"]), layout, Normalizer.from_dict(m["normalizers"]["audio"]),
+                   motion_norm, WorldScales(**m["world_scales"]), rest)
 
 
 def style_embeddings(model: GestureModel, setup: TrainingSetup) -> dict[str, dict[str, list[float]]]:
@@ -86,7 +92,8 @@ def checkpoint_content(model: GestureModel, cfg: ModelConfig, setup: TrainingSet
     return {"config": cfg.to_dict(), "pose_dim": setup.layout.dim,
             "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
             "normalizers": m["normalizers"], "skeleton": m["skeleton"],
-            "data": {"full_skeleton": m["full_skeleton"], "layout": m["layout"], "fps": m["fps"]},
+            "data": {"full_skeleton": m["full_skeleton"], "layout": m["layout"], "fps": m["fps"],
+                     "rest_pose": setup.rest.tolist()},
             "styles": styles}
 
 
@@ -127,6 +134,7 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
     sampler = WindowSampler(setup.data, tc.window, tc.style_min, tc.style_max, setup.audio_norm,
                             setup.motion_norm, seed=tc.seed + rank)
+    rest = setup.rest.to(dev)
     loss_fn = GestureLoss(cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales,
                           float(setup.data.manifest["fps"]))
     step = 0
@@ -143,8 +151,8 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
     while step < steps:
         model.train()
         batch = {k: v.to(dev) for k, v in sampler.sample(tc.batch).items()}
-        keep = (torch.rand(tc.batch, 1, device=dev) >= SEED_ZERO_POSE).float()
-        pred, mu, logvar = wrapped(batch["audio"], batch["style"], batch["prev"] * keep)
+        keep = torch.rand(tc.batch, 1, device=dev) >= SEED_REST_POSE
+        pred, mu, logvar = wrapped(batch["audio"], batch["style"], torch.where(keep, batch["prev"], rest))
         terms = loss_fn(pred, batch["motion"], mu, logvar, step)
         optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()

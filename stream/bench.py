@@ -54,6 +54,9 @@ TARGETS = {"generator_p50_ms_fp32": 3.0, "generator_p50_ms_int8": 1.2, "frame_p9
            "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
 DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "streams_best": 100}
 HIGHER_IS_BETTER = {"streams_int8", "streams_fp32", "streams_best", "offline_x_real_time"}
+#: The step backends `gesturecast stream --avatars` can batch (BatchedGenerator): the onnx figures are the
+#: batched step alone, for comparison, and do not count towards the streams targets.
+AVATAR_BACKENDS = ("fp32", "int8")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -442,7 +445,7 @@ def target_checks(report: dict[str, Any]) -> dict[str, Any]:
     streams = {name: b["streams_at_30fps_with_batched_decode"] for name, b in batched.items()}
     if report["model"]["config"] == "default":
         stated_for, targets = "default", DEFAULT_TARGETS
-        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams.values())}
+        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams[name] for name in AVATAR_BACKENDS)}
     else:
         stated_for, targets = "paper", TARGETS
         measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
@@ -535,6 +538,7 @@ def format_report(report: dict[str, Any]) -> str:
                                                          for b in report["batched"].values()))
     lines.append(f"  {'  + ..., decode batched':<28}" + "".join(f"{b['streams_at_30fps_with_batched_decode']:>20}"
                                                              for b in report["batched"].values()))
+    lines.append(f"  (gesturecast stream --avatars batches {' and '.join(AVATAR_BACKENDS)}; the streams targets count those)")
     lines.append("  batched decode p50 / p99: " + ", ".join(f"B={b} {_cost(c).strip()}"
                                                            for b, c in report["batched_decode"].items()))
     lines += ["", "offline generate: " + ", ".join(f"{name} {o['x_real_time']:.1f}x real time"

@@ -17,6 +17,7 @@ from gesturecast.model.motion_features import (
     features_to_world,
     motion_to_features,
     pick_root_joint,
+    rest_pose,
     root_trajectory,
 )
 from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_inv, quat_mul
@@ -147,3 +148,21 @@ def test_normalizer_round_trip_and_floor() -> None:
     np.testing.assert_array_equal(again.std, norm.std)
     with pytest.raises(GesturecastError):
         Normalizer(np.zeros(3), np.zeros(3))
+
+
+def test_rest_pose_is_a_still_frame_near_the_median_with_zero_velocities() -> None:
+    layout = FeatureLayout(num_joints=4)
+    rng = np.random.default_rng(0)
+    moving = rng.normal(0.0, 1.0, (900, layout.dim))
+    moving[:, layout.velocities] = rng.normal(0.0, 50.0, (900, 12))
+    still = np.tile(rng.normal(0.0, 1.0, layout.dim), (100, 1)) + rng.normal(0.0, 0.01, (100, layout.dim))
+    still[:, layout.velocities] = rng.normal(0.0, 0.1, (100, 12))
+    still[7, : 3 * 4] = np.median(still[:, : 3 * 4], axis=0)  # the still frame nearest the median
+    frames = rng.permutation(np.concatenate([moving, still]))
+    pose = rest_pose(frames, layout)
+    assert np.any(np.all(np.isclose(frames[:, layout.rotations], pose[layout.rotations]), axis=1))  # a real frame
+    assert np.abs(pose[layout.positions] - still[7, : 3 * 4]).max() < 0.02
+    for block in (layout.velocities, layout.angular_velocities, layout.root_velocity, layout.root_angular_velocity):
+        assert np.all(pose[block] == 0.0)
+    with pytest.raises(GesturecastError, match="rest pose"):
+        rest_pose(frames[:, :-1], layout)

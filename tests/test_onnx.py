@@ -209,10 +209,12 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
 
 
 def test_the_default_model_is_held_to_its_own_targets() -> None:
-    batched = {name: {"streams_at_30fps_with_batched_decode": n} for name, n in (("fp32", 64), ("int8", 128))}
+    batched = {name: {"streams_at_30fps_with_batched_decode": n}
+               for name, n in (("fp32", 64), ("int8", 100), ("onnx", 128))}
     report = {"model": {"config": "default"}, "frame": {"fp32": {"frame": {"p99_ms": 2.5}}}, "batched": batched,
               "offline": {}}
     targets = target_checks(report)
     assert targets["stated_for"] == "default" and targets["applies"]
     assert targets["checks"]["frame_p99_ms_fp32"] == {"target": 2.0, "measured": 2.5, "met": False}
-    assert targets["checks"]["streams_best"] == {"target": 100, "measured": 128, "met": True}
+    # onnx's batched step is not what `stream --avatars` runs, so its 128 does not count
+    assert targets["checks"]["streams_best"] == {"target": 100, "measured": 100, "met": True}

@@ -128,6 +128,9 @@ def test_checkpoint_loads_with_weights_only_and_has_styles(trained_run):
     samples = [model.style_embedding("067_Speech_2_x_1_0", seed=s, temperature=1.0) for s in (1, 2)]
     assert (samples[0] - samples[1]).abs().max() > 1e-3  # named styles keep their spread for variations
     assert model.full_skeleton.num_joints == 75 and model.skeleton.num_joints == 24
+    rest = model.initial_pose()  # streams start at the data's rest pose, not at the mean (zeros)
+    assert rest.shape == (model.layout.dim,) and rest.abs().max() > 0.1
+    assert np.abs(model.motion_norm.invert(rest.double().numpy())[model.layout.velocities]).max() < 1e-4
 
 
 def test_generate_writes_a_valid_bvh(data_dir, trained_run, tmp_path):
