@@ -174,6 +174,7 @@ def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[i
             root_rotations[row], root_positions[row] = generator.apply_root_mode(root_rotations[row],
                                                                                  root_positions[row])
         transforms = pose_transforms(model, features, root_rotations, root_positions)
+        _read_only(features, root_rotations, root_positions, *transforms)  # and so every row view handed out
         for row, k in enumerate(active):
             poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
                                                  *(t[row] for t in transforms), levels[k])
@@ -191,7 +192,7 @@ def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: np.ndarray) -> np.nd
 
 
 def _read_only(*arrays: np.ndarray) -> None:
-    """Freeze arrays handed out inside a Pose."""
+    """Freeze arrays handed out inside Poses (views of a frozen array are frozen too)."""
     for array in arrays:
         array.setflags(write=False)
 
@@ -352,10 +353,8 @@ class StreamingGenerator:
                     rotations: np.ndarray, positions: np.ndarray, world_matrices: np.ndarray,
                     world_positions: np.ndarray, base_rotation: np.ndarray, base_position: np.ndarray,
                     level: float) -> Pose:
-        """Wrap one frame's decoded arrays (see `pose_transforms`) in a read-only Pose and remember it as the last."""
-        arrays = (features, root_rotation, root_position, rotations, positions, world_matrices, world_positions,
-                  base_rotation, base_position)
-        _read_only(*arrays)
+        """Wrap one frame's decoded arrays (see `pose_transforms`; read-only views of its batch) in a Pose and
+        remember it as the last."""
         self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
                           world_matrices, world_positions, base_rotation, base_position, level, self._label)
         return self._last
@@ -369,6 +368,7 @@ class StreamingGenerator:
         features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
         rotation, position = quat_identity((1,)), np.zeros((1, 3))
         transforms = pose_transforms(self.model, features[None], rotation, position)
+        _read_only(features, rotation, position, *transforms)
         return self.finish_pose(-1, features, rotation[0], position[0], *(t[0] for t in transforms), SILENCE_DBFS)
 
     def decode(self, index: int, y: torch.Tensor, level: float) -> Pose:
