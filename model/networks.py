@@ -200,7 +200,8 @@ class GestureGenerator(StreamingModule[GeneratorState]):
         return torch.stack(outputs, dim=1)
 
     def init_state(self, batch: int, style: Tensor, y0: Tensor) -> GeneratorState:
-        """Zero hiddens, y_{-1} = y0 (e.g. the normalised mean pose, zeros) and FiLM cached from `style`."""
+        """Zero hiddens, y_{-1} = y0 (the normalised rest pose of `PretrainedModel.initial_pose`) and FiLM
+        cached from `style`."""
         gamma, beta = self.film_params(_rows(style, batch, self.latent_dim, "style embedding"))
         return GeneratorState(hidden=new_zeros(self, len(self.cells), batch, self.gru_size),
                               prev=_rows(y0, batch, self.pose_dim, "initial pose features").clone(),

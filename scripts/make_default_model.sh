@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
-# Measured on the 2-core build machine: synth 21 s, noise 7 s, prepare 3 x 30-55 s, training 34 + 16 + 25 min.
+# Measured on the 2-core build machine: synth 2 x 20 s, noise 2 x 7 s, prepare 4 x 30-55 s, training
+# 34 + 16 + 25 + 15 + PHASE5_MIN min.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
 rm -rf "$work" && mkdir -p "$work"
-gesturecast synth --out "$work/corpus" --minutes 76 --seed 7
-# the style region height > 0.7 and extent < 0.4 never appears in training (zero-shot evaluation)
-python "$scripts/split_corpus.py" "$work/corpus" --train "$work/train" --held-out "$work/held_out" \
-    --region "height>0.7,extent<0.4"
+region="height>0.7,extent<0.4"  # this style region never appears in training (zero-shot evaluation)
+# phases 1-3: the corpus without listening silences (made before they existed)
+gesturecast synth --out "$work/corpus" --minutes 76 --seed 7 --listening 0
+python "$scripts/split_corpus.py" "$work/corpus" --train "$work/train" --held-out "$work/held_out" --region "$region"
 python "$scripts/add_room_noise.py" "$work/train" --out "$work/train_noisy"
+# phases 4-5: the same seed with listening silences (15 % of the pauses are 2-5 s rests), room noise
+gesturecast synth --out "$work/corpus_listening" --minutes 76 --seed 7
+python "$scripts/split_corpus.py" "$work/corpus_listening" --train "$work/train_listening" \
+    --held-out "$work/held_out_listening" --region "$region"
+python "$scripts/add_room_noise.py" "$work/train_listening" --out "$work/train_listening_noisy"
 gesturecast prepare "$work/train" --format folder --config default --out "$work/speech" --min-hand-speed 2
 gesturecast prepare "$work/train" --format folder --config default --out "$work/pauses" --min-hand-speed 2 \
     --max-silence inf
 gesturecast prepare "$work/train_noisy" --format folder --config default --out "$work/noisy_pauses" \
+    --min-hand-speed 2 --max-silence inf
+gesturecast prepare "$work/train_listening_noisy" --format folder --config default --out "$work/noisy_listening" \
     --min-hand-speed 2 --max-silence inf
 train() { timeout "$1" gesturecast train --config default --log-every 50 --checkpoint-every 250 --threads 2 "${@:2}" \
     || [ $? -eq 124 ]; }
@@ -25,4 +33,11 @@ train 1200 --data "$work/pauses" --out "$work/run2" --init "$work/run1/model.pt"
 # 3. 25 minutes on them with room noise under the speech: espeak's pauses are nearly digital silence, a
 #    microphone's are not (ratio still 0.8 after phase 2, the model moving more in noisy pauses than in speech).
 train 1500 --data "$work/noisy_pauses" --out "$work/run3" --init "$work/run2/model.pt" --max-steps 3000
-cp "$work/run3/model.pt" "$scripts/../model/assets/default.pt"
+# 4. 1000 steps with listening silences: the corpus's hands moved as fast in its pauses (<= 1.6 s, filled by
+#    retractions) as in speech, so the model kept gesturing through a silent microphone (ratio 1.02 after 3).
+#    This phase ran on commit 9d88366, whose seeded windows started from the mean pose, not the rest pose.
+train 1500 --data "$work/noisy_listening" --out "$work/run4" --init "$work/run3/model.pt" --max-steps 1000
+# 5. the same data, seeded windows and streams starting from the rest pose: from the mean pose (halfway between
+#    rest and gesturing) the model opened every stream with a move to rest, in silence.
+train PHASE5_S --data "$work/noisy_listening" --out "$work/run5" --init "$work/run4/model.pt" --max-steps PHASE5_STEPS
+cp "$work/run5/model.pt" "$scripts/../model/assets/default.pt"

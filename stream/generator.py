@@ -364,7 +364,7 @@ class StreamingGenerator:
         return replace(self._last, index=index, time=index / self.fps, audio_level=level, style=self._label)
 
     def _rest_pose(self) -> Pose:
-        """What a stream paused before its first frame holds: the mean pose at the origin."""
+        """What a stream paused before its first frame holds: the initial (rest) pose at the origin."""
         features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
         rotation, position = quat_identity((1,)), np.zeros((1, 3))
         transforms = pose_transforms(self.model, features[None], rotation, position)
