@@ -8,8 +8,11 @@ Causal rule, per block of BLOCK_S seconds (1600 samples at 16 kHz):
   1. K-weight the input (ITU-R BS.1770 stage 1 high shelf + stage 2 high pass, pyloudnorm's
      filter definitions, applied as one 4th-order scipy lfilter carrying its state across chunks).
   2. Block mean square z_n of the K-weighted block; block loudness −0.691 + 10·log10(z_n).
-  3. BS.1770's two gates, run as running averages: blocks at or above SPEECH_GATE_LUFS update a
-     running mean square m_abs; those also above (loudness of m_abs) + REL_GATE_LU update m_rel,
+  3. A noise gate, then BS.1770's two gates run as running averages. The noise gate: a block counts
+     only if it is at least NOISE_GATE_LU above the noise floor, the quietest block of the last
+     NOISE_WINDOW_S seconds (itself included); steady noise never is, so a stream that opens on a fan
+     or a room's hum is not gained up to speech level (it was, +30 dB, before this gate). Blocks
+     passing it and at or above SPEECH_GATE_LUFS update a running mean square m_abs; those also above (loudness of m_abs) + REL_GATE_LU update m_rel,
      the speech-only estimate (pauses and breaths excluded, as integrated loudness excludes them).
      Silence updates neither, so it holds the gain. Each average gives its newest block the
      weight a = max(1/count, BLOCK_S / tau): a plain mean at first, then an exponential average
@@ -55,6 +58,10 @@ GAIN_MAX_DB = 30.0
 #: TARGET_LUFS − GAIN_MAX_DB: a block that even the largest gain cannot lift to the target is not
 #: treated as speech.
 SPEECH_GATE_LUFS = TARGET_LUFS - GAIN_MAX_DB
+#: Noise gate: a block must be this far above the quietest block of the last NOISE_WINDOW_S seconds. Speech has
+#: gaps between words 15-30 dB below it within any few seconds; steady noise varies by a dB or two.
+NOISE_GATE_LU = 10.0
+NOISE_WINDOW_S = 3.0
 #: Time constant of the absolute-gated average that sets the relative gate: shorter than the
 #: estimate's, so that after the speaker gets quieter the gate follows within ≈2 s.
 GATE_TAU_S = 1.0
@@ -123,7 +130,9 @@ class CausalGainState:
 
     zi: np.ndarray
     block: np.ndarray
+    recent: np.ndarray  # block loudness (LUFS) of the last NOISE_WINDOW_S seconds, a ring; +inf when unfilled
     pos: int = 0
+    n_blocks: int = 0
     n_abs: int = 0
     mean_square_abs: float = 0.0
     n_rel: int = 0
@@ -153,6 +162,7 @@ class CausalGain:
         self._gate_weight = block_s / GATE_TAU_S
         self._attack = one_pole_coefficient(block_s, ATTACK_TAU_S)
         self._release = one_pole_coefficient(block_s, RELEASE_TAU_S)
+        self._window_blocks = max(1, int(round(NOISE_WINDOW_S / block_s)))
         self.state = self._initial_state()
 
     def _initial_state(self) -> CausalGainState:
@@ -160,6 +170,7 @@ class CausalGain:
         return CausalGainState(
             zi=np.zeros(len(self._a) - 1),
             block=np.zeros(self.block_len),
+            recent=np.full(self._window_blocks, np.inf),
         )
 
     def reset(self) -> None:
@@ -192,7 +203,10 @@ class CausalGain:
         st = self.state
         block_ms = float(np.dot(st.block, st.block)) / self.block_len
         block_lufs = mean_square_to_lufs(block_ms)
-        if block_lufs >= SPEECH_GATE_LUFS:
+        st.recent[st.n_blocks % self._window_blocks] = block_lufs
+        st.n_blocks += 1
+        above_noise = block_lufs >= float(st.recent.min()) + NOISE_GATE_LU
+        if above_noise and block_lufs >= SPEECH_GATE_LUFS:
             st.n_abs += 1
             st.mean_square_abs += self._weight(st.n_abs, self._gate_weight) * (block_ms - st.mean_square_abs)
             if block_lufs >= mean_square_to_lufs(st.mean_square_abs) + REL_GATE_LU:

@@ -34,6 +34,14 @@ def _at_lufs(x: np.ndarray, lufs: float) -> np.ndarray:
     return x * 10.0 ** ((lufs - integrated_loudness(x, SR)) / 20.0)
 
 
+def _speechlike(x: np.ndarray, on_s: float = 0.3, off_s: float = 0.1) -> np.ndarray:
+    """x with block-aligned gaps 40 dB down (on_s loud, off_s quiet): steady noise is not speech to the gain's
+    noise gate, noise with gaps between its "words" is."""
+    period = int(round((on_s + off_s) * SR))
+    on = (np.arange(len(x)) % period) < int(round(on_s * SR))
+    return x * np.where(on, 1.0, 0.01)
+
+
 def _chunked(gain: CausalGain, x: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """Feed x through `gain` in chunks of the given sizes (cycled) and join the output."""
     out, i, n = [], 0, 0
@@ -101,11 +109,23 @@ def test_causal_gain_is_causal(zeggs_20s: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize(("lufs", "expected_db"), [(-35.0, 15.0), (-20.0, 0.0), (0.0, GAIN_MIN_DB)])
-def test_steady_noise_settles_at_bounded_target(lufs: float, expected_db: float) -> None:
-    noise = _at_lufs(np.random.default_rng(5).standard_normal(6 * SR), lufs)
+def test_speechlike_input_settles_at_bounded_target(lufs: float, expected_db: float) -> None:
+    noise = _speechlike(_at_lufs(np.random.default_rng(5).standard_normal(6 * SR), lufs))
     gain = CausalGain(SR)
     gain.process(noise)
     assert gain.gain_db == pytest.approx(expected_db, abs=0.5)
+
+
+@pytest.mark.parametrize("lufs", [-45.0, -30.0])
+def test_steady_noise_is_not_gained_up_and_speech_after_it_is(zeggs_20s: np.ndarray, lufs: float) -> None:
+    onset = int(np.argmax(np.abs(zeggs_20s) > 1e-3))
+    speech = _at_lufs(zeggs_20s[onset:], lufs + 15.0)
+    fan = _at_lufs(np.random.default_rng(6).standard_normal(10 * SR + len(speech)), lufs)  # above the speech gate
+    gain = CausalGain(SR)
+    gain.process(fan[: 10 * SR])
+    assert gain.gain_db == 0.0
+    gain.process(fan[10 * SR :] + speech)  # the fan goes on under the speech
+    assert gain.gain_db == pytest.approx(-20.0 - (lufs + 15.0), abs=2.5)
 
 
 def test_silence_keeps_unity_gain() -> None:
@@ -118,7 +138,7 @@ def test_silence_keeps_unity_gain() -> None:
 
 def test_gain_ramps_without_clicks_and_attacks_fast() -> None:
     base = np.random.default_rng(8).standard_normal(8 * SR)
-    x = _at_lufs(base, -30.0)
+    x = _speechlike(_at_lufs(base, -30.0))
     x[4 * SR :] *= 10.0  # +20 dB at 4 s: the gain must come down
     y = CausalGain(SR).process(x)
     g = y / x
