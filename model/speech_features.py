@@ -123,10 +123,10 @@ def mel_frames(x: np.ndarray, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) 
 
     librosa `center=False` STFT of x prefixed with n_fft zeros: frame j ends at sample hop·j.
     """
-    window, fb = _analysis(cfg)
+    window, matrix = _analysis(cfg)
     padded = np.concatenate([np.zeros(cfg.n_fft), np.asarray(x, dtype=np.float64).reshape(-1)])
     stft = librosa.stft(padded, n_fft=cfg.n_fft, hop_length=cfg.hop, window=window, center=False)
-    return log_features((np.abs(stft) ** 2).T, fb)
+    return log_features((np.abs(stft) ** 2).T, matrix)
 
 
 def resample_to_fps(mel: np.ndarray, n_pose: int, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) -> np.ndarray:

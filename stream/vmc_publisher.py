@@ -127,27 +127,22 @@ class VmcPublisher:
         self._order = sorted(range(len(bones)), key=lambda index: is_finger_bone(bones[index]))
         self._names = [bones[index] for index in self._order]
         self._send_root = send_positions
-        self._root_prefix = message_prefix(ROOT_ADDRESS, "root")
-        self._bone_prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
-        sizes = [len(prefix) + POSE_BYTES for prefix in self._bone_prefixes]
+        prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
         groups: list[int | None] = [int(is_finger_bone(name)) for name in self._names]
         if send_positions:
-            sizes.insert(0, len(self._root_prefix) + POSE_BYTES)
+            prefixes.insert(0, message_prefix(ROOT_ADDRESS, "root"))
             groups.insert(0, 0)
-        sizes += [len(encode_message(OK_ADDRESS, LOADED)), len(encode_message(TIME_ADDRESS, 0.0))]
-        self._bundles = [_BundleTemplate(self._messages_of(np.zeros((len(sizes) - 2, 7), ">f4"), 0.0), bundle)
-                         for bundle in plan_bundles(sizes, groups + [None, None], max_datagram)]
+        # every message of a frame with zero floats: the templates' bytes (pose floats and the time are overwritten)
+        messages = pose_messages(prefixes, np.zeros((len(prefixes), 7), ">f4"))
+        messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, 0.0)]
+        self._bundles = [_BundleTemplate(messages, bundle)
+                         for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)]
         self._sender = UdpSender(host, port)
 
     @property
     def stats(self) -> SendStats:
         """Frames, datagrams and bytes sent, and send errors counted so far."""
         return self._sender.stats
-
-    def _messages_of(self, rows: np.ndarray, time: float) -> list[bytes]:
-        """Every message of a frame: root (if sent), bones, OK and T, from its rows of 7 big-endian floats."""
-        prefixes = ([self._root_prefix] if self._send_root else []) + self._bone_prefixes
-        return pose_messages(prefixes, rows) + [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, time)]
 
     def frame_bundles(self, frame: Frame) -> list[bytes]:
         """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
