@@ -350,22 +350,34 @@ def diversity(model: PretrainedModel, takes: Sequence[EvalTake], distributions: 
             "exemplar_mu_spread_mean": mu_spread}
 
 
-def _cycled(audio: Sequence[np.ndarray], frames: int) -> np.ndarray:
-    """The speech features of the takes one after the other, repeated until `frames` frames."""
+def looped_features(audio: Sequence[np.ndarray], frames: int, period: int) -> np.ndarray:
+    """The speech features of the takes one after the other, cut to a multiple of `period` frames when longer
+    than one (so the loop repeats after whole minutes), repeated until `frames` frames."""
     joined = np.concatenate(list(audio))
+    if joined.shape[0] >= period:
+        joined = joined[: joined.shape[0] // period * period]
     return np.resize(joined, (frames, joined.shape[1]))
+
+
+def matching_minute(whole: int, loop: int) -> int | None:
+    """The last of `whole` complete minutes that hears minute 0's audio again, when the audio repeats every `loop`
+    minutes (None when none does)."""
+    return (whole - 1) // loop * loop if loop > 0 and whole > loop else None
 
 
 def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor, minutes: float,
               progress: Progress | None = None) -> dict[str, Any]:
-    """Closed-loop stepping of the generator for `minutes` on the test speech, looped, for each style (one stream
-    per embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger distance between the first and
-    the last minute's hand-speed histograms. `progress` advances once per minute stepped."""
+    """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes,
+    for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger
+    distance between the first minute's hand-speed histogram and that of the last minute which hears the same
+    audio (drift, not the difference between two stretches of speech), and the last minute's. `progress` advances
+    once per minute stepped."""
     fps, hands = model.fps, hand_indices(model)
     minute = int(round(60 * fps))
     frames = max(minute, int(round(minutes * minute)))
     streams = embeddings.shape[0]
-    feats = model.audio_features(_cycled(audio, frames))
+    loop = sum(a.shape[0] for a in audio) // minute  # minutes before the audio repeats (0: under a minute of it)
+    feats = model.audio_features(looped_features(audio, frames, minute))
     speeds: list[np.ndarray] = []
     histograms: list[np.ndarray] = []
     peak = torch.zeros(())
@@ -388,12 +400,17 @@ def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: t
                     progress.update()
     if progress:
         progress.close()
-    distances = [hellinger(a, b) for a, b in zip(histograms[0], histograms[-1])]
+    matching = matching_minute(frames // minute, loop)
+    same = len(histograms) - 1 if matching is None else matching
+    distances = [hellinger(a, b) for a, b in zip(histograms[0], histograms[same])]
+    literal = [hellinger(a, b) for a, b in zip(histograms[0], histograms[-1])]
     finite = bool(torch.isfinite(peak))
     return {"minutes": frames / minute, "streams": streams, "finite": finite,
-            "max_abs_normalised_feature": float(peak), "hellinger_first_last": max(distances),
-            "hellinger_per_stream": distances, "hand_speed_per_minute": np.stack(speeds).T.tolist(),
-            "first_minute_histogram": histograms[0].tolist(), "last_minute_histogram": histograms[-1].tolist(),
+            "max_abs_normalised_feature": float(peak), "loop_minutes": loop, "compared_minute": same,
+            "same_audio": matching is not None, "hellinger_first_same_audio": max(distances),
+            "hellinger_first_last": max(literal), "hellinger_per_stream": distances,
+            "hand_speed_per_minute": np.stack(speeds).T.tolist(), "first_minute_histogram": histograms[0].tolist(),
+            "compared_minute_histogram": histograms[same].tolist(),
             "passed": finite and max(distances) <= TARGET_STABILITY}
 
 
@@ -594,8 +611,11 @@ def format_table(report: dict[str, Any]) -> str:
     div, stab = report["diversity"], report["stability"]
     lines.append(f"diversity: {div['variations']} style samples x {div['takes']} takes: mean pairwise distance "
                  f"{_f(div['pairwise_cm'])} cm (generated vs ground truth: {_f(div['position_error_vs_truth_cm'])} cm)")
+    compared = (f"minute {stab['compared_minute'] + 1} (the same audio, the test speech loops every "
+                f"{stab['loop_minutes']} min)" if stab["same_audio"] else "the last minute (other audio: too short to loop)")
     lines.append(f"stability: {stab['minutes']:.0f} min closed loop x {stab['streams']} styles: finite {stab['finite']}, "
-                 f"first vs last minute Hellinger {_f(stab['hellinger_first_last'], 3)} (target <= {TARGET_STABILITY})")
+                 f"minute 1 vs {compared}: Hellinger {_f(stab['hellinger_first_same_audio'], 3)} (target <= "
+                 f"{TARGET_STABILITY}); vs the last minute {_f(stab['hellinger_first_last'], 3)}")
     proj = report["style_projection"]
     lines.append("style embeddings PCA: variance " + ", ".join(_f(v) for v in proj["explained_variance"])
                  + "; |r| with PC1/PC2: " + ", ".join(f"{a} {_f(v)}" for a, v in proj["axis_abs_r_with_pc"].items()))
@@ -691,11 +711,11 @@ def plot_speed_profile(report: dict[str, Any], path: Path) -> None:
 
 
 def plot_stability(report: dict[str, Any], path: Path) -> None:
-    """Mean hand speed per minute of each closed-loop stream, and the worst stream's first vs last minute histogram."""
+    """Mean hand speed per minute of each closed-loop stream, and the worst stream's first vs compared minute histogram."""
     stab = report["stability"]
     curves = np.array(stab["hand_speed_per_minute"])
     worst = int(np.argmax(stab["hellinger_per_stream"]))
-    first, last = np.array(stab["first_minute_histogram"][worst]), np.array(stab["last_minute_histogram"][worst])
+    first, last = np.array(stab["first_minute_histogram"][worst]), np.array(stab["compared_minute_histogram"][worst])
     minutes = np.arange(1, curves.shape[1] + 1, dtype=float)
     canvas = Canvas(720, 280)
     left, right = panel_grid(canvas, 1, 2, limits=[((0.0, max(minutes[-1], 1.0)), nice_limits(curves)),
@@ -707,8 +727,8 @@ def plot_stability(report: dict[str, Any], path: Path) -> None:
     centres = (SPEED_EDGES[:-1] + SPEED_EDGES[1:]) / 2
     right.plot(centres, first, GREY)
     right.plot(centres, last, PALETTE[3])
-    right.frame(f"stream {worst} hellinger {_f(stab['hellinger_first_last'], 3)}", "hand speed cm/s", "share")
-    legend(canvas, 8, 264, [("first minute", GREY), ("last minute", PALETTE[3])])
+    right.frame(f"stream {worst} hellinger {_f(stab['hellinger_first_same_audio'], 3)}", "hand speed cm/s", "share")
+    legend(canvas, 8, 264, [("first minute", GREY), (f"minute {stab['compared_minute'] + 1}", PALETTE[3])])
     canvas.save(path)
 
 

@@ -17,7 +17,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.evaluate import (
     AXES, EvalTake, beat_consistency, choose_exemplars, derivative_magnitude, hand_beat_consistency, held_out_styles,
     in_region, pairwise_spread, parse_region, pca_2d, pearson_r, real_speech_signal, speaking_mask, speed_minima,
-    timing_metrics, TakeMotion,
+    looped_features, matching_minute, timing_metrics, TakeMotion,
 )
 from gesturecast.model.png import Canvas, encode_png, panel_grid
 
@@ -276,3 +276,13 @@ def test_evaluate_bad_inputs_are_one_line_errors(tiny_split, capsys):
     assert main(["evaluate", "--model", str(model), "--data", str(root / "prepared"), "--corpus", str(root / "corpus"),
                  "--region", "size<3"]) == 2
     assert "--region" in capsys.readouterr().err
+
+
+def test_stability_compares_minutes_that_hear_the_same_audio() -> None:
+    assert matching_minute(60, 19) == 57 and matching_minute(60, 20) == 40 and matching_minute(20, 19) == 19
+    assert matching_minute(2, 19) is None and matching_minute(60, 0) is None
+    takes = [np.arange(1900 * 2, dtype=float).reshape(1900, 2), np.zeros((1000, 2))]  # 1.6 min of "features"
+    looped = looped_features(takes, 5 * 1800, 1800)
+    assert looped.shape == (9000, 2)
+    np.testing.assert_array_equal(looped[1800:3600], looped[:1800])  # cut to one whole minute, then repeated
+    np.testing.assert_array_equal(looped_features([np.ones((100, 2))], 250, 1800), np.ones((250, 2)))  # under a minute
