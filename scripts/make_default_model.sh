@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
 # Measured on the 2-core build machine: synth 2 x 20 s, noise 2 x 7 s, prepare 4 x 30-55 s, training
-# 34 + 16 + 25 + 15 + PHASE5_MIN min.
+# 34 + 16 + 25 + 15 + 15 + 24 min (110 min of training in all, on 2 threads).
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
@@ -35,9 +35,13 @@ train 1200 --data "$work/pauses" --out "$work/run2" --init "$work/run1/model.pt"
 train 1500 --data "$work/noisy_pauses" --out "$work/run3" --init "$work/run2/model.pt" --max-steps 3000
 # 4. 1000 steps with listening silences: the corpus's hands moved as fast in its pauses (<= 1.6 s, filled by
 #    retractions) as in speech, so the model kept gesturing through a silent microphone (ratio 1.02 after 3).
-#    This phase ran on commit 9d88366, whose seeded windows started from the mean pose, not the rest pose.
+#    It ran on commit 9d88366, whose seeded training windows started from the mean pose, not the rest pose.
 train 1500 --data "$work/noisy_listening" --out "$work/run4" --init "$work/run3/model.pt" --max-steps 1000
-# 5. the same data, seeded windows and streams starting from the rest pose: from the mean pose (halfway between
-#    rest and gesturing) the model opened every stream with a move to rest, in silence.
-train PHASE5_S --data "$work/noisy_listening" --out "$work/run5" --init "$work/run4/model.pt" --max-steps PHASE5_STEPS
-cp "$work/run5/model.pt" "$scripts/../model/assets/default.pt"
+# 5. 1000 steps, seeded windows (and streams) starting from the data's rest pose (commit bbf6bb4).
+train 1500 --data "$work/noisy_listening" --out "$work/run5" --init "$work/run4/model.pt" --max-steps 1000
+# 6. 2000 steps on the same takes prepared with the causal gain's noise gate (commit 46ed874 and later).
+#    Phases 4 and 5 were prepared before it existed: their features differ where steady room noise above
+#    -50 LUFS was gained up (the start of takes with loud noise, long noisy pauses); this script prepares
+#    all three phases with the gate.
+train 1800 --data "$work/noisy_listening" --out "$work/run6" --init "$work/run5/model.pt" --max-steps 2000
+cp "$work/run6/model.pt" "$scripts/../model/assets/default.pt"
