@@ -3,7 +3,8 @@
 Per frame (fp32, int8 and onnxruntime step backends): audio features, speech-encoder step, generator
 step, decoding (features -> joints, FK), retargeting and publishing (raw OSC + VMC encoded and sent to
 a local UDP socket), each p50/p99, plus the whole frame through the real StreamingGenerator/Engine
-path; batched model steps for B streams; launch-to-first-pose and RSS of a fresh process; offline
+path; batched model steps for B streams; whole frames of B avatars in one process (the path of
+`stream --avatars`, which the streams targets count); launch-to-first-pose and RSS of a fresh process; offline
 generation throughput. A config name (small, paper, a TOML) gets random weights on the procedural
 humanoid skeleton: costs do not depend on the weights' values, and the output says they are random.
 """
@@ -35,6 +36,7 @@ from gesturecast.model.networks import GestureModel, parameter_counts
 from gesturecast.model.pretrained import DEFAULT_MODEL, PretrainedModel, default_model_path
 from gesturecast.model.skeleton import Motion
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
+from gesturecast.stream.batched import BatchedGenerator
 from gesturecast.stream.engine import Engine
 from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams, make_step_backend
 from gesturecast.stream.osc_publisher import OscPublisher
@@ -68,12 +70,15 @@ class BenchSettings:
     batch_seconds: float = 1.5
     batch_min_iterations: int = 20
     offline_seconds: float = 20.0
+    avatar_frames: int = 90
+    avatar_warmup: int = 10
     quick: bool = False
 
     @classmethod
     def quick_settings(cls) -> BenchSettings:
         """A smoke-test run: every figure, few iterations (not for reporting)."""
-        return cls(frames=30, warmup=5, batch_seconds=0.05, batch_min_iterations=3, offline_seconds=2.0, quick=True)
+        return cls(frames=30, warmup=5, batch_seconds=0.05, batch_min_iterations=3, offline_seconds=2.0,
+                   avatar_frames=4, avatar_warmup=2, quick=True)
 
 
 def percentiles(seconds: list[float] | np.ndarray) -> dict[str, float]:
@@ -183,10 +188,12 @@ class FrameRig:
     """What one frame passes through after the model: the engine's frame filling (retargeting) and
     the OSC and VMC publishers sending to a local UDP sink."""
 
-    def __init__(self, model: PretrainedModel, generator: StreamingGenerator) -> None:
+    def __init__(self, model: PretrainedModel, generator: StreamingGenerator, sink: UdpSink | None = None) -> None:
+        """`sink`: where to send (shared by many rigs; closed by its owner), or a new one owned by this rig."""
         retargeter = pick_skeleton_map(model, None)
         info = stream_info(model, retargeter)
-        self.sink = UdpSink()
+        self._owns_sink = sink is None
+        self.sink = UdpSink() if sink is None else sink
         self.publishers: list[Any] = [OscPublisher("127.0.0.1", self.sink.port, info=info)]
         if retargeter is not None:
             self.publishers.append(VmcPublisher("127.0.0.1", self.sink.port, info=info))
@@ -203,7 +210,8 @@ class FrameRig:
         """Close the publishers and the sink."""
         for publisher in self.publishers:
             publisher.close()
-        self.sink.close()
+        if self._owns_sink:
+            self.sink.close()
 
 
 def _clock(timings: dict[str, list[float]], name: str, start: float) -> float:
@@ -327,6 +335,42 @@ def batched_decode_costs(model: PretrainedModel, settings: BenchSettings) -> dic
     return out
 
 
+def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: BenchSettings) -> dict[str, Any]:
+    """p50/p99 of one whole frame of B avatars in one process for each B in BATCHES, on the path `stream --avatars`
+    runs: every avatar's audio features (`BatchedGenerator.push` of one frame of audio), one batched step with
+    batched decoding (`BatchedGenerator.step`), then every avatar's retargeting and OSC + VMC sends (`FrameRig`)."""
+    cfg = SpeechFeatureConfig(fps=int(model.fps))
+    count = settings.avatar_warmup + settings.avatar_frames
+    chunks = frame_chunks(synthetic_speech(count / model.fps + 1.0), count, cfg)
+    style = next(iter(model.styles))
+    sink = UdpSink()
+    out: dict[str, Any] = {}
+    try:
+        for batch in BATCHES:
+            runner = BatchedGenerator(model, backend)
+            rigs: dict[str, FrameRig] = {}
+            for i in range(batch):
+                lane = StreamingGenerator(model, style, root_mode="free")
+                runner.add(f"avatar{i}", lane)
+                rigs[f"avatar{i}"] = FrameRig(model, lane, sink)
+            timings = []
+            with torch.no_grad():
+                for chunk in chunks:
+                    start = time.perf_counter()
+                    for name in runner.names:
+                        runner.push(name, chunk)
+                    for name, pose in runner.step().items():
+                        rigs[name].publish(pose)
+                    timings.append(time.perf_counter() - start)
+                    sink.drain()
+            for rig in rigs.values():
+                rig.close()
+            out[str(batch)] = percentiles(timings[settings.avatar_warmup:])
+    finally:
+        sink.close()
+    return out
+
+
 def streams_at_30fps(batched: dict[str, Any], per_stream_ms: float = 0.0,
                      shared: dict[str, Any] | None = None) -> int:
     """Largest measured B whose batched step p99, plus B x the per-stream work (p50) and the p50 of any
@@ -441,11 +485,11 @@ def model_summary(spec: str, model: PretrainedModel, random_weights: bool) -> di
 def target_checks(report: dict[str, Any]) -> dict[str, Any]:
     """The issue's acceptance figures next to the measured ones: the default model's for the default
     config, else the paper size's (which apply only to a paper-size run)."""
-    frame, batched, offline = report["frame"], report["batched"], report["offline"]
-    streams = {name: b["streams_at_30fps_with_batched_decode"] for name, b in batched.items()}
+    frame, offline = report["frame"], report["offline"]
+    streams = {name: a["streams_at_30fps"] for name, a in report["avatars"].items()}
     if report["model"]["config"] == "default":
         stated_for, targets = "default", DEFAULT_TARGETS
-        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams[name] for name in AVATAR_BACKENDS)}
+        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams.values())}
     else:
         stated_for, targets = "paper", TARGETS
         measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
@@ -495,6 +539,12 @@ def run_bench(spec: str, settings: BenchSettings, progress: Callable[[str], None
                 "per_stream_p50_ms": per_stream_p50_ms(frame),
                 "streams_at_30fps_with_per_stream_work": streams_at_30fps(batched, per_stream_p50_ms(frame)),
                 "streams_at_30fps_with_batched_decode": streams_at_30fps(batched, unbatched, report["batched_decode"])}
+        report["avatars"] = {}
+        for name in AVATAR_BACKENDS:
+            if name in backends:
+                progress(f"many avatars in one process, {name}")
+                frames = avatar_frame_costs(model, backends[name], settings)
+                report["avatars"][name] = {"frames": frames, "streams_at_30fps": streams_at_30fps(frames)}
         progress("offline generation")
         int8_model = dataclasses.replace(model, model=backends["int8"])
         report["offline"] = {"fp32": offline_throughput(model, settings.offline_seconds),
@@ -538,10 +588,17 @@ def format_report(report: dict[str, Any]) -> str:
                                                          for b in report["batched"].values()))
     lines.append(f"  {'  + ..., decode batched':<28}" + "".join(f"{b['streams_at_30fps_with_batched_decode']:>20}"
                                                              for b in report["batched"].values()))
-    lines.append(f"  (gesturecast stream --avatars batches {' and '.join(AVATAR_BACKENDS)}; the streams targets count those)")
     lines.append("  batched decode p50 / p99: " + ", ".join(f"B={b} {_cost(c).strip()}"
                                                            for b, c in report["batched_decode"].items()))
-    lines += ["", "offline generate: " + ", ".join(f"{name} {o['x_real_time']:.1f}x real time"
+    lines += ["", "B avatars in one process, whole frame (the path of stream --avatars), ms p50 / p99"
+              + "".join(f"{name:>20}" for name in report["avatars"])]
+    for batch in BATCHES:
+        lines.append(f"  B = {batch:<24}" + "".join(f"{_cost(a['frames'][str(batch)]):>20}"
+                                                    for a in report["avatars"].values()))
+    lines.append(f"  {'avatars at 30 fps (p99)':<28}" + "".join(f"{a['streams_at_30fps']:>20}"
+                                                             for a in report["avatars"].values()))
+    lines += ["  (the streams targets count these; the batched-step estimates above include onnx, which --avatars "
+              "does not batch)", "", "offline generate: " + ", ".join(f"{name} {o['x_real_time']:.1f}x real time"
                                                    for name, o in report["offline"].items()),
               "launch to first pose: " + ", ".join(f"{name} {l['first_pose_s']:.2f} s (RSS {l['rss_mb']:.0f} MB)"
                                                    for name, l in report["launch"].items()),

@@ -203,18 +203,21 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
         _check_cost(cost)
     for name in ("fp32", "int8"):
         assert report["offline"][name]["x_real_time"] > 0
+        avatars = report["avatars"][name]  # whole frames of B avatars through BatchedGenerator + publishers
+        assert set(avatars["frames"]) == {str(b) for b in BATCHES} and avatars["streams_at_30fps"] in (0, *BATCHES)
+        for cost in avatars["frames"].values():
+            _check_cost(cost)
+    assert set(report["avatars"]) == {"fp32", "int8"}
     assert report["process"]["peak_rss_mb"] >= report["process"]["rss_mb"] > 0
     assert report["targets"]["applies"] is False and len(report["targets"]["checks"]) == 6
     assert len(report["load_average_start"]) == len(report["load_average_end"]) == 3
 
 
 def test_the_default_model_is_held_to_its_own_targets() -> None:
-    batched = {name: {"streams_at_30fps_with_batched_decode": n}
-               for name, n in (("fp32", 64), ("int8", 100), ("onnx", 128))}
-    report = {"model": {"config": "default"}, "frame": {"fp32": {"frame": {"p99_ms": 2.5}}}, "batched": batched,
+    avatars = {name: {"streams_at_30fps": n} for name, n in (("fp32", 64), ("int8", 100))}
+    report = {"model": {"config": "default"}, "frame": {"fp32": {"frame": {"p99_ms": 2.5}}}, "avatars": avatars,
               "offline": {}}
     targets = target_checks(report)
     assert targets["stated_for"] == "default" and targets["applies"]
     assert targets["checks"]["frame_p99_ms_fp32"] == {"target": 2.0, "measured": 2.5, "met": False}
-    # onnx's batched step is not what `stream --avatars` runs, so its 128 does not count
     assert targets["checks"]["streams_best"] == {"target": 100, "measured": 100, "met": True}
