@@ -7,7 +7,7 @@ inputs   audio         (B, 81)              normalised audio feature frame (spee
          speech_hist_1 (B, 81, k1 - 1)      the previous k1 - 1 audio frames, oldest first
          speech_hist_2 (B, C, k2 - 1)       the previous k2 - 1 first-convolution activations, oldest first
          hidden        (layers, B, H)       the generator's GRU hiddens
-         prev_pose     (B, D)               y_{t-1}, normalised (zeros before the first frame)
+         prev_pose     (B, D)               y_{t-1}, normalised (the rest pose before the first frame)
 outputs  pose          (B, D)               y_t, normalised; feed it back as prev_pose
          speech_hist_1_out, speech_hist_2_out, hidden_out: the inputs' next values
 
@@ -107,6 +107,7 @@ def metadata(model: PretrainedModel) -> dict[str, str]:
         "gesturecast.audio_norm": json.dumps(model.audio_norm.to_dict()),
         "gesturecast.motion_norm": json.dumps(model.motion_norm.to_dict()),
         "gesturecast.styles": json.dumps({name: mu.tolist() for name, (mu, _) in model.styles.items()}),
+        "gesturecast.rest_pose": json.dumps(model.initial_pose().tolist()),
     }
 
 

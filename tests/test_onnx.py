@@ -67,6 +67,7 @@ def test_export_has_documented_names_dynamic_batch_and_metadata(exported, model)
     assert meta["gesturecast.layout"] == model.layout.to_dict()
     assert meta["gesturecast.motion_norm"]["mean"] == pytest.approx(model.motion_norm.mean.tolist())
     assert set(meta["gesturecast.styles"]) == set(model.styles)
+    assert meta["gesturecast.rest_pose"] == pytest.approx(model.initial_pose().tolist())  # the first prev_pose
 
 
 def test_onnx_step_matches_the_torch_step_over_300_frames(exported, model, speech):
