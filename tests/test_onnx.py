@@ -112,6 +112,7 @@ def test_step_graph_in_torch_equals_the_ring_buffer_step(model):
     state = model.model.init_state(2, style, model.initial_pose())
     inputs = {name: torch.zeros(shape) for name, shape in shapes.items()}
     inputs["style"] = style
+    inputs["prev_pose"] = model.initial_pose().expand(2, -1).clone()  # the rest pose, as init_state starts
     with torch.no_grad():
         for _ in range(40):
             inputs["audio"] = torch.randn(2, 81)
