@@ -11,11 +11,13 @@ Causal rule, per block of BLOCK_S seconds (1600 samples at 16 kHz):
   3. A noise gate, then BS.1770's two gates run as running averages. The noise gate: a block counts
      only if it is at least NOISE_GATE_LU above the noise floor, the quietest block of the last
      NOISE_WINDOW_S seconds (itself included); steady noise never is, so a stream that opens on a fan
-     or a room's hum is not gained up to speech level (it was, +30 dB, before this gate). Blocks
-     passing it and at or above SPEECH_GATE_LUFS update a running mean square m_abs; those also above (loudness of m_abs) + REL_GATE_LU update m_rel,
-     the speech-only estimate (pauses and breaths excluded, as integrated loudness excludes them).
-     Silence updates neither, so it holds the gain. Each average gives its newest block the
-     weight a = max(1/count, BLOCK_S / tau): a plain mean at first, then an exponential average
+     or a room's hum is not gained up to speech level (it was, +30 dB, before this gate). Within 3 s
+     of digital silence the floor is −inf and only the absolute gate applies. Blocks passing the
+     noise gate and at or above SPEECH_GATE_LUFS update a running mean square m_abs; those also
+     above (loudness of m_abs) + REL_GATE_LU update m_rel, the speech-only estimate (pauses and
+     breaths excluded, as integrated loudness excludes them). Silence updates neither, so it holds
+     the gain. Each average gives its newest block the weight a = max(1/count, BLOCK_S / tau): a
+     plain mean at first, then an exponential average
      with tau = GATE_TAU_S (m_abs) or ESTIMATE_TAU_S (m_rel, ≈3 s). m_abs always tracks, so the
      relative gate follows a speaker who gets quieter and cannot lock up. Being power averages,
      both rise fast when the level rises (14 dB of a +20 dB step within 1 s) and fall slowly when
