@@ -81,7 +81,8 @@ class GeneratorConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weights of each loss term (MAE terms, facing term, speed and acceleration profiles, KL) and the KL annealing length in steps."""
+    """Weights of each loss term (MAE terms, facing term, speed, acceleration, place and turn profiles, KL) and
+    the KL annealing length in steps."""
 
     local_pos: float = 1.0
     local_rot: float = 1.0
@@ -93,6 +94,8 @@ class LossConfig:
     facing: float = 1.0
     speed_profile: float = 0.0
     accel_profile: float = 0.0
+    place_profile: float = 0.0
+    turn_profile: float = 0.0
     kl: float = 0.01
     kl_anneal_steps: int = 10000
 

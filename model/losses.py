@@ -1,6 +1,7 @@
 """The training objective of the paper's Eq. 2: MAE terms on local and world (FK) poses and their
 velocities, finite-difference velocity terms, a facing-direction term, and the annealed KL term; plus
-optional speed- and acceleration-profile terms (not in the paper, off by default), see `motion_profiles`.
+optional profile terms (not in the paper, off by default): speed and acceleration (`motion_profiles`),
+place and turn (`pose_profiles`).
 
 Local terms compare normalised features, so each is on the scale of one standard deviation. World
 terms are in skeleton units divided by the training data's spread of root-space joint positions and
@@ -61,6 +62,23 @@ def motion_profiles(pred_world: Tensor, target_world: Tensor, fps: float) -> tup
             _mae(profile(pred_world, 2), profile(target_world, 2)))
 
 
+def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, target_turn: Tensor) -> tuple[Tensor, Tensor]:
+    """MAE between the sorted coordinates of each joint's world position over each window (B, T, J, 3), and
+    between the sorted angular speeds of each joint's local rotation (B, T, J): where each joint is held and how
+    much it turns, whenever it does.
+
+    These carry the spatial style that the MAE terms average away (a model unsure of a gesture's timing
+    shrinks it towards the mean pose, so its reach and gesture space shrink with it) and the head's activity,
+    which moves no joint position the speed profile sees (the head is a leaf once its end joints are dropped)."""
+    return (_mae(pred_world.sort(dim=1).values, target_world.sort(dim=1).values),
+            _mae(pred_turn.sort(dim=1).values, target_turn.sort(dim=1).values))
+
+
+def turn_speeds(raw: Tensor, layout: FeatureLayout) -> Tensor:
+    """Angular speed (B, T, J) of each joint's local rotation, from raw (unnormalised) features (B, T, D)."""
+    return torch.sqrt(layout.joints(raw, layout.angular_velocities).square().sum(dim=-1) + 1e-8)
+
+
 @dataclass(frozen=True)
 class WorldScales:
     """Mean over joints of the standard deviation of root-space joint positions and velocities."""
@@ -92,6 +110,7 @@ class GestureLoss:
         lay = self.layout
         self.local_vel_dims = np.r_[lay.velocities, lay.root_velocity].tolist()
         self.local_ang_dims = np.r_[lay.angular_velocities, lay.root_angular_velocity].tolist()
+        self.turn_scale = float(self.normalizer.std[lay.angular_velocities].mean())
 
     def __call__(self, pred: Tensor, target: Tensor, mu: Tensor, logvar: Tensor, step: int) -> dict[str, Tensor]:
         """All terms by name plus "loss", their weighted sum (the KL weight annealed by `step`)."""
@@ -112,6 +131,9 @@ class GestureLoss:
         speed, acceleration = motion_profiles(pred_world, target_world, self.fps)
         terms["speed_profile"] = speed / self.scales.velocity
         terms["accel_profile"] = acceleration / (self.scales.velocity * self.fps)
+        place, turn = pose_profiles(pred_world, target_world, turn_speeds(pred_raw, lay), turn_speeds(target_raw, lay))
+        terms["place_profile"] = place / self.scales.position
+        terms["turn_profile"] = turn / self.turn_scale
         pred_root, _ = integrate_root(pred_raw, lay, self.fps)
         target_root, _ = integrate_root(target_raw, lay, self.fps)
         forward = self.forward.to(pred.dtype)

@@ -1,10 +1,11 @@
-"""The speed- and acceleration-profile loss terms on hand-made motion with known answers."""
+"""The profile loss terms (speed, acceleration, place, turn) on hand-made motion with known answers."""
 
 from __future__ import annotations
 
 import torch
 
-from gesturecast.model.losses import motion_profiles
+from gesturecast.model.losses import motion_profiles, pose_profiles, turn_speeds
+from gesturecast.model.motion_features import FeatureLayout
 
 FPS = 30.0
 
@@ -39,3 +40,30 @@ def test_jitter_at_the_right_speed_costs_acceleration_only() -> None:
     speed, acceleration = motion_profiles(jitter, smooth, FPS)
     assert speed.item() < 1e-3
     assert abs(acceleration.item() - FPS * FPS * 2.0) < 1e-1
+
+
+def test_place_profile_ignores_timing_and_charges_a_shrunk_gesture_space() -> None:
+    target = _line([0.0, 2.0, 2.0, 0.0, 0.0, -3.0, -3.0, 0.0])
+    reordered = target.flip(1)  # the same places visited backwards in time
+    still_turn = torch.zeros(1, target.shape[1], 1)
+    place, turn = pose_profiles(reordered, target, still_turn, still_turn)
+    assert place.item() < 1e-9 and turn.item() < 1e-9
+    shrunk = (target * 0.5).requires_grad_()
+    place, _ = pose_profiles(shrunk, target, still_turn, still_turn)
+    # only x varies: half of the mean |x| over the frames, over the three coordinates
+    assert abs(place.item() - target[..., 0].abs().mean().item() * 0.5 / 3) < 1e-9
+    place.backward()
+    assert torch.isfinite(shrunk.grad).all()
+
+
+def test_turn_profile_charges_a_still_head_its_mean_turning_speed() -> None:
+    layout = FeatureLayout(num_joints=2)
+    raw = torch.zeros(1, 4, layout.dim, dtype=torch.float64)
+    head = layout.angular_velocities.start + 3  # joint 1's angular velocity
+    raw[0, :, head:head + 2] = torch.tensor([[3.0, 4.0], [0.0, 0.0], [6.0, 8.0], [0.0, 1.0]])
+    speeds = turn_speeds(raw, layout)
+    assert torch.allclose(speeds[0, :, 1], torch.tensor([5.0, 0.0, 10.0, 1.0], dtype=torch.float64), atol=1e-3)
+    assert speeds[0, :, 0].max().item() < 1e-3
+    world = torch.zeros(1, 4, 2, 3, dtype=torch.float64)
+    _, turn = pose_profiles(world, world, turn_speeds(torch.zeros_like(raw), layout), speeds)
+    assert abs(turn.item() - 16.0 / 8) < 1e-2  # (5 + 10 + 1) over 4 frames x 2 joints
