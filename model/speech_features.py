@@ -152,7 +152,8 @@ class StreamingSpeechFeatures:
     """Streaming twin of `speech_features`: push audio in chunks of any size, get 30 fps frames.
 
     Memory is fixed: the last n_fft samples, the last mel frame and the gain state. Every mel frame a
-    chunk completes is computed in one batch (one FFT call, one product with the feature matrix).
+    chunk completes is computed in one batch (one FFT call, one product with the feature matrix), also across
+    streams (`push_many`).
     """
 
     def __init__(self, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) -> None:
@@ -176,27 +177,23 @@ class StreamingSpeechFeatures:
         self.frames_emitted = 0
         self._next = pose_frame_index_scalar(0, self.cfg)
 
-    def _new_mel_frames(self, x: np.ndarray) -> np.ndarray:
-        """Features (k, n_features) of the k mel frames that x completes, oldest first; keeps the history."""
-        n_fft, hop = self.cfg.n_fft, self.cfg.hop
-        signal = np.concatenate([self._history, x])
-        ends = np.arange(n_fft + hop - self._since_hop, signal.shape[0] + 1, hop)
-        self._history[:] = signal[-n_fft:]
-        self._since_hop = (self._since_hop + x.shape[0]) % hop
-        if ends.shape[0] == 0:
-            return np.zeros((0, self.cfg.n_features))
-        windows = signal[(ends - n_fft)[:, None] + self._offsets]
-        spectrum = scipy.fft.rfft(windows * self._window, axis=-1)
-        return log_features(spectrum.real**2 + spectrum.imag**2, self._matrix)
-
-    def push(self, chunk: np.ndarray) -> np.ndarray:
-        """Feed mono 16 kHz samples (any length, also 0 or 1); returns the new 30 fps frames (n_new, 81)."""
+    def _windows(self, chunk: np.ndarray) -> np.ndarray:
+        """The first half of `push`: gain, then the Hann-windowed frames (k, n_fft) of the k mel frames the
+        chunk completes, oldest first; keeps the history."""
         x = np.asarray(chunk, dtype=np.float64).reshape(-1)
         if not np.isfinite(x).all():
             raise GesturecastError("audio contains NaN or infinite samples")
         if self._gain is not None:
             x = self._gain.process(x)
-        new = self._new_mel_frames(x)
+        n_fft, hop = self.cfg.n_fft, self.cfg.hop
+        signal = np.concatenate([self._history, x])
+        ends = np.arange(n_fft + hop - self._since_hop, signal.shape[0] + 1, hop)
+        self._history[:] = signal[-n_fft:]
+        self._since_hop = (self._since_hop + x.shape[0]) % hop
+        return signal[(ends - n_fft)[:, None] + self._offsets] * self._window
+
+    def _emit(self, new: np.ndarray) -> np.ndarray:
+        """The second half of `push`: the 30 fps frames (n_new, n_features) that the new mel frames complete."""
         # mel frames first_mel-1 (the last one before this chunk), first_mel, ... as rows of `mel`
         first_mel = self._n_mel
         mel = np.concatenate([self._last_mel[None], new]) if new.shape[0] else self._last_mel[None]
@@ -210,3 +207,23 @@ class StreamingSpeechFeatures:
             self._next = pose_frame_index_scalar(self.frames_emitted, self.cfg)
         self._last_mel[:] = mel[-1]
         return np.asarray(out, dtype=np.float32).reshape(len(out), self.cfg.n_features)
+
+    def push(self, chunk: np.ndarray) -> np.ndarray:
+        """Feed mono 16 kHz samples (any length, also 0 or 1); returns the new 30 fps frames (n_new, 81)."""
+        return push_many([self], [chunk])[0]
+
+
+def push_many(streams: list[StreamingSpeechFeatures], chunks: list[np.ndarray]) -> list[np.ndarray]:
+    """`push` of one chunk into each of several streams of one config, with one FFT and one product with the
+    feature matrix for all of them (many avatars in one process: per-call overhead, not arithmetic, is what
+    a frame's few mel frames per stream cost). Returns each stream's new frames, as its own `push` would."""
+    if not streams:
+        return []
+    cfg = streams[0].cfg
+    if any(stream.cfg != cfg for stream in streams):
+        raise GesturecastError("push_many needs streams of one speech-feature config")
+    windows = [stream._windows(chunk) for stream, chunk in zip(streams, chunks, strict=True)]
+    spectrum = scipy.fft.rfft(np.concatenate(windows), axis=-1)
+    mel = log_features(spectrum.real**2 + spectrum.imag**2, streams[0]._matrix)
+    bounds = np.cumsum([w.shape[0] for w in windows])[:-1].tolist()
+    return [stream._emit(new) for stream, new in zip(streams, np.split(mel, bounds))]

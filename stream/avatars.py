@@ -29,6 +29,7 @@ from gesturecast.stream.frame import parse_hostport
 from gesturecast.stream.generator import ROOT_MODES, Pose, StreamingGenerator, make_step_backend
 from gesturecast.stream.session import (DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, SessionOptions,
                                         build_engine)
+from gesturecast.stream.sources import AudioBlock
 
 #: How often the avatars file is checked for changes (s).
 WATCH_PERIOD_S = 1.0
@@ -316,17 +317,19 @@ class AvatarRunner:
         return info.st_mtime_ns, info.st_size
 
     def _read_sources(self) -> bool:
-        """One non-blocking read per avatar; features are extracted and queued. True if any audio came."""
-        busy = False
+        """One non-blocking read per avatar; features are extracted (together for the avatars of one model) and
+        queued. True if any audio came."""
+        heard: dict[BatchedGenerator, dict[str, AudioBlock]] = {}
         for name, avatar in self._avatars.items():
             block = avatar.engine.source.read(timeout=0)
-            if block is None:
-                continue
-            busy = True
-            avatar.engine.apply_controls()
-            frames = avatar.batch.push(name, block.samples)
-            avatar.arrivals.extend([block.arrival_time] * frames)
-        return busy
+            if block is not None:
+                avatar.engine.apply_controls()
+                heard.setdefault(avatar.batch, {})[name] = block
+        for batch, blocks in heard.items():
+            counts = batch.push_many({name: block.samples for name, block in blocks.items()})
+            for name, block in blocks.items():
+                self._avatars[name].arrivals.extend([block.arrival_time] * counts[name])
+        return bool(heard)
 
     def _step_batches(self) -> bool:
         """Step every batch that is ready, or whose oldest queued frame waited a frame period (holding

@@ -29,7 +29,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.networks import ConvState
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.streaming import StreamState
-from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams
+from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams, listen_many
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
@@ -147,10 +147,16 @@ class BatchedGenerator:
 
     def push(self, name: str, samples: np.ndarray) -> int:
         """Feed stream `name` 16 kHz mono samples (feature extraction only); returns how many frames it queued."""
-        lane = self._lane(name)
-        first, feats, levels = lane.generator.listen(samples)
-        lane.pending.extend((first + k, feats[k], float(levels[k])) for k in range(feats.shape[0]))
-        return feats.shape[0]
+        return self.push_many({name: samples})[name]
+
+    def push_many(self, samples: dict[str, np.ndarray]) -> dict[str, int]:
+        """`push` for several streams at once, their features extracted together (one FFT, one normalisation);
+        returns how many frames each queued."""
+        lanes = [self._lane(name) for name in samples]
+        heard = listen_many([lane.generator for lane in lanes], list(samples.values()))
+        for lane, (first, feats, levels) in zip(lanes, heard):
+            lane.pending.extend(zip(range(first, first + feats.shape[0]), feats, levels.tolist()))
+        return {name: feats.shape[0] for name, (_, feats, _) in zip(samples, heard)}
 
     def ready(self) -> bool:
         """Whether every stream has its next frame's audio (the lockstep condition of `step`)."""

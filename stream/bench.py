@@ -337,8 +337,9 @@ def batched_decode_costs(model: PretrainedModel, settings: BenchSettings) -> dic
 
 def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: BenchSettings) -> dict[str, Any]:
     """p50/p99 of one whole frame of B avatars in one process for each B in BATCHES, on the path `stream --avatars`
-    runs: every avatar's audio features (`BatchedGenerator.push` of one frame of audio), one batched step with
-    batched decoding (`BatchedGenerator.step`), then every avatar's retargeting and OSC + VMC sends (`FrameRig`)."""
+    runs: every avatar's audio features (`BatchedGenerator.push_many`, one frame of audio each), one batched step
+    with batched decoding (`BatchedGenerator.step`), then every avatar's retargeting and OSC + VMC sends
+    (`FrameRig`)."""
     cfg = SpeechFeatureConfig(fps=int(model.fps))
     count = settings.avatar_warmup + settings.avatar_frames
     chunks = frame_chunks(synthetic_speech(count / model.fps + 1.0), count, cfg)
@@ -357,8 +358,7 @@ def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: B
             with torch.no_grad():
                 for chunk in chunks:
                     start = time.perf_counter()
-                    for name in runner.names:
-                        runner.push(name, chunk)
+                    runner.push_many({name: chunk for name in runner.names})
                     for name, pose in runner.step().items():
                         rigs[name].publish(pose)
                     timings.append(time.perf_counter() - start)

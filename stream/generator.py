@@ -20,7 +20,8 @@ from gesturecast.model.motion_features import FeatureLayout, axis_vector, featur
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
 from gesturecast.model.skeleton import forward_kinematics_matrices
-from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
+from gesturecast.model.speech_features import (SpeechFeatureConfig, StreamingSpeechFeatures, pose_frame_index_scalar,
+                                                  push_many)
 
 ROOT_MODES = ("free", "anchored", "locked")
 #: Step backends and precisions of `make_step_backend`.
@@ -181,14 +182,35 @@ def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[i
     return poses
 
 
-def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np.ndarray:
     """RMS dBFS of the len(tail) samples ending at each of `ends` (indices into tail ++ chunk)."""
     window = tail.shape[0]
     buffer = np.concatenate([tail, chunk])
     # one dot product per end: a frame brings one or two ends, so this beats a running sum over the chunk
-    segments = (buffer[end - window : end] for end in np.clip(ends, window, buffer.shape[0]).tolist())
+    segments = (buffer[end - window : end] for end in (min(max(int(e), window), buffer.shape[0]) for e in ends))
     mean_square = np.array([np.dot(segment, segment) for segment in segments], dtype=np.float64) / window
     return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
+
+
+def listen_many(generators: Sequence[StreamingGenerator], chunks: Sequence[np.ndarray]) -> list[tuple[int, torch.Tensor, np.ndarray]]:
+    """`StreamingGenerator.listen` of one chunk for each of several streams of one model, with one FFT and one
+    normalisation for all of them (the per-stream audio work of many avatars in one process)."""
+    if not generators:
+        return []
+    if any(g.model is not generators[0].model for g in generators):
+        raise GesturecastError("listen_many needs streams of one model")
+    mono = []
+    for samples in chunks:
+        chunk = np.asarray(samples, dtype=np.float64)
+        if chunk.ndim > 1 and sorted(chunk.shape)[-2] > 1:
+            raise GesturecastError(f"audio must be mono, got an array of shape {chunk.shape}")
+        mono.append(chunk.reshape(-1))
+    firsts = [g._speech.frames_emitted for g in generators]
+    frames = push_many([g._speech for g in generators], mono)
+    counts = [f.shape[0] for f in frames]
+    levels = [g._levels(chunk, first, n) for g, chunk, first, n in zip(generators, mono, firsts, counts)]
+    feats = generators[0].model.audio_features(np.concatenate(frames)).split(counts)
+    return list(zip(firsts, feats, levels))
 
 
 def _read_only(*arrays: np.ndarray) -> None:
@@ -291,20 +313,15 @@ class StreamingGenerator:
     def listen(self, samples: np.ndarray) -> tuple[int, torch.Tensor, np.ndarray]:
         """The audio half of `push` (no network step): samples -> (index of the first new frame, its
         normalised audio features (n, 81), the frames' audio levels (n,)). A batched caller steps them."""
-        chunk = np.asarray(samples, dtype=np.float64)
-        if chunk.ndim > 1 and sorted(chunk.shape)[-2] > 1:
-            raise GesturecastError(f"audio must be mono, got an array of shape {chunk.shape}")
-        chunk = chunk.reshape(-1)
-        first = self._speech.frames_emitted
-        frames = self._speech.push(chunk)
-        count = frames.shape[0]
-        if count == 0:
-            self._advance_tail(chunk)
-            return first, torch.zeros(0, self._speech_dim), np.zeros(0)
-        ends = samples_needed(np.arange(first, first + count), self._speech.cfg) - (self._received - self._tail.shape[0])
-        levels = audio_levels(self._tail, chunk, ends)
+        return listen_many([self], [samples])[0]
+
+    def _levels(self, chunk: np.ndarray, first: int, count: int) -> np.ndarray:
+        """Audio levels of the `count` frames from `first` that `chunk` completed; then keeps its tail."""
+        cfg, offset = self._speech.cfg, self._received - self._tail.shape[0]
+        ends = [pose_frame_index_scalar(k, cfg)[1] * cfg.hop - offset for k in range(first, first + count)]
+        levels = audio_levels(self._tail, chunk, ends) if count else np.zeros(0)
         self._advance_tail(chunk)
-        return first, self.model.audio_features(frames), levels
+        return levels
 
     def _advance_tail(self, chunk: np.ndarray) -> None:
         """Keep the last n_fft raw input samples for the audio level."""

@@ -24,6 +24,7 @@ ELEMENT_OVERHEAD = 4  # the int32 size before each bundle element
 _INT32 = struct.Struct(">i")
 _FLOAT32 = struct.Struct(">f")
 _UINT64 = struct.Struct(">Q")
+_IFI = struct.Struct(">ifi")
 
 
 class OscDecodeError(ValueError):
@@ -97,6 +98,19 @@ def encode_message(address: str, *args: OscArg) -> bytes:
         tags.append(tag)
         payloads.append(payload)
     return b"".join((osc_string(address), osc_string("".join(tags)), *payloads))
+
+
+@lru_cache(maxsize=256)
+def _float_message_head(address: str, count: int) -> bytes:
+    """Address and type tags of a message of one `i`, one `f`, one `i`, then `count` floats."""
+    return osc_string(address) + osc_string(",ifi" + "f" * count)
+
+
+def encode_float_message(address: str, first: int, time: float, start: int, values: np.ndarray) -> bytes:
+    """`encode_message(address, first, time, start, values)` for a float array, byte for byte, with the head
+    encoded once per address and size (the frame loop sends several such messages per avatar per frame)."""
+    flat = np.asarray(values, dtype=">f4").reshape(-1)
+    return _float_message_head(address, flat.shape[0]) + _IFI.pack(int(first), float(time), int(start)) + flat.tobytes()
 
 
 def encode_bundle(elements: Iterable[bytes], timetag: int = IMMEDIATELY) -> bytes:

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 from gesturecast.model.errors import GesturecastError
 from gesturecast.stream.frame import Frame, StreamInfo
-from gesturecast.stream.osc_codec import encode_message, message_size, osc_string, padded_size
+from gesturecast.stream.osc_codec import encode_float_message, encode_message, message_size, osc_string, padded_size
 
 MAX_DATAGRAM = 1400  # larger datagrams fragment on Ethernet; a lost fragment loses the whole datagram
 FRAME_ADDRESS = "/gesturecast/frame"
@@ -101,7 +101,7 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
     ):
         per_chunk = items_per_chunk(address, "ifi", width, limit)
         for start in range(0, len(values), per_chunk):
-            datagrams.append(encode_message(address, index, time, start, values[start : start + per_chunk]))
+            datagrams.append(encode_float_message(address, index, time, start, values[start : start + per_chunk]))
     return datagrams
 
 

@@ -74,9 +74,15 @@ def test_batched_equals_individual(model, clips):
     got: dict[str, list[Pose]] = {name: [] for name in names}
     starts = [0, 0, 0]
     while any(start < len(clips[k]) for k, start in enumerate(starts)) or batch.ready():
+        # the streams that have audio left are fed together (one feature extraction for all, as the runner does)
+        chunks = {name: clips[k][starts[k]:starts[k] + CHUNKS[k]] for k, name in enumerate(names)
+                  if starts[k] < len(clips[k])}
+        before = {name: batch.pending(name) for name in chunks}
+        queued = batch.push_many(chunks)
         for k, name in enumerate(names):
-            if starts[k] < len(clips[k]):
-                starts[k] = _feed(batch, name, clips[k], CHUNKS[k], starts[k])
+            if name in chunks:
+                assert batch.pending(name) == before[name] + queued[name]
+                starts[k] += CHUNKS[k]
         while batch.ready():
             for name, pose in batch.step().items():
                 got[name].append(pose)

@@ -27,6 +27,7 @@ from gesturecast.stream.osc_codec import (
     OscMessage,
     decode_packet,
     encode_bundle,
+    encode_float_message,
     encode_message,
     iter_messages,
 )
@@ -175,6 +176,15 @@ def test_float_array_and_numpy_scalars_encode_like_python_values() -> None:
     expected = python_osc_message("/a/b", 7, 0.5, *(float(np.float32(v)) for v in values.ravel()))
     assert encode_message("/a/b", np.int64(7), np.float32(0.5), values) == expected
     assert encode_message("/a/b", np.int32(7), np.float64(0.5), values.astype(np.float32)) == expected
+
+
+@pytest.mark.parametrize("shape", [(0,), (1,), (26, 4), (87, 3)])
+def test_float_messages_equal_the_general_encoder_and_python_osc(shape: tuple[int, ...]) -> None:
+    values = np.random.default_rng(4).normal(size=shape)
+    fast = encode_float_message("/gesturecast/joints/rot", 12, 0.4, 3, values)
+    assert fast == encode_message("/gesturecast/joints/rot", 12, 0.4, 3, values)
+    floats = (float(np.float32(v)) for v in values.ravel())
+    assert fast == python_osc_message("/gesturecast/joints/rot", 12, 0.4, 3, *floats)
 
 
 def test_bundles_equal_python_osc_bytes() -> None:

@@ -23,6 +23,7 @@ from gesturecast.model.speech_features import (
     frame_times,
     mel_frames,
     num_frames,
+    push_many,
     resample_to_fps,
     samples_needed,
     speech_features,
@@ -75,6 +76,28 @@ def test_streaming_random_chunks_incl_single_samples(long_audio: np.ndarray) -> 
     sizes = np.random.default_rng(7).choice([1, 1, 1, 2, 3, 17, 199, 200, 201, 533, 1600, 4096], size=400)
     for cfg in (CFG, NO_GAIN):
         np.testing.assert_allclose(_stream(x, sizes, cfg), speech_features(x, cfg), **TOL)
+
+
+def test_push_many_equals_each_stream_alone(long_audio: np.ndarray) -> None:
+    """Three streams fed together in chunks of their own sizes (0 and 1 samples included), one FFT per call."""
+    clips = [long_audio[:48000], long_audio[48000:80000] * 0.1, long_audio[16000:64000]]
+    sizes = [[533], [0, 1, 1600], [160, 4096]]
+    streams = [StreamingSpeechFeatures(CFG) for _ in clips]
+    got: list[list[np.ndarray]] = [[] for _ in clips]
+    starts, call = [0, 0, 0], 0
+    while any(start < len(clip) for start, clip in zip(starts, clips)):
+        chunks = []
+        for k, clip in enumerate(clips):
+            size = sizes[k][call % len(sizes[k])]
+            chunks.append(clip[starts[k] : starts[k] + size])
+            starts[k] += size
+        for k, frames in enumerate(push_many(streams, chunks)):
+            got[k].append(frames)
+        call += 1
+    for k, clip in enumerate(clips):
+        np.testing.assert_allclose(np.concatenate(got[k]), _stream(clip, sizes[k] if sizes[k][0] else [1600]), **TOL)
+    with pytest.raises(GesturecastError, match="one speech-feature config"):
+        push_many([StreamingSpeechFeatures(CFG), StreamingSpeechFeatures(NO_GAIN)], [clips[0][:10]] * 2)
 
 
 def test_empty_pushes_and_first_frame() -> None:
