@@ -225,8 +225,7 @@ def features_to_local_matrices(features: Any, layout: FeatureLayout, skeleton: S
         raise GesturecastError(
             f"features have {features.shape[-1]} values for {skeleton.num_joints} joints; layout expects {layout.dim}"
         )
-    animated = np.array([[1.0] if skeleton.has_positions(j) else [0.0] for j in range(skeleton.num_joints)])
-    offsets, animated = _like(features, np.array(skeleton.offsets), animated)
+    offsets, animated = _like(features, skeleton.offsets, skeleton.position_mask)
     positions = layout.joints(features, layout.positions)
     positions = animated * positions + (1.0 - animated) * offsets
     return sixd_to_matrix(layout.joints(features, layout.rotations)), positions

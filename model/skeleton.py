@@ -10,7 +10,7 @@ from __future__ import annotations
 import fnmatch
 import re
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any, Sequence
 
 import numpy as np
@@ -90,6 +90,14 @@ class Skeleton:
     def has_positions(self, j: int) -> bool:
         """Whether joint j carries position channels (its local translation is animated)."""
         return any(c in POSITION_CHANNELS for c in self.channels[j])
+
+    @cached_property
+    def position_mask(self) -> np.ndarray:
+        """(J, 1) float: 1 for joints with position channels, 0 for the others (read-only, computed once:
+        every decoded frame uses it)."""
+        mask = np.array([[1.0] if self.has_positions(j) else [0.0] for j in range(self.num_joints)])
+        mask.setflags(write=False)
+        return mask
 
     def to_dict(self) -> dict[str, Any]:
         """Plain lists, strings and floats only, so it can live inside a weights_only torch checkpoint."""

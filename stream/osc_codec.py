@@ -24,7 +24,6 @@ ELEMENT_OVERHEAD = 4  # the int32 size before each bundle element
 _INT32 = struct.Struct(">i")
 _FLOAT32 = struct.Struct(">f")
 _UINT64 = struct.Struct(">Q")
-_IFI = struct.Struct(">ifi")
 
 
 class OscDecodeError(ValueError):
@@ -101,16 +100,20 @@ def encode_message(address: str, *args: OscArg) -> bytes:
 
 
 @lru_cache(maxsize=256)
-def _float_message_head(address: str, count: int) -> bytes:
-    """Address and type tags of a message of one `i`, one `f`, one `i`, then `count` floats."""
-    return osc_string(address) + osc_string(",ifi" + "f" * count)
+def _fixed_message_parts(address: str, prefix: str, count: int) -> tuple[bytes, struct.Struct]:
+    """The address and type tags of a message of `prefix` (i/f tags) then `count` floats, and the prefix's packer."""
+    if set(prefix) - {"i", "f"}:
+        raise ValueError(f"a fixed message prefix has only i and f arguments, got {prefix!r}")
+    return osc_string(address) + osc_string("," + prefix + "f" * count), struct.Struct(">" + prefix)
 
 
-def encode_float_message(address: str, first: int, time: float, start: int, values: np.ndarray) -> bytes:
-    """`encode_message(address, first, time, start, values)` for a float array, byte for byte, with the head
-    encoded once per address and size (the frame loop sends several such messages per avatar per frame)."""
-    flat = np.asarray(values, dtype=">f4").reshape(-1)
-    return _float_message_head(address, flat.shape[0]) + _IFI.pack(int(first), float(time), int(start)) + flat.tobytes()
+def encode_fixed_message(address: str, prefix: str, numbers: tuple[int | float, ...], *arrays: np.ndarray) -> bytes:
+    """`encode_message(address, *numbers, *arrays)` byte for byte, for `numbers` typed by `prefix` (i/f tags) and
+    float arrays, with the head encoded once per address and size: the frame loop sends several such messages
+    per avatar per frame."""
+    flat = [np.asarray(a, dtype=">f4").reshape(-1) for a in arrays]
+    head, packer = _fixed_message_parts(address, prefix, sum(f.shape[0] for f in flat))
+    return b"".join((head, packer.pack(*numbers), *(f.tobytes() for f in flat)))
 
 
 def encode_bundle(elements: Iterable[bytes], timetag: int = IMMEDIATELY) -> bytes:

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 from gesturecast.model.errors import GesturecastError
 from gesturecast.stream.frame import Frame, StreamInfo
-from gesturecast.stream.osc_codec import encode_float_message, encode_message, message_size, osc_string, padded_size
+from gesturecast.stream.osc_codec import encode_fixed_message, encode_message, message_size, osc_string, padded_size
 
 MAX_DATAGRAM = 1400  # larger datagrams fragment on Ethernet; a lost fragment loses the whole datagram
 FRAME_ADDRESS = "/gesturecast/frame"
@@ -93,7 +93,7 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
     index, time = int(frame.index), float(frame.time)
     datagrams = [
         encode_message(FRAME_ADDRESS, index, time, len(frame.local_rotations), float(frame.audio_level), frame.style),
-        encode_message(ROOT_ADDRESS, index, time, frame.root_position, frame.root_rotation),
+        encode_fixed_message(ROOT_ADDRESS, "if", (index, time), frame.root_position, frame.root_rotation),
     ]
     for address, values, width in (
         (ROTATIONS_ADDRESS, frame.local_rotations, 4),
@@ -101,7 +101,7 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
     ):
         per_chunk = items_per_chunk(address, "ifi", width, limit)
         for start in range(0, len(values), per_chunk):
-            datagrams.append(encode_float_message(address, index, time, start, values[start : start + per_chunk]))
+            datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), values[start : start + per_chunk]))
     return datagrams
 
 

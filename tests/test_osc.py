@@ -27,7 +27,7 @@ from gesturecast.stream.osc_codec import (
     OscMessage,
     decode_packet,
     encode_bundle,
-    encode_float_message,
+    encode_fixed_message,
     encode_message,
     iter_messages,
 )
@@ -178,13 +178,16 @@ def test_float_array_and_numpy_scalars_encode_like_python_values() -> None:
     assert encode_message("/a/b", np.int32(7), np.float64(0.5), values.astype(np.float32)) == expected
 
 
-@pytest.mark.parametrize("shape", [(0,), (1,), (26, 4), (87, 3)])
-def test_float_messages_equal_the_general_encoder_and_python_osc(shape: tuple[int, ...]) -> None:
-    values = np.random.default_rng(4).normal(size=shape)
-    fast = encode_float_message("/gesturecast/joints/rot", 12, 0.4, 3, values)
-    assert fast == encode_message("/gesturecast/joints/rot", 12, 0.4, 3, values)
-    floats = (float(np.float32(v)) for v in values.ravel())
-    assert fast == python_osc_message("/gesturecast/joints/rot", 12, 0.4, 3, *floats)
+@pytest.mark.parametrize("shapes", [[(0,)], [(1,)], [(26, 4)], [(3,), (4,)]])
+def test_fixed_messages_equal_the_general_encoder_and_python_osc(shapes: list[tuple[int, ...]]) -> None:
+    rng = np.random.default_rng(4)
+    arrays = [rng.normal(size=shape) for shape in shapes]
+    fast = encode_fixed_message("/gesturecast/joints/rot", "ifi", (12, 0.4, -3), *arrays)
+    assert fast == encode_message("/gesturecast/joints/rot", 12, 0.4, -3, *arrays)
+    floats = (float(np.float32(v)) for a in arrays for v in a.ravel())
+    assert fast == python_osc_message("/gesturecast/joints/rot", 12, 0.4, -3, *floats)
+    with pytest.raises(ValueError, match="only i and f"):
+        encode_fixed_message("/x", "is", (1, 2))
 
 
 def test_bundles_equal_python_osc_bytes() -> None:
