@@ -269,8 +269,10 @@ def hand_indices(model: PretrainedModel) -> list[int]:
 
 def style_fidelity(takes: Sequence[EvalTake], exemplars: Sequence[int], truth: Sequence[dict[str, float]],
                    generated: Sequence[dict[str, float]]) -> dict[str, Any]:
-    """Pearson r across takes, per statistic, of generated vs ground truth (all, held-out region, outside), and of
-    generated vs the exemplar's ground truth; with the per-take numbers."""
+    """Pearson r across takes, per statistic, of generated vs ground truth (all, held-out region, outside), of
+    generated vs the exemplar's ground truth, and of the ground truth vs the exemplar's ground truth (what a model
+    that reproduced its exemplar's style exactly would score: the ceiling the exemplars allow); with the per-take
+    numbers."""
     inside = np.array([t.in_region for t in takes])
     statistics = {}
     for axis in AXES:
@@ -281,6 +283,7 @@ def style_fidelity(takes: Sequence[EvalTake], exemplars: Sequence[int], truth: S
             "r_all": pearson_r(gen, true), "r_held_out": pearson_r(gen[inside], true[inside]),
             "r_outside": pearson_r(gen[~inside], true[~inside]),
             "r_vs_exemplar": pearson_r(gen, true[list(exemplars)]),
+            "r_exemplar_truth": pearson_r(true, true[list(exemplars)]),
             "mean_truth": float(true.mean()), "mean_generated": float(gen.mean()),
         }
     distance = [float(np.linalg.norm(takes[e].style - t.style)) for t, e in zip(takes, exemplars)]
@@ -590,10 +593,11 @@ def format_table(report: dict[str, Any]) -> str:
              f"{report['region']}), generated vs ground truth; exemplar = nearest other take "
              f"(mean style distance {fid['exemplar_style_distance_mean']:.2f})",
              f"  {'statistic':<14}{'r all':>8}{'r held-out':>12}{'r outside':>11}{'r vs exemplar':>15}"
-             f"{'truth mean':>12}{'gen mean':>10}"]
+             f"{'ceiling':>9}{'truth mean':>12}{'gen mean':>10}"]
     for axis, s in fid["statistics"].items():
         lines.append(f"  {axis:<14}{_f(s['r_all']):>8}{_f(s['r_held_out']):>12}{_f(s['r_outside']):>11}"
-                     f"{_f(s['r_vs_exemplar']):>15}{_f(s['mean_truth']):>12}{_f(s['mean_generated']):>10}")
+                     f"{_f(s['r_vs_exemplar']):>15}{_f(s['r_exemplar_truth']):>9}{_f(s['mean_truth']):>12}"
+                     f"{_f(s['mean_generated']):>10}")
     lines.append(f"timing (hands; BC sigma {BC_SIGMA} s)      {'all':>22}{'held-out':>22}")
     rows = [("BC generated / ground truth", lambda t: f"{_f(t.get('bc_generated'))} / {_f(t.get('bc_ground_truth'))}"),
             ("BC ratio (target >= 0.9)", lambda t: _f(t.get("bc_ratio"))),

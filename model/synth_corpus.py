@@ -110,15 +110,33 @@ def make_take(job: _TakeJob) -> dict[str, Any]:
     }
 
 
+def _shared_styles(count: int, seed: int, labels: Sequence[str], takes_per_style: int) -> list[tuple[str, Style]]:
+    """(label, style) of each take when every sampled style is used by `takes_per_style` consecutive takes: style g
+    has label labels[g % len(labels)] and is drawn from its own generator (not the takes' seeds)."""
+    groups = math.ceil(count / takes_per_style)
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, takes_per_style]).spawn(groups)]
+    shared = [(labels[g % len(labels)], sample_style(rngs[g], labels[g % len(labels)])) for g in range(groups)]
+    return [shared[i // takes_per_style] for i in range(count)]
+
+
 def _jobs(count: int, seed: int, take_seconds: float, labels: Sequence[str], folder: Path, library: str | None,
-          styles: Sequence[Style] | None = None, listening: float = DEFAULT_LISTENING) -> list[_TakeJob]:
-    """One job per take: names synth_0000…, seeds spawned from the corpus seed, labels (or explicit styles) in turn."""
+          styles: Sequence[Style] | None = None, listening: float = DEFAULT_LISTENING,
+          takes_per_style: int = 1) -> list[_TakeJob]:
+    """One job per take: names synth_0000…, seeds spawned from the corpus seed, labels (or explicit styles) in turn;
+    with `takes_per_style` > 1 consecutive takes share one sampled style (a take's own seed then varies only its
+    speech and gestures)."""
     seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(count)]
     if styles:
         return [
             _TakeJob(f"synth_{i:04d}", i, seeds[i], CUSTOM_LABEL, take_seconds, str(folder), library,
                      tuple(float(v) for v in styles[i % len(styles)].vector()), listening)
             for i in range(count)
+        ]
+    if takes_per_style > 1:
+        return [
+            _TakeJob(f"synth_{i:04d}", i, seeds[i], label, take_seconds, str(folder), library,
+                     tuple(float(v) for v in style.vector()), listening)
+            for i, (label, style) in enumerate(_shared_styles(count, seed, labels, takes_per_style))
         ]
     return [
         _TakeJob(f"synth_{i:04d}", i, seeds[i], labels[i % len(labels)], take_seconds, str(folder), library,
@@ -205,12 +223,14 @@ def synthesize_corpus(
     show_progress: bool = True,
     styles: Sequence[Style] | None = None,
     listening: float = DEFAULT_LISTENING,
+    takes_per_style: int = 1,
 ) -> Summary:
     """Write about `minutes` of procedural co-speech takes of ≈take_seconds each to out_dir; see module doc.
 
     `styles`, when given, replaces the labels: take i gets exactly styles[i % len(styles)], labelled "custom"
     (e.g. test takes inside a style region held out of training). `listening` is the share of pauses that are
-    2-5 s listening silences.
+    2-5 s listening silences. `takes_per_style` > 1: each sampled style is used by that many consecutive takes
+    with different speech (test splits, so that an exemplar can come from another take of exactly the same style).
     """
     started = time.perf_counter()
     out_dir = Path(out_dir)
@@ -218,6 +238,8 @@ def synthesize_corpus(
         raise GesturecastError(f"synth needs minutes > 0 and take length >= 5 s; got {minutes} min, {take_seconds} s")
     if not 0.0 <= listening < 1.0:
         raise GesturecastError(f"synth needs a listening share in [0, 1), got {listening}")
+    if takes_per_style < 1:
+        raise GesturecastError(f"synth needs takes per style >= 1, got {takes_per_style}")
     _check_labels(labels)
     _prepare_target(out_dir, overwrite)
     espeak_engine(library)
@@ -226,13 +248,14 @@ def synthesize_corpus(
     temporary = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     temporary.chmod(0o755)
     try:
-        jobs = _jobs(count, seed, take_seconds, labels, temporary, library, styles, listening)
+        jobs = _jobs(count, seed, take_seconds, labels, temporary, library, styles, listening, takes_per_style)
         progress = Progress(count, "synth") if show_progress else None
         entries = _run(jobs, workers, library, progress)
         takes = {job.name: entry for job, entry in zip(jobs, entries)}
         (temporary / STYLES).write_text(json.dumps({n: e["style_label"] for n, e in takes.items()}, indent=1) + "\n")
         manifest = {"format": FORMAT, "version": VERSION, "seed": seed, "fps": FPS, "sample_rate": MODEL_SR,
-                    "take_seconds": take_seconds, "listening": listening, "axes": list(AXES), "takes": takes}
+                    "take_seconds": take_seconds, "listening": listening, "takes_per_style": takes_per_style,
+                    "axes": list(AXES), "takes": takes}
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if progress:
             progress.close()

@@ -17,7 +17,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.evaluate import (
     AXES, EvalTake, beat_consistency, choose_exemplars, derivative_magnitude, hand_beat_consistency, held_out_styles,
     in_region, pairwise_spread, parse_region, pca_2d, pearson_r, real_speech_signal, speaking_mask, speed_minima,
-    looped_features, matching_minute, timing_metrics, TakeMotion,
+    looped_features, matching_minute, style_fidelity, timing_metrics, TakeMotion,
 )
 from gesturecast.model.png import Canvas, encode_png, panel_grid
 
@@ -156,6 +156,21 @@ def test_exemplars_are_nearest_other_take_of_the_same_preset_or_any_label():
         choose_exemplars(takes[:1])
 
 
+def test_style_fidelity_reports_the_ceiling_the_exemplars_allow():
+    """Twins a/b and c/d; a model that copies its exemplar's statistic exactly scores r_vs_exemplar 1, and its r
+    against the truth equals the ceiling r(truth, exemplar truth)."""
+    takes = [_take(n, "custom", [v, v]) for n, v in (("a", 0.1), ("b", 0.1), ("c", 0.9), ("d", 0.9))]
+    truth = [{axis: value for axis in AXES} for value in (1.0, 2.0, 5.0, 8.0)]
+    exemplars = choose_exemplars(takes)
+    assert exemplars == [1, 0, 3, 2]
+    copied = [truth[e] for e in exemplars]
+    stats = style_fidelity(takes, exemplars, truth, copied)["statistics"]["extent"]
+    ceiling = pearson_r([1.0, 2.0, 5.0, 8.0], [2.0, 1.0, 8.0, 5.0])
+    assert stats["r_vs_exemplar"] == pytest.approx(1.0)
+    assert stats["r_exemplar_truth"] == pytest.approx(ceiling) and stats["r_all"] == pytest.approx(ceiling)
+    assert ceiling < 0.95
+
+
 def test_real_speech_signal_places_clips_between_noise_pauses():
     sr = 1000
     clips = [np.full(500, 0.5), np.full(300, -0.5)]
@@ -195,7 +210,8 @@ REPORT_KEYS = {"model", "data", "corpus", "region", "style_fidelity", "timing", 
                "style_projection", "real_speech", "targets"}
 TIMING_KEYS = {"takes", "bc_generated", "bc_ground_truth", "bc_ratio", "bc_ground_truth_mismatched_audio", "bc_every_minimum",
                "hellinger_hand_speed", "hand_speed_mean", "hand_speed_histogram", "acceleration", "jerk"}
-STAT_KEYS = {"statistic", "r_all", "r_held_out", "r_outside", "r_vs_exemplar", "mean_truth", "mean_generated"}
+STAT_KEYS = {"statistic", "r_all", "r_held_out", "r_outside", "r_vs_exemplar", "r_exemplar_truth", "mean_truth",
+             "mean_generated"}
 
 
 @pytest.fixture(scope="module")

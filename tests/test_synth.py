@@ -270,3 +270,20 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
         assert len(words) == take["words"] > 0 and words[-1].end <= len(audio) / SR
     with pytest.raises(GesturecastError, match="not empty"):
         synthesize_corpus(tmp_path / "a", 0.1, seed=4, **args)
+
+
+def test_takes_per_style_share_one_style_with_different_speech(tmp_path):
+    _espeak_or_skip()
+    synthesize_corpus(tmp_path / "a", 0.4, seed=4, take_seconds=6.0, labels=("calm", "random"), takes_per_style=2,
+                      show_progress=False, workers=1)
+    manifest = json.loads((tmp_path / "a" / MANIFEST).read_text())
+    takes = [manifest["takes"][f"synth_{i:04d}"] for i in range(4)]
+    assert manifest["takes_per_style"] == 2
+    assert [t["style_label"] for t in takes] == ["calm", "calm", "random", "random"]
+    assert takes[0]["style"] == takes[1]["style"] and takes[2]["style"] == takes[3]["style"]
+    assert takes[0]["style"] != takes[2]["style"]
+    assert takes[0]["style"] != preset("calm").as_dict()  # sampled around the preset, as with one take per style
+    wavs = [(tmp_path / "a" / f"synth_{i:04d}.wav").read_bytes() for i in range(4)]
+    assert wavs[0] != wavs[1] and wavs[2] != wavs[3]
+    with pytest.raises(GesturecastError, match="takes per style"):
+        synthesize_corpus(tmp_path / "b", 0.1, takes_per_style=0, show_progress=False)

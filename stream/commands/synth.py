@@ -11,7 +11,7 @@ def run(args: argparse.Namespace) -> int:
 
     summary = synthesize_corpus(args.out, args.minutes, seed=args.seed, take_seconds=args.take_seconds,
                                 listening=DEFAULT_LISTENING if args.listening is None else args.listening,
-                                workers=args.workers, overwrite=args.force)
+                                takes_per_style=args.takes_per_style, workers=args.workers, overwrite=args.force)
     print(f"wrote {summary.takes} takes ({summary.seconds / 60:.1f} min, {summary.words} words, "
           f"{summary.gestures} gestures) to {summary.out_dir} in {summary.elapsed:.0f} s")
     for label, count in summary.styles.items():
@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--listening", type=float,
                    help="share of pauses that are 2-5 s listening silences, when the speaker rests (default 0.15, "
                         "synth_corpus.DEFAULT_LISTENING; 0: none, the corpus made before they existed)")
+    p.add_argument("--takes-per-style", type=int, default=1,
+                   help="consecutive takes that share one sampled style, with different speech (default 1; 2 or more "
+                        "for a test split, so an exemplar can come from another take of exactly the same style)")
     p.add_argument("--workers", type=int, help="parallel processes (default: up to 2)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(handler=run)
