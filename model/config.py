@@ -105,9 +105,15 @@ class LossConfig:
         _require(self.kl_anneal_steps >= 0, "loss.kl_anneal_steps must be >= 0")
 
 
+#: Where a training window's style clip comes from (TrainConfig.style_clip, dataset.WindowSampler).
+STYLE_CLIPS = ("containing", "elsewhere")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimiser schedule, batch shape (windows of `window` frames, style clips of style_min..style_max) and I/O cadence."""
+    """Optimiser schedule, batch shape (windows of `window` frames, style clips of style_min..style_max frames taken
+    as `style_clip` says: "containing" the window, as the paper does, or "elsewhere" in the same take) and I/O
+    cadence."""
 
     lr: float = 1e-4
     lr_decay: float = 0.995
@@ -116,6 +122,7 @@ class TrainConfig:
     window: int = 128
     style_min: int = 128
     style_max: int = 256
+    style_clip: str = "containing"
     steps: int = 100000
     grad_clip: float = 1.0
     log_every: int = 100
@@ -127,7 +134,8 @@ class TrainConfig:
         _require(min(self.decay_every, self.batch, self.window, self.steps, self.log_every,
                      self.checkpoint_every) >= 1, "train counts and sizes must be >= 1")
         _require(self.window <= self.style_min <= self.style_max,
-                 "train needs window <= style_min <= style_max (the style clip contains the target window)")
+                 "train needs window <= style_min <= style_max (a style clip can contain the target window)")
+        _require(self.style_clip in STYLE_CLIPS, f"train.style_clip must be one of {', '.join(STYLE_CLIPS)}")
         _require(self.grad_clip > 0.0, "train.grad_clip must be > 0")
 
 

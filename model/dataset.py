@@ -1,5 +1,5 @@
 """The prepared-data format (a JSON manifest plus one compact .npz shard per take) and the sampler
-of training windows: a target window of T frames and a style clip from the same take containing it."""
+of training windows: a target window of T frames and a style clip from the same take (containing it, or elsewhere)."""
 
 from __future__ import annotations
 
@@ -78,11 +78,15 @@ def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
 
 class WindowSampler:
     """Draws training batches: takes and window starts uniformly over all valid windows, the style clip
-    a random length M in [style_min, style_max] (capped by the segment) that contains the window."""
+    a random length M in [style_min, style_max] (capped by the segment) that contains the window, or with
+    `style_clip="elsewhere"` lies in the same segment without overlapping it (containing it when the segment
+    has no room): then the style code can only carry what the whole take shares, its style, not the
+    window's content, as with an exemplar from another take at inference."""
 
     def __init__(self, data: PreparedData, window: int, style_min: int, style_max: int,
-                 audio_norm: Any, motion_norm: Any, seed: int) -> None:
+                 audio_norm: Any, motion_norm: Any, seed: int, style_clip: str = "containing") -> None:
         self.window, self.style_min, self.style_max = window, style_min, style_max
+        self.elsewhere = style_clip == "elsewhere"
         self.data = data
         self.audio_norm, self.motion_norm = audio_norm, motion_norm
         # one row per segment long enough for a window (+1 frame: the pose before it seeds the generator)
@@ -102,6 +106,16 @@ class WindowSampler:
         """Restore the RNG state saved by `state()`."""
         self.rng.bit_generator.state = state
 
+    def _elsewhere(self, a: int, b: int, start: int, end: int, m: int) -> int | None:
+        """Start of an m-frame clip in segment [a, b) that ends by `start` or begins at `end` (uniform over
+        all of them), None when there is none."""
+        before = max(0, start - m - a + 1)  # clip starts a .. start - m
+        after = max(0, b - m - end + 1)  # clip starts end .. b - m
+        if before + after == 0:
+            return None
+        k = int(self.rng.integers(before + after))
+        return a + k if k < before else end + k - before
+
     def sample(self, batch: int) -> dict[str, torch.Tensor]:
         """A batch of normalised tensors: audio (B,T,81), motion (B,T,D), previous pose (B,D), style (B,M,D)."""
         picks = self.rows[self.rng.choice(len(self.rows), size=batch, p=self.weights)]
@@ -113,9 +127,9 @@ class WindowSampler:
             take = self.data.takes[ti]
             start = int(self.rng.integers(a + 1, b - self.window + 1))
             end = start + self.window
-            lo = max(a, end - m)
-            hi = min(start, b - m)
-            clip = int(self.rng.integers(lo, hi + 1))
+            clip = self._elsewhere(a, b, start, end, m) if self.elsewhere else None
+            if clip is None:
+                clip = int(self.rng.integers(max(a, end - m), min(start, b - m) + 1))
             audio.append(take.audio[start:end])
             motion.append(take.motion[start:end])
             prev.append(take.motion[start - 1])

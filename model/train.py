@@ -133,7 +133,7 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
     optimizer = torch.optim.RAdam(model.parameters(), lr=tc.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
     sampler = WindowSampler(setup.data, tc.window, tc.style_min, tc.style_max, setup.audio_norm,
-                            setup.motion_norm, seed=tc.seed + rank)
+                            setup.motion_norm, seed=tc.seed + rank, style_clip=tc.style_clip)
     rest = setup.rest.to(dev)
     loss_fn = GestureLoss(cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales,
                           float(setup.data.manifest["fps"]))
