@@ -18,8 +18,13 @@ from torch import Tensor
 
 from gesturecast.model.config import LossConfig
 from gesturecast.model.motion_features import FeatureLayout, Normalizer, axis_vector, features_to_world, integrate_root
-from gesturecast.model.rotations import quat_apply
+from gesturecast.model.rotations import quat_apply, sixd_to_matrix
 from gesturecast.model.skeleton import Skeleton
+
+
+#: Floor of a joint's turning-speed scale in the turn profile, as a share of the mean over joints (joints that
+#: barely turn, such as the toes, would otherwise weigh their noise up without bound).
+TURN_SCALE_FLOOR = 0.25
 
 
 def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
@@ -74,9 +79,12 @@ def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, t
             _mae(pred_turn.sort(dim=1).values, target_turn.sort(dim=1).values))
 
 
-def turn_speeds(raw: Tensor, layout: FeatureLayout) -> Tensor:
-    """Angular speed (B, T, J) of each joint's local rotation, from raw (unnormalised) features (B, T, D)."""
-    return torch.sqrt(layout.joints(raw, layout.angular_velocities).square().sum(dim=-1) + 1e-8)
+def turn_speeds(raw: Tensor, layout: FeatureLayout, fps: float) -> Tensor:
+    """Turning speed (B, T-1, J) of each joint's local rotation between frames, from the rotations that decoding
+    uses (the 6-D features, not the angular-velocity ones a model can predict inconsistently with them):
+    |R_t+1 - R_t|_F / sqrt(2) per second, which is 2 sin(angle / 2), the angle for small steps."""
+    change = _diff(sixd_to_matrix(layout.joints(raw, layout.rotations)), fps)
+    return torch.sqrt(change.square().sum(dim=(-2, -1)) / 2.0 + 1e-8)
 
 
 @dataclass(frozen=True)
@@ -110,7 +118,10 @@ class GestureLoss:
         lay = self.layout
         self.local_vel_dims = np.r_[lay.velocities, lay.root_velocity].tolist()
         self.local_ang_dims = np.r_[lay.angular_velocities, lay.root_angular_velocity].tolist()
-        self.turn_scale = float(self.normalizer.std[lay.angular_velocities].mean())
+        # per joint, the data's spread of angular velocity (rad/s, as turn_speeds), floored at a quarter of the
+        # mean: every joint's turning counts alike (the head turns far less than the arms, and matters as much)
+        spread = lay.joints(self.normalizer.std, lay.angular_velocities).mean(axis=-1)
+        self.turn_scale = torch.tensor(np.maximum(spread, TURN_SCALE_FLOOR * spread.mean()))
 
     def __call__(self, pred: Tensor, target: Tensor, mu: Tensor, logvar: Tensor, step: int) -> dict[str, Tensor]:
         """All terms by name plus "loss", their weighted sum (the KL weight annealed by `step`)."""
@@ -131,9 +142,11 @@ class GestureLoss:
         speed, acceleration = motion_profiles(pred_world, target_world, self.fps)
         terms["speed_profile"] = speed / self.scales.velocity
         terms["accel_profile"] = acceleration / (self.scales.velocity * self.fps)
-        place, turn = pose_profiles(pred_world, target_world, turn_speeds(pred_raw, lay), turn_speeds(target_raw, lay))
+        scale = self.turn_scale.to(pred)
+        place, turn = pose_profiles(pred_world, target_world, turn_speeds(pred_raw, lay, self.fps) / scale,
+                                    turn_speeds(target_raw, lay, self.fps) / scale)
         terms["place_profile"] = place / self.scales.position
-        terms["turn_profile"] = turn / self.turn_scale
+        terms["turn_profile"] = turn
         pred_root, _ = integrate_root(pred_raw, lay, self.fps)
         target_root, _ = integrate_root(target_raw, lay, self.fps)
         forward = self.forward.to(pred.dtype)

@@ -6,6 +6,7 @@ import torch
 
 from gesturecast.model.losses import motion_profiles, pose_profiles, turn_speeds
 from gesturecast.model.motion_features import FeatureLayout
+from gesturecast.model.rotations import matrix_to_sixd
 
 FPS = 30.0
 
@@ -56,14 +57,24 @@ def test_place_profile_ignores_timing_and_charges_a_shrunk_gesture_space() -> No
     assert torch.isfinite(shrunk.grad).all()
 
 
-def test_turn_profile_charges_a_still_head_its_mean_turning_speed() -> None:
+def test_turn_speeds_come_from_the_decoded_rotations() -> None:
+    """A joint turning about y by 0, 0.1, 0.3, 0.3 rad per frame (its 6-D rotation features), with angular-velocity
+    features that say otherwise: the turn speeds are the angles' steps times fps."""
     layout = FeatureLayout(num_joints=2)
-    raw = torch.zeros(1, 4, layout.dim, dtype=torch.float64)
-    head = layout.angular_velocities.start + 3  # joint 1's angular velocity
-    raw[0, :, head:head + 2] = torch.tensor([[3.0, 4.0], [0.0, 0.0], [6.0, 8.0], [0.0, 1.0]])
-    speeds = turn_speeds(raw, layout)
-    assert torch.allclose(speeds[0, :, 1], torch.tensor([5.0, 0.0, 10.0, 1.0], dtype=torch.float64), atol=1e-3)
-    assert speeds[0, :, 0].max().item() < 1e-3
+    angles = torch.tensor([0.0, 0.1, 0.4, 0.7, 1.0], dtype=torch.float64)
+    matrices = torch.zeros(5, 3, 3, dtype=torch.float64)
+    matrices[:, 0, 0] = matrices[:, 2, 2] = torch.cos(angles)
+    matrices[:, 0, 2], matrices[:, 2, 0] = torch.sin(angles), -torch.sin(angles)
+    matrices[:, 1, 1] = 1.0
+    raw = torch.zeros(1, 5, layout.dim, dtype=torch.float64)
+    sixd = layout.joints(raw, layout.rotations)
+    sixd[0, :, 0] = matrix_to_sixd(torch.eye(3, dtype=torch.float64))
+    sixd[0, :, 1] = matrix_to_sixd(matrices)
+    raw[..., layout.angular_velocities] = 5.0
+    speeds = turn_speeds(raw, layout, FPS)
+    steps = torch.tensor([0.1, 0.3, 0.3, 0.3], dtype=torch.float64)
+    assert torch.allclose(speeds[0, :, 1], 2.0 * torch.sin(steps / 2.0) * FPS, atol=1e-3)
+    assert speeds[0, :, 0].max().item() < 1e-2
     world = torch.zeros(1, 4, 2, 3, dtype=torch.float64)
-    _, turn = pose_profiles(world, world, turn_speeds(torch.zeros_like(raw), layout), speeds)
-    assert abs(turn.item() - 16.0 / 8) < 1e-2  # (5 + 10 + 1) over 4 frames x 2 joints
+    _, turn = pose_profiles(world, world, torch.zeros_like(speeds), speeds)  # a model holding both joints still
+    assert abs(turn.item() - speeds.mean().item()) < 1e-9
