@@ -148,7 +148,9 @@ def _torch_namespace() -> type:
                 if isinstance(x, torch.Tensor):
                     out.append(x if x.is_floating_point() else x.to(dtype))
                 else:
-                    out.append(torch.as_tensor(np.asarray(x), dtype=dtype, device=ref.device))
+                    a = np.asarray(x)
+                    a = a if a.flags.writeable else a.copy()  # torch wraps numpy memory, and warns on read-only
+                    out.append(torch.as_tensor(a, dtype=dtype, device=ref.device))
             return tuple(out)
 
         @staticmethod
