@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from gesturecast.model.backend import Array, namespace
 from gesturecast.model.errors import GesturecastError
 
@@ -132,24 +134,44 @@ def quat_slerp(a: Array, b: Array, t: Array | float) -> Array:
     return _safe_normalize(xp, s0 * a + s1 * b)
 
 
+def _shepperd_map() -> tuple[np.ndarray, np.ndarray]:
+    """The 4x4 matrix whose row r is 4 q_r q, flattened (16,), as a linear map of the 9 matrix entries plus a
+    constant: coefficients (9, 16) and offsets (16,)."""
+    # entries m00 m01 m02 m10 m11 m12 m20 m21 m22 are 0..8; each cell is the signed sum of a few of them
+    cells = [
+        "+0+4+8", "+7-5", "+2-6", "+3-1",
+        "+7-5", "+0-4-8", "+3+1", "+2+6",
+        "+2-6", "+3+1", "-0+4-8", "+7+5",
+        "+3-1", "+2+6", "+7+5", "-0-4+8",
+    ]
+    coefficients = np.zeros((9, 16))
+    for cell, terms in enumerate(cells):
+        for sign, entry in zip(terms[::2], terms[1::2]):
+            coefficients[int(entry), cell] = 1.0 if sign == "+" else -1.0
+    offsets = np.zeros(16)
+    offsets[::5] = 1.0
+    coefficients.setflags(write=False)
+    offsets.setflags(write=False)
+    return coefficients, offsets
+
+
+_SHEPPERD = _shepperd_map()
+
+
 def quat_from_matrix(m: Array) -> Array:
     """Unit quaternions (w >= 0) of rotation matrices, by the largest-diagonal (Shepperd) method."""
     xp = namespace(m)
     (m,) = xp.asarrays(m)
     _check_matrix(m)
-    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    coefficients, offsets = xp.asarrays(m, *_SHEPPERD)[1:]
+    if xp.name == "numpy":
+        coefficients, offsets = coefficients.astype(m.dtype, copy=False), offsets.astype(m.dtype, copy=False)
+    lead = tuple(m.shape[:-2])
     # Row r of this 4x4 is 4 q_r q, with 4 q_r^2 on the diagonal: the row with the largest one divides safely.
-    rows = xp.stack([
-        1.0 + m00 + m11 + m22, m21 - m12, m02 - m20, m10 - m01,
-        m21 - m12, 1.0 + m00 - m11 - m22, m10 + m01, m02 + m20,
-        m02 - m20, m10 + m01, 1.0 - m00 + m11 - m22, m21 + m12,
-        m10 - m01, m02 + m20, m21 + m12, 1.0 - m00 - m11 + m22,
-    ], -1)
+    rows = m.reshape(lead + (9,)) @ coefficients + offsets
     diag = rows[..., ::5]
     best = xp.argmax(diag, -1)[..., None]
-    row = xp.take_along(rows.reshape(tuple(rows.shape[:-1]) + (4, 4)), best[..., None], -2)[..., 0, :]
+    row = xp.take_along(rows.reshape(lead + (4, 4)), best[..., None], -2)[..., 0, :]
     q = row / (2.0 * xp.sqrt(xp.clip(xp.take_along(diag, best, -1), 1e-12)))
     q = xp.where(q[..., :1] < 0, -q, q)
     return _safe_normalize(xp, q)

@@ -207,50 +207,37 @@ def forward_kinematics(rotations: Any, positions: Any, parents: Sequence[int]) -
 
     Joints of equal depth are processed together, so the cost grows with the hierarchy's depth, not J.
     """
-    return _chain(rotations, positions, parents, 1, quat_mul, quat_apply)
+    levels = _fk_levels(tuple(int(p) for p in parents))
+    joints, _ = levels[0]
+    world_rot, world_pos = [_take(rotations, joints)], [_take(positions, joints)]
+    for joints, where in levels[1:]:
+        parent_rot, parent_pos = _take(world_rot[-1], where), _take(world_pos[-1], where)
+        world_rot.append(quat_mul(parent_rot, _take(rotations, joints)))
+        world_pos.append(parent_pos + quat_apply(parent_rot, _take(positions, joints)))
+    inverse = np.argsort(np.concatenate([j for j, _ in levels]))
+    xp = namespace(rotations, positions)
+    return _take(xp.concat(world_rot, axis=-2), inverse), _take(xp.concat(world_pos, axis=-2), inverse)
 
 
 def forward_kinematics_matrices(rotations: Any, positions: Any, parents: Sequence[int]) -> tuple[Any, Any]:
     """forward_kinematics on rotation matrices (..., J, 3, 3): world matrices and positions (..., J, 3).
 
-    A level costs two matrix products instead of dozens of quaternion component operations, which is
-    what decoding one live frame (a few joints per array operation) pays for.
+    Each joint's local transform as one homogeneous 4x4 matrix, so a level of the hierarchy costs one gather
+    and one matrix product (half the time of composing rotations and positions apart, on the few joints per
+    array operation of one live frame).
     """
-    return _chain(rotations, positions, parents, 2, _matmul, _matvec)
-
-
-def _matmul(a: Any, b: Any) -> Any:
-    """Matrix products over the last two axes."""
-    return a @ b
-
-
-def _matvec(m: Any, v: Any) -> Any:
-    """Matrices (..., 3, 3) times vectors (..., 3)."""
-    return (m @ v[..., None])[..., 0]
-
-
-def _chain(rotations: Any, positions: Any, parents: Sequence[int], rotation_dims: int, compose: Any,
-           apply: Any) -> tuple[Any, Any]:
-    """Accumulate local transforms down the hierarchy level by level; rotations have `rotation_dims`
-    trailing axes after the joints axis (1: quaternions, 2: matrices)."""
-    tail = (slice(None),) * rotation_dims
-
-    def take_rotations(x: Any, index: np.ndarray) -> Any:
-        return x[(Ellipsis, index) + tail]
-
+    xp = namespace(rotations, positions)
+    bottom = xp.zeros(tuple(rotations.shape[:-2]) + (1, 4), rotations)
+    bottom[..., 0, 3] = 1.0
+    local = xp.concat([xp.concat([rotations, positions[..., None]], axis=-1), bottom], axis=-2)
     levels = _fk_levels(tuple(int(p) for p in parents))
     joints, _ = levels[0]
-    world_rot = [take_rotations(rotations, joints)]
-    world_pos = [_take(positions, joints)]
+    world = [local[..., joints, :, :]]
     for joints, where in levels[1:]:
-        parent_rot = take_rotations(world_rot[-1], where)
-        parent_pos = _take(world_pos[-1], where)
-        world_rot.append(compose(parent_rot, take_rotations(rotations, joints)))
-        world_pos.append(parent_pos + apply(parent_rot, _take(positions, joints)))
+        world.append(world[-1][..., where, :, :] @ local[..., joints, :, :])
     inverse = np.argsort(np.concatenate([j for j, _ in levels]))
-    xp = namespace(rotations, positions)
-    world_rot_all = xp.concat(world_rot, axis=-1 - rotation_dims)
-    return take_rotations(world_rot_all, inverse), _take(xp.concat(world_pos, axis=-2), inverse)
+    transforms = xp.concat(world, axis=-3)[..., inverse, :, :]
+    return transforms[..., :3, :3], transforms[..., :3, 3]
 
 
 def _compose(

@@ -4,7 +4,6 @@ publishing two avatars to their own UDP ports."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -230,31 +229,3 @@ def test_cli_two_avatars_publish_all_frames_to_their_own_ports(tmp_path, trained
         datagrams = collector.wait_for(10 ** 6, timeout=1.0)
         frames = [m for d in datagrams for m in iter_messages(decode_packet(d)) if m.address == "/gesturecast/frame"]
         assert [int(m.args[0]) for m in frames] == list(range(expected))
-
-
-def test_print_batched_frame_time(model, clips):
-    """Print (not assert) one batched frame (network step + every avatar's decoding) for B = 1..128
-    against B separate StreamingGenerators stepping one frame each (docs/avatars.md)."""
-    frame, warmup = clips[0][:533], clips[0][:16000]
-    print("\n   B  batched ms  separate ms")
-    for size in (1, 2, 4, 8, 16, 32, 64, 128):
-        batch, separate = BatchedGenerator(model), [_lane(model, k) for k in range(size)]
-        for k in range(size):
-            batch.add(str(k), _lane(model, k))
-            batch.push(str(k), warmup)
-            separate[k].push(warmup)
-        while batch.ready():
-            batch.step()
-        times: dict[str, list[float]] = {"batched": [], "separate": []}
-        for _ in range(6):
-            start = time.perf_counter()
-            for name in batch.names:
-                batch.push(name, frame)
-            while batch.ready():
-                batch.step()
-            times["batched"].append(time.perf_counter() - start)
-            start = time.perf_counter()
-            for generator in separate:
-                generator.push(frame)
-            times["separate"].append(time.perf_counter() - start)
-        print(f"{size:4d}  {1000 * np.median(times['batched']):10.2f}  {1000 * np.median(times['separate']):11.2f}")
