@@ -353,12 +353,19 @@ def diversity(model: PretrainedModel, takes: Sequence[EvalTake], distributions: 
             "exemplar_mu_spread_mean": mu_spread}
 
 
+def loop_periods(audio: Sequence[np.ndarray], frames: int, period: int) -> int:
+    """Whole periods of speech the stability run loops (0: under one period of it): all of it, but at most half
+    the run, so that the first period's audio is heard again before the run ends."""
+    return min(sum(a.shape[0] for a in audio) // period, max(1, frames // period // 2))
+
+
 def looped_features(audio: Sequence[np.ndarray], frames: int, period: int) -> np.ndarray:
-    """The speech features of the takes one after the other, cut to a multiple of `period` frames when longer
-    than one (so the loop repeats after whole minutes), repeated until `frames` frames."""
+    """The speech features of the takes one after the other, cut to `loop_periods` whole periods when longer
+    than one, repeated until `frames` frames."""
     joined = np.concatenate(list(audio))
-    if joined.shape[0] >= period:
-        joined = joined[: joined.shape[0] // period * period]
+    loop = loop_periods(audio, frames, period)
+    if loop:
+        joined = joined[: loop * period]
     return np.resize(joined, (frames, joined.shape[1]))
 
 
@@ -370,8 +377,8 @@ def matching_minute(whole: int, loop: int) -> int | None:
 
 def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor, minutes: float,
               progress: Progress | None = None) -> dict[str, Any]:
-    """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes,
-    for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger
+    """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes
+    (at most half the run), for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger
     distance between the first minute's hand-speed histogram and that of the last minute which hears the same
     audio (drift, not the difference between two stretches of speech), and the last minute's. `progress` advances
     once per minute stepped."""
@@ -379,7 +386,7 @@ def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: t
     minute = int(round(60 * fps))
     frames = max(minute, int(round(minutes * minute)))
     streams = embeddings.shape[0]
-    loop = sum(a.shape[0] for a in audio) // minute  # minutes before the audio repeats (0: under a minute of it)
+    loop = loop_periods(audio, frames, minute)  # minutes before the audio repeats (0: under a minute of it)
     feats = model.audio_features(looped_features(audio, frames, minute))
     speeds: list[np.ndarray] = []
     histograms: list[np.ndarray] = []

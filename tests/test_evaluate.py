@@ -17,7 +17,7 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.evaluate import (
     AXES, EvalTake, beat_consistency, choose_exemplars, derivative_magnitude, hand_beat_consistency, held_out_styles,
     in_region, pairwise_spread, parse_region, pca_2d, pearson_r, real_speech_signal, speaking_mask, speed_minima,
-    looped_features, matching_minute, style_fidelity, timing_metrics, TakeMotion,
+    loop_periods, looped_features, matching_minute, style_fidelity, timing_metrics, TakeMotion,
 )
 from gesturecast.model.png import Canvas, encode_png, panel_grid
 
@@ -302,3 +302,6 @@ def test_stability_compares_minutes_that_hear_the_same_audio() -> None:
     assert looped.shape == (9000, 2)
     np.testing.assert_array_equal(looped[1800:3600], looped[:1800])  # cut to one whole minute, then repeated
     np.testing.assert_array_equal(looped_features([np.ones((100, 2))], 250, 1800), np.ones((250, 2)))  # under a minute
+    long = [np.arange(20 * 1800, dtype=float).reshape(-1, 1)]  # 20 minutes of speech, a 6-minute run
+    assert loop_periods(long, 6 * 1800, 1800) == 3 and loop_periods(takes, 6 * 1800, 1800) == 1
+    np.testing.assert_array_equal(looped_features(long, 6 * 1800, 1800)[3 * 1800:], long[0][:3 * 1800])
