@@ -245,7 +245,6 @@ class StreamingGenerator:
         self.crossfade_frames = crossfade_frames
         self.fps = model.fps
         self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
-        self._speech_dim = model.model.speech_encoder.in_dim
         self._root = RootIntegrator(model.layout, model.fps)
         self._decay = math.exp(-1.0 / (model.fps * ANCHOR_TAU_S))
         self.anchor_radius = ANCHOR_RADIUS_M * UNITS_PER_METRE.get(model.skeleton.units, 100.0)
