@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
 # Measured on the 2-core build machine: synth 2 x 20 s, noise 2 x 7 s, prepare 4 x 30-55 s, training
-# 34 + 16 + 25 + 15 + 15 + 24 min (110 min of training in all, on 2 threads).
+# 34 + 16 + 25 + 15 + 15 + 24 + 15 + 30 min (155 min of training in all, on 2 threads).
+# Phases 1-6 ran before the place and turn profiles and train.style_clip existed: configs/default.toml now turns
+# them on, so re-running this script uses them from phase 1 on (a recipe at least as good, not the same bytes).
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
@@ -44,4 +46,12 @@ train 1500 --data "$work/noisy_listening" --out "$work/run5" --init "$work/run4/
 #    -50 LUFS was gained up (the start of takes with loud noise, long noisy pauses); this script prepares
 #    all three phases with the gate.
 train 1800 --data "$work/noisy_listening" --out "$work/run6" --init "$work/run5/model.pt" --max-steps 2000
-cp "$work/run6/model.pt" "$scripts/../model/assets/default.pt"
+# 7. 1000 steps with the place and turn profiles (sorted joint positions and turning speeds per window): the MAE
+#    terms shrank every gesture and kept the head still (generated head 1.3 deg/s vs the data's 14). It ran on
+#    commit 9d6bfe2, whose turn profile read the predicted angular-velocity features; the model learned to move
+#    those and not its rotations, so phase 8 measures turning on the decoded rotations (as this code does here).
+train 1500 --data "$work/noisy_listening" --out "$work/run7" --init "$work/run6/model.pt" --max-steps 1000
+# 8. 2000 steps with that turn profile (each joint on its own scale) and style clips taken elsewhere in the
+#    window's take (train.style_clip = "elsewhere"), as an exemplar from another take is at inference.
+train 2700 --data "$work/noisy_listening" --out "$work/run8" --init "$work/run7/model.pt" --max-steps 2000
+cp "$work/run8/model.pt" "$scripts/../model/assets/default.pt"
