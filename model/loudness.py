@@ -184,9 +184,11 @@ class CausalGain:
         """The smoothed gain (dB) that will be reached at the end of the current block."""
         return self.state.gain_db
 
-    def _k_weight(self, seg: np.ndarray) -> np.ndarray:
-        """K-weight one segment, carrying the filter state."""
-        out, self.state.zi = scipy.signal.lfilter(self._b, self._a, seg, zi=self.state.zi)
+    def k_weight(self, x: np.ndarray) -> np.ndarray:
+        """K-weight a chunk, carrying the filter state (the first half of `process`)."""
+        if x.shape[0] == 0:
+            return x.copy()  # lfilter returns an uninitialised final state for empty input
+        out, self.state.zi = scipy.signal.lfilter(self._b, self._a, x, zi=self.state.zi)
         return out
 
     def _smoothed_gain_db(self) -> float:
@@ -224,20 +226,46 @@ class CausalGain:
     def process(self, chunk: np.ndarray) -> np.ndarray:
         """Apply the gain to a mono chunk of any length (float64 out); state carries over."""
         x = np.asarray(chunk, dtype=np.float64).reshape(-1)
+        return self.apply(x, self.k_weight(x))
+
+    def apply(self, x: np.ndarray, weighted: np.ndarray) -> np.ndarray:
+        """The second half of `process`: the gain on x (float64, 1-D), given its K-weighted copy `weighted`."""
         out = np.empty_like(x)
         st = self.state
         i = 0
         while i < x.shape[0]:
             take = min(self.block_len - st.pos, x.shape[0] - i)
-            seg = x[i : i + take]
-            st.block[st.pos : st.pos + take] = self._k_weight(seg)
+            st.block[st.pos : st.pos + take] = weighted[i : i + take]
             ramp = self._ramp[st.pos : st.pos + take]
-            out[i : i + take] = seg * (st.gain_start + (st.gain_end - st.gain_start) * ramp)
+            out[i : i + take] = x[i : i + take] * (st.gain_start + (st.gain_end - st.gain_start) * ramp)
             st.pos += take
             i += take
             if st.pos == self.block_len:
                 self._finish_block()
         return out
+
+
+def process_many(gains: list[CausalGain], chunks: list[np.ndarray]) -> list[np.ndarray]:
+    """`process` of one float64 1-D chunk per gain (one sample rate), the K-weighting of chunks of equal length in
+    one filter call over their rows (many avatars in one process, each sending a frame of audio); the same
+    samples as separate calls."""
+    weighted: list[np.ndarray | None] = [None] * len(gains)
+    by_length: dict[int, list[int]] = {}
+    for index, chunk in enumerate(chunks):
+        by_length.setdefault(chunk.shape[0], []).append(index)
+    for length, rows in by_length.items():
+        if len(rows) == 1 or length == 0:
+            for r in rows:
+                weighted[r] = gains[r].k_weight(chunks[r])
+            continue
+        first = gains[rows[0]]
+        if any(gains[r].sr != first.sr for r in rows):
+            raise GesturecastError("process_many needs gains of one sample rate")
+        out, zf = scipy.signal.lfilter(first._b, first._a, np.stack([chunks[r] for r in rows]), axis=-1,
+                                       zi=np.stack([gains[r].state.zi for r in rows]))
+        for k, r in enumerate(rows):
+            weighted[r], gains[r].state.zi = out[k], zf[k]
+    return [gain.apply(chunk, w) for gain, chunk, w in zip(gains, chunks, weighted)]
 
 
 def apply_causal_gain(x: np.ndarray, sr: int, target_lufs: float = TARGET_LUFS) -> np.ndarray:

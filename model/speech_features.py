@@ -31,7 +31,7 @@ import numpy as np
 import scipy.fft
 
 from gesturecast.model.errors import GesturecastError
-from gesturecast.model.loudness import TARGET_LUFS, CausalGain, apply_causal_gain
+from gesturecast.model.loudness import TARGET_LUFS, CausalGain, apply_causal_gain, process_many
 
 #: Floor added before taking logs (see the module docstring).
 LOG_EPS = 1e-10
@@ -177,14 +177,9 @@ class StreamingSpeechFeatures:
         self.frames_emitted = 0
         self._next = pose_frame_index_scalar(0, self.cfg)
 
-    def _windows(self, chunk: np.ndarray) -> np.ndarray:
-        """The first half of `push`: gain, then the Hann-windowed frames (k, n_fft) of the k mel frames the
-        chunk completes, oldest first; keeps the history."""
-        x = np.asarray(chunk, dtype=np.float64).reshape(-1)
-        if not np.isfinite(x).all():
-            raise GesturecastError("audio contains NaN or infinite samples")
-        if self._gain is not None:
-            x = self._gain.process(x)
+    def _windows(self, x: np.ndarray) -> np.ndarray:
+        """The middle of `push`: the Hann-windowed frames (k, n_fft) of the k mel frames that the gained samples x
+        complete, oldest first; keeps the history."""
         n_fft, hop = self.cfg.n_fft, self.cfg.hop
         signal = np.concatenate([self._history, x])
         ends = np.arange(n_fft + hop - self._since_hop, signal.shape[0] + 1, hop)
@@ -215,14 +210,24 @@ class StreamingSpeechFeatures:
 
 def push_many(streams: list[StreamingSpeechFeatures], chunks: list[np.ndarray]) -> list[np.ndarray]:
     """`push` of one chunk into each of several streams of one config, with one FFT and one product with the
-    feature matrix for all of them (many avatars in one process: per-call overhead, not arithmetic, is what
+    feature matrix for all of them, and one K-weighting filter call for chunks of equal length (many avatars in one process: per-call overhead, not arithmetic, is what
     a frame's few mel frames per stream cost). Returns each stream's new frames, as its own `push` would."""
     if not streams:
         return []
     cfg = streams[0].cfg
     if any(stream.cfg != cfg for stream in streams):
         raise GesturecastError("push_many needs streams of one speech-feature config")
-    windows = [stream._windows(chunk) for stream, chunk in zip(streams, chunks, strict=True)]
+    xs = []
+    for chunk in chunks:
+        x = np.asarray(chunk, dtype=np.float64).reshape(-1)
+        if not np.isfinite(x).all():
+            raise GesturecastError("audio contains NaN or infinite samples")
+        xs.append(x)
+    if len(xs) != len(streams):
+        raise GesturecastError(f"push_many got {len(xs)} chunks for {len(streams)} streams")
+    if cfg.causal_gain:
+        xs = process_many([stream._gain for stream in streams], xs)
+    windows = [stream._windows(x) for stream, x in zip(streams, xs)]
     spectrum = scipy.fft.rfft(np.concatenate(windows), axis=-1)
     mel = log_features(spectrum.real**2 + spectrum.imag**2, streams[0]._matrix)
     bounds = np.cumsum([w.shape[0] for w in windows])[:-1].tolist()

@@ -18,6 +18,7 @@ from gesturecast.model.loudness import (
     k_weighting_filters,
     mean_square_to_lufs,
     normalize_loudness,
+    process_many,
 )
 
 SR = 16000
@@ -50,6 +51,30 @@ def _chunked(gain: CausalGain, x: np.ndarray, sizes: np.ndarray) -> np.ndarray:
         out.append(gain.process(x[i : i + size]))
         i, n = i + size, n + 1
     return np.concatenate(out)
+
+
+def test_process_many_equals_separate_gains_with_empty_and_equal_chunks(zeggs_20s: np.ndarray) -> None:
+    """Four streams, two of them fed chunks of one length (one filter call over their rows), one fed nothing
+    every other call (lfilter leaves an uninitialised state for empty input, which must not be used)."""
+    clips = [zeggs_20s, zeggs_20s[::-1].copy(), zeggs_20s * 0.1, zeggs_20s[SR:]]
+    sizes = [[533], [533], [0, 1600], [160, 4096]]
+    together, alone = [CausalGain(SR) for _ in clips], [CausalGain(SR) for _ in clips]
+    got: list[list[np.ndarray]] = [[] for _ in clips]
+    want: list[list[np.ndarray]] = [[] for _ in clips]
+    starts = [0] * len(clips)
+    for call in range(150):
+        chunks = []
+        for k, clip in enumerate(clips):
+            size = sizes[k][call % len(sizes[k])]
+            chunks.append(clip[starts[k] : starts[k] + size])
+            starts[k] += size
+        for k, out in enumerate(process_many(together, chunks)):
+            got[k].append(out)
+            want[k].append(alone[k].process(chunks[k]))
+    for k in range(len(clips)):
+        np.testing.assert_array_equal(np.concatenate(got[k]), np.concatenate(want[k]))
+        assert together[k].gain_db == alone[k].gain_db
+    assert together[0].gain_db != 0.0  # the gain moved: 5 s, the speech starting after 2.4 s of silence
 
 
 def test_k_weighting_matches_pyloudnorm() -> None:
