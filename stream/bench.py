@@ -70,7 +70,7 @@ class BenchSettings:
     batch_seconds: float = 1.5
     batch_min_iterations: int = 20
     offline_seconds: float = 20.0
-    avatar_frames: int = 90
+    avatar_frames: int = 300  # 10 s of frames per batch size: p99 is then the 3rd-worst frame, not the worst
     avatar_warmup: int = 10
     quick: bool = False
 
