@@ -53,8 +53,8 @@ RANDOM_STYLE = "random"
 #: The issue's acceptance figures (paper size, one thread).
 #: The issue's acceptance figures: for the paper size, and for the shipped default model.
 TARGETS = {"generator_p50_ms_fp32": 3.0, "generator_p50_ms_int8": 1.2, "frame_p99_ms_fp32": 6.0,
-           "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
-DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "streams_best": 100}
+           "frame_p99_ms_fp32_onnx": 6.0, "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
+DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "frame_p99_ms_fp32_onnx": 2.0, "streams_best": 100}
 HIGHER_IS_BETTER = {"streams_int8", "streams_fp32", "streams_best", "offline_x_real_time"}
 #: The step backends `gesturecast stream --avatars` can batch (BatchedGenerator): the onnx figures are the
 #: batched step alone, for comparison, and do not count towards the streams targets.
@@ -484,17 +484,20 @@ def model_summary(spec: str, model: PretrainedModel, random_weights: bool) -> di
 
 def target_checks(report: dict[str, Any]) -> dict[str, Any]:
     """The issue's acceptance figures next to the measured ones: the default model's for the default
-    config, else the paper size's (which apply only to a paper-size run)."""
+    config, else the paper size's (which apply only to a paper-size run). The fp32 whole-frame target is checked
+    for torch and, when it ran, for onnxruntime (also fp32)."""
     frame, offline = report["frame"], report["offline"]
+    onnx = {"frame_p99_ms_fp32_onnx": frame["onnx"]["frame"]["p99_ms"]} if "onnx" in frame else {}
     streams = {name: a["streams_at_30fps"] for name, a in report["avatars"].items()}
     if report["model"]["config"] == "default":
         stated_for, targets = "default", DEFAULT_TARGETS
-        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], "streams_best": max(streams.values())}
+        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], **onnx,
+                    "streams_best": max(streams.values())}
     else:
         stated_for, targets = "paper", TARGETS
         measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
                     "generator_p50_ms_int8": frame["int8"]["components"]["generator"]["p50_ms"],
-                    "frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"],
+                    "frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], **onnx,
                     "streams_int8": streams["int8"], "streams_fp32": streams["fp32"],
                     "offline_x_real_time": offline["fp32"]["x_real_time"]}
     return {"stated_for": stated_for, "applies": report["model"]["config"] == stated_for,

@@ -211,15 +211,16 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
             _check_cost(cost)
     assert set(report["avatars"]) == {"fp32", "int8"}
     assert report["process"]["peak_rss_mb"] >= report["process"]["rss_mb"] > 0
-    assert report["targets"]["applies"] is False and len(report["targets"]["checks"]) == 6
+    assert report["targets"]["applies"] is False and len(report["targets"]["checks"]) == 7  # onnx ran: its frame too
     assert len(report["load_average_start"]) == len(report["load_average_end"]) == 3
 
 
 def test_the_default_model_is_held_to_its_own_targets() -> None:
     avatars = {name: {"streams_at_30fps": n} for name, n in (("fp32", 64), ("int8", 100))}
-    report = {"model": {"config": "default"}, "frame": {"fp32": {"frame": {"p99_ms": 2.5}}}, "avatars": avatars,
-              "offline": {}}
+    frame = {"fp32": {"frame": {"p99_ms": 2.5}}, "onnx": {"frame": {"p99_ms": 1.8}}}
+    report = {"model": {"config": "default"}, "frame": frame, "avatars": avatars, "offline": {}}
     targets = target_checks(report)
     assert targets["stated_for"] == "default" and targets["applies"]
     assert targets["checks"]["frame_p99_ms_fp32"] == {"target": 2.0, "measured": 2.5, "met": False}
+    assert targets["checks"]["frame_p99_ms_fp32_onnx"] == {"target": 2.0, "measured": 1.8, "met": True}
     assert targets["checks"]["streams_best"] == {"target": 100, "measured": 100, "met": True}
