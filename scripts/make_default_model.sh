@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
 # Measured on the 2-core build machine: synth 2 x 20 s, noise 2 x 7 s, prepare 4 x 30-55 s, training
-# 34 + 16 + 25 + 15 + 15 + 24 + 15 + 30 min (155 min of training in all, on 2 threads).
+# 34 + 16 + 25 + 15 + 15 + 24 + 18 + 31 min (160 min of training in all, on 2 threads; phases 7-8 shared the
+# machine with other work, at 1.1-1.4 steps/s).
 # Phases 1-6 ran before the place and turn profiles and train.style_clip existed: configs/default.toml now turns
-# them on, so re-running this script uses them from phase 1 on (a recipe at least as good, not the same bytes).
+# them on, so re-running this script uses them from phase 1 on: a different recipe, not run from scratch here.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
