@@ -81,7 +81,7 @@ class GeneratorConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weights of each loss term (MAE terms, facing term, speed, acceleration, place and turn profiles, KL) and
+    """Weights of each loss term (MAE terms, facing term, speed, acceleration, place, turn and mirror profiles, KL) and
     the KL annealing length in steps."""
 
     local_pos: float = 1.0
@@ -96,6 +96,7 @@ class LossConfig:
     accel_profile: float = 0.0
     place_profile: float = 0.0
     turn_profile: float = 0.0
+    mirror_profile: float = 0.0
     kl: float = 0.01
     kl_anneal_steps: int = 10000
 

@@ -1,7 +1,7 @@
 """The training objective of the paper's Eq. 2: MAE terms on local and world (FK) poses and their
 velocities, finite-difference velocity terms, a facing-direction term, and the annealed KL term; plus
 optional profile terms (not in the paper, off by default): speed and acceleration (`motion_profiles`),
-place and turn (`pose_profiles`).
+place and turn (`pose_profiles`), and how left and right joints move together (`mirror_agreement`).
 
 Local terms compare normalised features, so each is on the scale of one standard deviation. World
 terms are in skeleton units divided by the training data's spread of root-space joint positions and
@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from gesturecast.model.config import LossConfig
+from gesturecast.model.mirror import mirror_pairs
 from gesturecast.model.motion_features import FeatureLayout, Normalizer, axis_vector, features_to_world, integrate_root
 from gesturecast.model.rotations import quat_apply, sixd_to_matrix
 from gesturecast.model.skeleton import Skeleton
@@ -79,6 +80,20 @@ def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, t
             _mae(pred_turn.sort(dim=1).values, target_turn.sort(dim=1).values))
 
 
+def mirror_agreement(world: Tensor, left: list[int], right: list[int], fps: float, lateral_axis: int = 0) -> Tensor:
+    """Per window and left/right joint pair (B, P): the cosine between the left joint's velocity mirrored across the
+    lateral axis and the right joint's velocity over the window (world positions (B, T, J, 3)): 1 when the two
+    move as mirror images, 0 when independently, -1 in parallel. The synth's `symmetry` statistic is this for the
+    hands; per-joint profiles cannot see it."""
+    velocity = _diff(world, fps)
+    flip = torch.ones(3, dtype=world.dtype, device=world.device)
+    flip[lateral_axis] = -1.0
+    mirrored, other = velocity[:, :, left] * flip, velocity[:, :, right]
+    dot = (mirrored * other).sum(dim=(1, 3))
+    norms = torch.sqrt(mirrored.square().sum(dim=(1, 3)) * other.square().sum(dim=(1, 3)) + 1e-8)
+    return dot / norms
+
+
 def turn_speeds(raw: Tensor, layout: FeatureLayout, fps: float) -> Tensor:
     """Turning speed (B, T-1, J) of each joint's local rotation between frames, from the rotations that decoding
     uses (the 6-D features, not the angular-velocity ones a model can predict inconsistently with them):
@@ -120,6 +135,10 @@ class GestureLoss:
         self.local_ang_dims = np.r_[lay.angular_velocities, lay.root_angular_velocity].tolist()
         # per joint, the data's spread of angular velocity (rad/s, as turn_speeds), floored at a quarter of the
         # mean: every joint's turning counts alike (the head turns far less than the arms, and matters as much)
+        twins = mirror_pairs(self.skeleton.names)
+        self.left = [j for j, t in enumerate(twins) if t != j and "Left" in self.skeleton.names[j]]
+        self.right = [int(twins[j]) for j in self.left]
+        self.lateral = ({0, 1, 2} - {int(np.argmax(np.abs(axis_vector(a)))) for a in (lay.forward_axis, lay.up_axis)}).pop()
         spread = lay.joints(self.normalizer.std, lay.angular_velocities).mean(axis=-1)
         self.turn_scale = torch.tensor(np.maximum(spread, TURN_SCALE_FLOOR * spread.mean()))
 
@@ -147,6 +166,9 @@ class GestureLoss:
                                     turn_speeds(target_raw, lay, self.fps) / scale)
         terms["place_profile"] = place / self.scales.position
         terms["turn_profile"] = turn
+        terms["mirror_profile"] = (_mae(mirror_agreement(pred_world, self.left, self.right, self.fps, self.lateral),
+                                        mirror_agreement(target_world, self.left, self.right, self.fps, self.lateral))
+                                   if self.left else pred.new_zeros(()))
         pred_root, _ = integrate_root(pred_raw, lay, self.fps)
         target_root, _ = integrate_root(target_raw, lay, self.fps)
         forward = self.forward.to(pred.dtype)

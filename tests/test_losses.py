@@ -1,10 +1,10 @@
-"""The profile loss terms (speed, acceleration, place, turn) on hand-made motion with known answers."""
+"""The profile loss terms (speed, acceleration, place, turn, mirror) on hand-made motion with known answers."""
 
 from __future__ import annotations
 
 import torch
 
-from gesturecast.model.losses import motion_profiles, pose_profiles, turn_speeds
+from gesturecast.model.losses import mirror_agreement, motion_profiles, pose_profiles, turn_speeds
 from gesturecast.model.motion_features import FeatureLayout
 from gesturecast.model.rotations import matrix_to_sixd
 
@@ -78,3 +78,18 @@ def test_turn_speeds_come_from_the_decoded_rotations() -> None:
     world = torch.zeros(1, 4, 2, 3, dtype=torch.float64)
     _, turn = pose_profiles(world, world, torch.zeros_like(speeds), speeds)  # a model holding both joints still
     assert abs(turn.item() - speeds.mean().item()) < 1e-9
+
+
+def test_mirror_agreement_of_mirrored_parallel_and_independent_hands() -> None:
+    """Joint 0 (left) moves along x by a sine; joint 1 (right) mirrors it (-x), copies it (+x) or moves along y."""
+    t = torch.arange(40, dtype=torch.float64) / FPS
+    wave = torch.sin(2.0 * torch.pi * t)
+    zero = torch.zeros_like(wave)
+    left = torch.stack([wave, zero, zero], dim=-1)
+    cases = {"mirrored": (torch.stack([-wave, zero, zero], dim=-1), 1.0),
+             "parallel": (left, -1.0),
+             "independent": (torch.stack([zero, wave, zero], dim=-1), 0.0)}
+    for name, (right, expected) in cases.items():
+        world = torch.stack([left, right], dim=1)[None]  # (1, T, 2, 3)
+        value = mirror_agreement(world, [0], [1], FPS, lateral_axis=0)
+        assert value.shape == (1, 1) and abs(value.item() - expected) < 1e-6, name

@@ -88,7 +88,8 @@ def test_training_lowers_the_loss_and_logs_every_term(trained_run):
     records = _metrics(trained_run)
     assert [r["step"] for r in records] == list(range(1, TRAIN_STEPS + 1))
     for term in ("local_pos", "local_rot", "local_vel", "local_ang_vel", "world_pos", "world_vel", "fd_vel",
-                 "speed_profile", "accel_profile", "place_profile", "turn_profile", "facing", "kl", "loss"):
+                 "speed_profile", "accel_profile", "place_profile", "turn_profile", "mirror_profile", "facing", "kl",
+                 "loss"):
         assert all(np.isfinite(r[term]) for r in records), term
     losses = [r["loss"] for r in records]
     assert np.mean(losses[-10:]) < np.mean(losses[:10])
