@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
 # Measured on the 2-core build machine: synth 2 x 20 s, noise 2 x 7 s, prepare 4 x 30-55 s, training
-# 34 + 16 + 25 + 15 + 15 + 24 + 18 + 31 min (160 min of training in all, on 2 threads; phases 7-8 shared the
-# machine with other work, at 1.1-1.4 steps/s).
-# Phases 1-6 ran before the place and turn profiles and train.style_clip existed: configs/default.toml now turns
-# them on, so re-running this script uses them from phase 1 on: a different recipe, not run from scratch here.
+# 34 + 16 + 25 + 15 + 15 + 24 + 18 + 31 + 20 min (180 min of training in all, on 2 threads; phases 7-9 shared
+# the machine with other work, at 1.1-1.4 steps/s).
+# Phases 1-6 ran before the place and turn profiles and train.style_clip existed, phases 1-8 before the mirror
+# profile: configs/default.toml now turns them all on, so re-running this script uses them from phase 1 on: a
+# different recipe, not run from scratch here.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
@@ -55,4 +56,7 @@ train 1500 --data "$work/noisy_listening" --out "$work/run7" --init "$work/run6/
 # 8. 2000 steps with that turn profile (each joint on its own scale) and style clips taken elsewhere in the
 #    window's take (train.style_clip = "elsewhere"), as an exemplar from another take is at inference.
 train 2700 --data "$work/noisy_listening" --out "$work/run8" --init "$work/run7/model.pt" --max-steps 2000
-cp "$work/run8/model.pt" "$scripts/../model/assets/default.pt"
+# 9. 1500 steps with the mirror profile (how left and right joints move together): the hands moved as mirror
+#    images more than the data's (symmetry statistic 0.76 vs 0.58 after phase 8; 0.61 after this phase).
+train 1800 --data "$work/noisy_listening" --out "$work/run9" --init "$work/run8/model.pt" --max-steps 1500
+cp "$work/run9/model.pt" "$scripts/../model/assets/default.pt"
