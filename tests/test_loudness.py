@@ -8,6 +8,7 @@ import numpy as np
 import pyloudnorm
 import pytest
 import scipy.signal
+from chunks import next_chunks
 
 from gesturecast.model.audio_io import load_audio
 from gesturecast.model.loudness import (
@@ -63,11 +64,7 @@ def test_process_many_equals_separate_gains_with_empty_and_equal_chunks(zeggs_20
     want: list[list[np.ndarray]] = [[] for _ in clips]
     starts = [0] * len(clips)
     for call in range(150):
-        chunks = []
-        for k, clip in enumerate(clips):
-            size = sizes[k][call % len(sizes[k])]
-            chunks.append(clip[starts[k] : starts[k] + size])
-            starts[k] += size
+        chunks = next_chunks(clips, sizes, starts, call)
         for k, out in enumerate(process_many(together, chunks)):
             got[k].append(out)
             want[k].append(alone[k].process(chunks[k]))

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 import soxr
+from chunks import next_chunks
 
 from gesturecast.model.audio_io import load_audio
 from gesturecast.model.errors import GesturecastError
@@ -86,11 +87,7 @@ def test_push_many_equals_each_stream_alone(long_audio: np.ndarray) -> None:
     got: list[list[np.ndarray]] = [[] for _ in clips]
     starts, call = [0, 0, 0], 0
     while any(start < len(clip) for start, clip in zip(starts, clips)):
-        chunks = []
-        for k, clip in enumerate(clips):
-            size = sizes[k][call % len(sizes[k])]
-            chunks.append(clip[starts[k] : starts[k] + size])
-            starts[k] += size
+        chunks = next_chunks(clips, sizes, starts, call)
         for k, frames in enumerate(push_many(streams, chunks)):
             got[k].append(frames)
         call += 1
