@@ -70,7 +70,7 @@ def motion_profiles(pred_world: Tensor, target_world: Tensor, fps: float) -> tup
 
 def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, target_turn: Tensor) -> tuple[Tensor, Tensor]:
     """MAE between the sorted coordinates of each joint's world position over each window (B, T, J, 3), and
-    between the sorted angular speeds of each joint's local rotation (B, T, J): where each joint is held and how
+    between the sorted turning speeds of each joint's local rotation (B, T', J): where each joint is held and how
     much it turns, whenever it does.
 
     These carry the spatial style that the MAE terms average away (a model unsure of a gesture's timing
@@ -133,12 +133,12 @@ class GestureLoss:
         lay = self.layout
         self.local_vel_dims = np.r_[lay.velocities, lay.root_velocity].tolist()
         self.local_ang_dims = np.r_[lay.angular_velocities, lay.root_angular_velocity].tolist()
-        # per joint, the data's spread of angular velocity (rad/s, as turn_speeds), floored at a quarter of the
-        # mean: every joint's turning counts alike (the head turns far less than the arms, and matters as much)
         twins = mirror_pairs(self.skeleton.names)
         self.left = [j for j, t in enumerate(twins) if t != j and "Left" in self.skeleton.names[j]]
         self.right = [int(twins[j]) for j in self.left]
         self.lateral = ({0, 1, 2} - {int(np.argmax(np.abs(axis_vector(a)))) for a in (lay.forward_axis, lay.up_axis)}).pop()
+        # per joint, the data's spread of angular velocity (rad/s, as turn_speeds), floored at a quarter of the
+        # mean: every joint's turning counts alike (the head turns far less than the arms, and matters as much)
         spread = lay.joints(self.normalizer.std, lay.angular_velocities).mean(axis=-1)
         self.turn_scale = torch.tensor(np.maximum(spread, TURN_SCALE_FLOOR * spread.mean()))
 
