@@ -378,10 +378,10 @@ def matching_minute(whole: int, loop: int) -> int | None:
 def stability(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor, minutes: float,
               progress: Progress | None = None) -> dict[str, Any]:
     """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes
-    (at most half the run), for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger
-    distance between the first minute's hand-speed histogram and that of the last minute which hears the same
-    audio (drift, not the difference between two stretches of speech), and the last minute's. `progress` advances
-    once per minute stepped."""
+    (at most half the run), for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed,
+    and the Hellinger distance between the first minute's hand-speed histogram and that of the last minute which
+    hears the same audio (drift, not the difference between two stretches of speech), and the last minute's.
+    `progress` advances once per minute stepped."""
     fps, hands = model.fps, hand_indices(model)
     minute = int(round(60 * fps))
     frames = max(minute, int(round(minutes * minute)))
