@@ -190,8 +190,11 @@ def test_fifty_clients_each_get_nearly_every_frame(server: WebSocketServer, info
         return counts
 
     counts = asyncio.run(scenario())
-    print(f"50 clients: min {min(counts)} / {frames} frames")
-    assert len(counts) == 50 and min(counts) >= 0.99 * frames
+    print(f"50 clients: min {min(counts)} / {frames} frames, {sum(counts)} in all")
+    # the 50 readers share this process with the server: on a loaded machine a reader can stall for a few frame
+    # periods, and the server skips it while its buffer is full (by design: a slow client never holds the others
+    # back); one CI run saw 81 of 90 for one client
+    assert len(counts) == 50 and sum(counts) >= 0.99 * 50 * frames and min(counts) >= 0.85 * frames
 
 
 def stalled_client(port: int) -> socket.socket:
