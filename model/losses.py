@@ -68,7 +68,8 @@ def motion_profiles(pred_world: Tensor, target_world: Tensor, fps: float) -> tup
             _mae(profile(pred_world, 2), profile(target_world, 2)))
 
 
-def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, target_turn: Tensor) -> tuple[Tensor, Tensor]:
+def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor,
+                  target_turn: Tensor) -> tuple[Tensor, Tensor]:
     """MAE between the sorted coordinates of each joint's world position over each window (B, T, J, 3), and
     between the sorted turning speeds of each joint's local rotation (B, T', J): where each joint is held and how
     much it turns, whenever it does.
@@ -136,7 +137,8 @@ class GestureLoss:
         twins = mirror_pairs(self.skeleton.names)
         self.left = [j for j, t in enumerate(twins) if t != j and "Left" in self.skeleton.names[j]]
         self.right = [int(twins[j]) for j in self.left]
-        self.lateral = ({0, 1, 2} - {int(np.argmax(np.abs(axis_vector(a)))) for a in (lay.forward_axis, lay.up_axis)}).pop()
+        used = {int(np.argmax(np.abs(axis_vector(a)))) for a in (lay.forward_axis, lay.up_axis)}
+        self.lateral = ({0, 1, 2} - used).pop()  # the axis left and right mirror across
         # per joint, the data's spread of angular velocity (rad/s, as turn_speeds), floored at a quarter of the
         # mean: every joint's turning counts alike (the head turns far less than the arms, and matters as much)
         spread = lay.joints(self.normalizer.std, lay.angular_velocities).mean(axis=-1)

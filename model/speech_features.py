@@ -210,8 +210,9 @@ class StreamingSpeechFeatures:
 
 def push_many(streams: list[StreamingSpeechFeatures], chunks: list[np.ndarray]) -> list[np.ndarray]:
     """`push` of one chunk into each of several streams of one config, with one FFT and one product with the
-    feature matrix for all of them, and one K-weighting filter call for chunks of equal length (many avatars in one process: per-call overhead, not arithmetic, is what
-    a frame's few mel frames per stream cost). Returns each stream's new frames, as its own `push` would."""
+    feature matrix for all of them, and one K-weighting filter call for chunks of equal length (many avatars in
+    one process: per-call overhead, not arithmetic, is what a frame's few mel frames per stream cost). Returns
+    each stream's new frames, as its own `push` would."""
     if not streams:
         return []
     cfg = streams[0].cfg

@@ -192,7 +192,8 @@ def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np
     return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
 
 
-def listen_many(generators: Sequence[StreamingGenerator], chunks: Sequence[np.ndarray]) -> list[tuple[int, torch.Tensor, np.ndarray]]:
+def listen_many(generators: Sequence[StreamingGenerator],
+                chunks: Sequence[np.ndarray]) -> list[tuple[int, torch.Tensor, np.ndarray]]:
     """`StreamingGenerator.listen` of one chunk for each of several streams of one model, with one FFT and one
     normalisation for all of them (the per-stream audio work of many avatars in one process)."""
     if not generators:

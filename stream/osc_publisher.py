@@ -101,7 +101,8 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
     ):
         per_chunk = items_per_chunk(address, "ifi", width, limit)
         for start in range(0, len(values), per_chunk):
-            datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), values[start : start + per_chunk]))
+            chunk = values[start : start + per_chunk]
+            datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), chunk))
     return datagrams
 
 
