@@ -24,9 +24,10 @@ from typing import Any, TextIO
 from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.stream.batched import BatchedGenerator
-from gesturecast.stream.engine import Engine, RunSummary
-from gesturecast.stream.frame import parse_hostport
+from gesturecast.stream.engine import Engine, RunSummary, fill_many
+from gesturecast.stream.frame import Frame, parse_hostport
 from gesturecast.stream.generator import ROOT_MODES, Pose, StreamingGenerator, make_step_backend
+from gesturecast.stream.retarget import Retargeter
 from gesturecast.stream.session import (DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, SessionOptions,
                                         build_engine)
 from gesturecast.stream.sources import AudioBlock
@@ -193,6 +194,7 @@ class AvatarRunner:
         self.precision, self.watch, self.status = precision, watch, status
         self._models: dict[str, PretrainedModel] = {}
         self._batches: dict[str, BatchedGenerator] = {}
+        self._retargeters: dict[tuple[str, str | None], Retargeter] = {}
         self._avatars: dict[str, _Avatar] = {}
         self.summaries: dict[str, RunSummary] = {}
         self.lines: list[str] = []
@@ -231,7 +233,7 @@ class AvatarRunner:
         """Open an avatar's source and publishers and add it to its model's batch with a fresh state row."""
         if spec.name in self._avatars:
             raise GesturecastError(f"avatar {spec.name!r} is already running")
-        _, model, batch = self._model(spec)
+        key, model, batch = self._model(spec)
         style = spec.style or next(iter(model.styles), None)
         if style is None:
             raise GesturecastError(f"{model.path} has no named styles: give avatar {spec.name!r} a style = \"CLIP.bvh\"")
@@ -245,6 +247,8 @@ class AvatarRunner:
         engine, lines = build_engine(options, model=model)
         engine.generator = generator  # the engine's controls now act on the lane the batch steps
         engine.status = None
+        if engine.retargeter is not None:  # one per model and map, so fill_many retargets them in one call
+            engine.retargeter = self._retargeters.setdefault((key, spec.skeleton_map), engine.retargeter)
         batch.add(spec.name, generator)
         self._avatars[spec.name] = _Avatar(spec, engine, batch)
         self.lines.extend(f"{spec.name}: {line}" for line in lines)
@@ -342,15 +346,17 @@ class AvatarRunner:
                                  default=None)
                     if oldest is None or time.monotonic() - oldest < 1.0 / batch.model.fps:
                         break
-                for name, pose in batch.step(hold_missing=True).items():
-                    self._publish(self._avatars[name], pose)
+                poses = batch.step(hold_missing=True)
+                avatars = [self._avatars[name] for name in poses]
+                frames = fill_many([avatar.engine for avatar in avatars], list(poses.values()))
+                for avatar, pose, frame in zip(avatars, poses.values(), frames):
+                    self._publish(avatar, pose, frame)
                 stepped = True
         return stepped
 
-    def _publish(self, avatar: _Avatar, pose: Pose) -> None:
-        """Hand one pose to the avatar's publishers and recorder and count it."""
+    def _publish(self, avatar: _Avatar, pose: Pose, frame: Frame) -> None:
+        """Hand one pose, filled into its frame, to the avatar's publishers and recorder and count it."""
         engine, summary = avatar.engine, avatar.engine.summary
-        frame = engine.fill(pose)
         for publisher in engine.publishers:
             publisher.publish(frame)
         engine.latency.add((time.monotonic() - avatar.arrivals.popleft()) * 1000.0)

@@ -37,11 +37,13 @@ from gesturecast.model.pretrained import DEFAULT_MODEL, PretrainedModel, default
 from gesturecast.model.skeleton import Motion
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
 from gesturecast.stream.batched import BatchedGenerator
-from gesturecast.stream.engine import Engine
+from gesturecast.stream.engine import Engine, fill_many
+from gesturecast.stream.frame import Frame
 from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams, make_step_backend
 from gesturecast.stream.osc_publisher import OscPublisher
+from gesturecast.stream.retarget import Retargeter
 from gesturecast.stream.session import pick_skeleton_map, stream_info
-from gesturecast.stream.sources import AudioBlock, AudioSource
+from gesturecast.stream.sources import NoAudio
 from gesturecast.stream.vmc_publisher import VmcPublisher
 
 #: The step variants measured: name -> (backend, precision).
@@ -136,23 +138,6 @@ def checkpoint_for(spec: str, workdir: Path) -> tuple[Path, bool]:
     return path, True
 
 
-class _NoSource(AudioSource):
-    """The engine is only used to fill frames here: a source that has ended."""
-
-    def read(self, timeout: float | None = None) -> AudioBlock | None:
-        """Nothing, ever."""
-        return None
-
-    def close(self) -> None:
-        """Nothing to release."""
-        return None
-
-    @property
-    def ended(self) -> bool:
-        """Always ended."""
-        return True
-
-
 class UdpSink:
     """A local UDP socket the publishers send to; drained between frames, outside the timings."""
 
@@ -188,21 +173,26 @@ class FrameRig:
     """What one frame passes through after the model: the engine's frame filling (retargeting) and
     the OSC and VMC publishers sending to a local UDP sink."""
 
-    def __init__(self, model: PretrainedModel, generator: StreamingGenerator, sink: UdpSink | None = None) -> None:
-        """`sink`: where to send (shared by many rigs; closed by its owner), or a new one owned by this rig."""
-        retargeter = pick_skeleton_map(model, None)
+    def __init__(self, model: PretrainedModel, generator: StreamingGenerator, sink: UdpSink | None = None,
+                 retargeter: Retargeter | None = None) -> None:
+        """`sink`: where to send (shared by many rigs; closed by its owner), or a new one owned by this rig;
+        `retargeter`: one shared by many rigs (as `stream --avatars` shares one per model), else the model's own."""
+        retargeter = pick_skeleton_map(model, None) if retargeter is None else retargeter
         info = stream_info(model, retargeter)
         self._owns_sink = sink is None
         self.sink = UdpSink() if sink is None else sink
         self.publishers: list[Any] = [OscPublisher("127.0.0.1", self.sink.port, info=info)]
         if retargeter is not None:
             self.publishers.append(VmcPublisher("127.0.0.1", self.sink.port, info=info))
-        self.engine = Engine(_NoSource(), generator, info, [], retargeter, status=None)
+        self.engine = Engine(NoAudio(), generator, info, [], retargeter, status=None)
         self.retargets = retargeter is not None
 
     def publish(self, pose: Pose) -> None:
         """Fill the frame and send it."""
-        frame = self.engine.fill(pose)
+        self.send(self.engine.fill(pose))
+
+    def send(self, frame: Frame) -> None:
+        """Send an already filled frame to every publisher."""
         for publisher in self.publishers:
             publisher.publish(frame)
 
@@ -338,13 +328,14 @@ def batched_decode_costs(model: PretrainedModel, settings: BenchSettings) -> dic
 def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: BenchSettings) -> dict[str, Any]:
     """p50/p99 of one whole frame of B avatars in one process for each B in BATCHES, on the path `stream --avatars`
     runs: every avatar's audio features (`BatchedGenerator.push_many`, one frame of audio each), one batched step
-    with batched decoding (`BatchedGenerator.step`), then every avatar's retargeting and OSC + VMC sends
-    (`FrameRig`)."""
+    with batched decoding (`BatchedGenerator.step`), the avatars' retargeting in one call (`fill_many`), then every
+    avatar's OSC + VMC sends (`FrameRig`)."""
     cfg = SpeechFeatureConfig(fps=int(model.fps))
     count = settings.avatar_warmup + settings.avatar_frames
     chunks = frame_chunks(synthetic_speech(count / model.fps + 1.0), count, cfg)
     style = next(iter(model.styles))
     sink = UdpSink()
+    retargeter = pick_skeleton_map(model, None)
     out: dict[str, Any] = {}
     try:
         for batch in BATCHES:
@@ -353,14 +344,16 @@ def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: B
             for i in range(batch):
                 lane = StreamingGenerator(model, style, root_mode="free")
                 runner.add(f"avatar{i}", lane)
-                rigs[f"avatar{i}"] = FrameRig(model, lane, sink)
+                rigs[f"avatar{i}"] = FrameRig(model, lane, sink, retargeter)
             timings = []
             with torch.no_grad():
                 for chunk in chunks:
                     start = time.perf_counter()
                     runner.push_many({name: chunk for name in runner.names})
-                    for name, pose in runner.step().items():
-                        rigs[name].publish(pose)
+                    poses = runner.step()
+                    frames = fill_many([rigs[name].engine for name in poses], list(poses.values()))
+                    for name, frame in zip(poses, frames):
+                        rigs[name].send(frame)
                     timings.append(time.perf_counter() - start)
                     sink.drain()
             for rig in rigs.values():

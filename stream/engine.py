@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, TextIO
+from typing import Literal, Protocol, Sequence, TextIO
 
 import numpy as np
 
@@ -161,6 +161,17 @@ class Engine:
 
     def fill(self, pose: Pose) -> Frame:
         """Copy a pose into the preallocated frame (metres; humanoid bones relative to the root)."""
+        frame = self._copy(pose)
+        if self.retargeter is not None:
+            # VMC's Root/Pos carries the root; the Hips bone is expressed relative to it.
+            local = self._in_root
+            local[:] = pose.local_rotations
+            local[0] = pose.base_rotation
+            self.retargeter.retarget(local, pose.base_position, out_rotations=frame.humanoid_rotations)
+        return frame
+
+    def _copy(self, pose: Pose) -> Frame:
+        """The part of `fill` before retargeting: the pose's own arrays into the frame, in metres."""
         frame, s = self.frame, self.scale
         frame.index, frame.time = pose.index, pose.time
         frame.root_position[:] = pose.root_position * s
@@ -168,12 +179,6 @@ class Engine:
         frame.local_rotations[:] = pose.local_rotations
         frame.world_positions[:] = pose.world_positions * s
         frame.audio_level, frame.style = pose.audio_level, pose.style
-        if self.retargeter is not None:
-            # VMC's Root/Pos carries the root; the Hips bone is expressed relative to it.
-            local = self._in_root
-            local[:] = pose.local_rotations
-            local[0] = pose.base_rotation
-            self.retargeter.retarget(local, pose.base_position, out_rotations=frame.humanoid_rotations)
         return frame
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:
@@ -262,3 +267,21 @@ class Engine:
                 self.summary.notes.append(f"recorded {self.recorder.frames} frames to {self.recorder.path}")
             self.recorder = None
         self.source.close()
+
+
+def fill_many(engines: Sequence[Engine], poses: Sequence[Pose]) -> list[Frame]:
+    """`Engine.fill` of one pose per engine, retargeting the engines that share one Retargeter in one batched call
+    (many avatars of one model in one process: a call per avatar costs more than the arithmetic)."""
+    frames = [engine._copy(pose) for engine, pose in zip(engines, poses)]
+    groups: dict[int, list[int]] = {}
+    for k, engine in enumerate(engines):
+        if engine.retargeter is not None:
+            groups.setdefault(id(engine.retargeter), []).append(k)
+    for rows in groups.values():
+        local = np.stack([poses[k].local_rotations for k in rows])
+        local[:, 0] = [poses[k].base_rotation for k in rows]
+        base = np.stack([poses[k].base_position for k in rows])
+        rotations, _ = engines[rows[0]].retargeter.retarget(local, base)
+        for row, k in enumerate(rows):
+            frames[k].humanoid_rotations[:] = rotations[row]
+    return frames

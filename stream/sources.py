@@ -73,6 +73,23 @@ class AudioSource(ABC):
         self.close()
 
 
+class NoAudio(AudioSource):
+    """A source that has ended before its first block: for engines that only fill frames (the benchmark, tests)."""
+
+    def read(self, timeout: float | None = None) -> AudioBlock | None:
+        """Nothing, ever."""
+        return None
+
+    def close(self) -> None:
+        """Nothing to release."""
+        return None
+
+    @property
+    def ended(self) -> bool:
+        """Always ended."""
+        return True
+
+
 class StreamClock:
     """Maps PortAudio stream-clock stamps to time.monotonic(), for one stream.
 

@@ -15,8 +15,11 @@ from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.stream.avatars import AvatarRunner, parse_avatars
 from gesturecast.stream.batched import BatchedGenerator
 from gesturecast.stream.cli import main
+from gesturecast.stream.engine import Engine, fill_many
 from gesturecast.stream.generator import Pose, StreamingGenerator
 from gesturecast.stream.osc_codec import decode_packet, iter_messages
+from gesturecast.stream.session import pick_skeleton_map, stream_info
+from gesturecast.stream.sources import NoAudio
 
 from test_osc import UdpCollector
 
@@ -90,6 +93,34 @@ def test_batched_equals_individual(model, clips):
         assert len(got[name]) >= len(want) - 2 and len(got[name]) > 80
         _assert_same(got[name], want[: len(got[name])])
     assert len(batch.step_seconds) > 80
+
+
+def test_fill_many_retargets_shared_maps_in_one_call_as_fill_does(model, clips):
+    """Four avatars, three sharing one retargeter (batched) and one with its own: every frame equals Engine.fill."""
+    shared = pick_skeleton_map(model, None)
+    assert shared is not None, "the test model's skeleton should fit a shipped map"
+    info = stream_info(model, shared)
+    maps = [shared, shared, pick_skeleton_map(model, None), shared]
+    batch = BatchedGenerator(model)
+    names = [f"avatar{k}" for k in range(4)]
+    for k, name in enumerate(names):
+        batch.add(name, _lane(model, k))
+    batched = [Engine(NoAudio(), batch.generator(n), info, [], retargeter=r, status=None) for n, r in zip(names, maps)]
+    alone = [Engine(NoAudio(), batch.generator(n), info, [], retargeter=pick_skeleton_map(model, None), status=None)
+             for n in names]
+    for start in range(0, 20 * 533, 533):
+        batch.push_many({name: clips[k % 3][start:start + 533] for k, name in enumerate(names)})
+        while batch.ready():
+            poses = batch.step()
+            frames = fill_many(batched, [poses[n] for n in names])
+            for engine, frame, name in zip(alone, frames, names):
+                want = engine.fill(poses[name])
+                assert frame.index == want.index and np.abs(frame.humanoid_rotations).sum() > 0
+                for field in ("humanoid_rotations", "humanoid_positions", "local_rotations", "world_positions",
+                              "root_position"):
+                    np.testing.assert_allclose(getattr(frame, field), getattr(want, field), atol=1e-12)
+    assert batched[0].frame.humanoid_rotations is not batched[1].frame.humanoid_rotations
+    assert not np.allclose(batched[0].frame.humanoid_rotations, batched[1].frame.humanoid_rotations)
 
 
 def test_join_leave_and_held_rows_leave_others_unchanged(model, clips):
