@@ -77,6 +77,17 @@ def plan_bundles(sizes: list[int], groups: list[int | None], limit: int = MAX_DA
     return bundles
 
 
+def _conversion_plan(order: np.ndarray, bones: int, with_root: bool) -> tuple[np.ndarray, np.ndarray]:
+    """`pose_rows` of a frame's root and humanoid bones (in `order`) as one gather and one product: indices into
+    [root_position, root_rotation, humanoid_positions, humanoid_rotations] (flattened, joined) and signs, 7 per row."""
+    positions = 7 + 3 * order[:, None] + np.arange(3)
+    rotations = 7 + 3 * bones + 4 * order[:, None] + np.array(_XYZW)
+    rows = np.concatenate([positions, rotations], axis=1)
+    if with_root:
+        rows = np.concatenate([np.concatenate([np.arange(3), 3 + np.array(_XYZW)])[None], rows])
+    return rows.reshape(-1), np.tile(np.concatenate([_MIRROR_X, _QUATERNION_SIGNS]), len(rows))
+
+
 class _BundleTemplate:
     """The bytes of one bundle of a frame, with the offsets of its variable parts: the 7 floats of each pose
     message and the time of /VMC/Ext/T. Filling it costs a copy of the floats instead of encoding ~60 messages."""
@@ -137,6 +148,7 @@ class VmcPublisher:
         messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, 0.0)]
         self._bundles = [_BundleTemplate(messages, bundle)
                          for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)]
+        self._gather, self._signs = _conversion_plan(np.array(self._order, dtype=np.intp), len(bones), send_positions)
         self._sender = UdpSender(host, port)
 
     @property
@@ -146,11 +158,9 @@ class VmcPublisher:
 
     def frame_bundles(self, frame: Frame) -> list[bytes]:
         """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
-        positions, rotations = frame.humanoid_positions[self._order], frame.humanoid_rotations[self._order]
-        if self._send_root:
-            positions = np.concatenate([frame.root_position[None], positions])
-            rotations = np.concatenate([frame.root_rotation[None], rotations])
-        data = pose_rows(positions, rotations).view(np.uint8)
+        source = np.concatenate((frame.root_position, frame.root_rotation, frame.humanoid_positions.reshape(-1),
+                                 frame.humanoid_rotations.reshape(-1)))
+        data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
         return [bundle.fill(data, float(frame.time)) for bundle in self._bundles]
 
     def publish(self, frame: Frame) -> None:

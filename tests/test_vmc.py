@@ -9,7 +9,7 @@ from test_osc import UdpCollector, decode_with_node, node_args, publish_paced, s
 
 from gesturecast.stream.frame import HUMAN_BODY_BONES, StreamInfo, is_finger_bone
 from gesturecast.stream.osc_publisher import MAX_DATAGRAM
-from gesturecast.stream.vmc_publisher import VmcPublisher, unity_positions, unity_quaternions
+from gesturecast.stream.vmc_publisher import VmcPublisher, pose_rows, unity_positions, unity_quaternions
 
 FRAMES = 300
 
@@ -109,6 +109,24 @@ def test_vmc_bundles_decoded_by_npm_osc(info: StreamInfo) -> None:
         w, x, y, z = expected.humanoid_rotations[0]
         np.testing.assert_array_equal([arg["value"] for arg in hips["args"][4:]], np.float32([x, -y, -z, w]))
     assert np.all(np.diff(times) > 0) and times[0] == 0.0
+
+
+@pytest.mark.parametrize("send_root", [True, False])
+def test_every_bone_carries_its_converted_pose(send_root: bool) -> None:
+    """Each Bone/Pos (and Root/Pos) message holds pose_rows of its own bone: Unity position and x, y, z, w."""
+    info = full_humanoid_info()
+    publisher = VmcPublisher("127.0.0.1", UdpCollector().port, info, send_positions=send_root)
+    rng = np.random.default_rng(3)
+    for frame in synthetic_frames(info, 3):
+        frame.humanoid_positions[:] = rng.normal(size=frame.humanoid_positions.shape)
+        messages = [timed.message for bundle in publisher.frame_bundles(frame) for timed in OscPacket(bundle).messages]
+        poses = {m.params[0]: np.array(m.params[1:], np.float32) for m in messages if m.address.endswith("/Pos")}
+        assert len(poses) == len(info.humanoid_bones) + send_root
+        for k, bone in enumerate(info.humanoid_bones):
+            np.testing.assert_array_equal(poses[bone], pose_rows(frame.humanoid_positions[k], frame.humanoid_rotations[k]))
+        if send_root:
+            np.testing.assert_array_equal(poses["root"], pose_rows(frame.root_position, frame.root_rotation))
+    publisher.close()
 
 
 def test_bone_positions_are_rest_offsets_and_root_can_be_left_out() -> None:
