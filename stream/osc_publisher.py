@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -22,6 +23,7 @@ ROOT_ADDRESS = "/gesturecast/root"
 ROTATIONS_ADDRESS = "/gesturecast/joints/rot"
 POSITIONS_ADDRESS = "/gesturecast/joints/pos"
 SKELETON_ADDRESS = "/gesturecast/skeleton"
+_INDEX_TIME = struct.Struct(">if")  # the first two arguments of every message
 
 
 @dataclass
@@ -150,7 +152,11 @@ class OscPublisher:
         max_datagram: int = MAX_DATAGRAM,
     ) -> None:
         self._info = info
-        self._skeleton_chunks = skeleton_chunks(info, max_datagram) if info is not None else []
+        chunks = skeleton_chunks(info, max_datagram) if info is not None else []
+        # the skeleton messages differ from frame to frame only in their first two arguments (index, time)
+        self._skeleton = [bytearray(d) for d in skeleton_datagrams(info, chunks, 0, 0.0)] if info is not None else []
+        self._stamp_at = [len(osc_string(SKELETON_ADDRESS)) + len(osc_string(",ifii" + "si" * len(chunk)))
+                          for chunk in chunks]
         self._skeleton_every = max(1, skeleton_every)
         self._limit = max_datagram
         self._sender = UdpSender(host, port)
@@ -160,13 +166,19 @@ class OscPublisher:
         """Frames, datagrams and bytes sent, and send errors counted so far."""
         return self._sender.stats
 
-    def publish(self, frame: Frame) -> None:
-        """Send one frame (plus the skeleton description every `skeleton_every` frames when `info` was given)."""
+    def datagrams(self, frame: Frame) -> list[bytes]:
+        """What `publish` sends for this frame: the skeleton description every `skeleton_every` frames (when
+        `info` was given; its encoded template stamped with the frame's index and time), then the frame."""
         datagrams = []
-        if self._info is not None and self._sender.stats.frames % self._skeleton_every == 0:
-            datagrams = skeleton_datagrams(self._info, self._skeleton_chunks, frame.index, frame.time)
-        datagrams += frame_datagrams(frame, self._limit)
-        for datagram in datagrams:
+        if self._skeleton and self._sender.stats.frames % self._skeleton_every == 0:
+            for template, offset in zip(self._skeleton, self._stamp_at):
+                _INDEX_TIME.pack_into(template, offset, int(frame.index), float(frame.time))
+                datagrams.append(bytes(template))
+        return datagrams + frame_datagrams(frame, self._limit)
+
+    def publish(self, frame: Frame) -> None:
+        """Send one frame (see `datagrams`); send errors are counted in `stats`, never raised."""
+        for datagram in self.datagrams(frame):
             self._sender.send(datagram)
         self._sender.stats.frames += 1
 

@@ -31,7 +31,8 @@ from gesturecast.stream.osc_codec import (
     encode_message,
     iter_messages,
 )
-from gesturecast.stream.osc_publisher import MAX_DATAGRAM, OscPublisher, items_per_chunk
+from gesturecast.stream.osc_publisher import (MAX_DATAGRAM, OscPublisher, frame_datagrams, items_per_chunk,
+                                             skeleton_chunks, skeleton_datagrams)
 from gesturecast.stream.vmc_publisher import VmcPublisher
 
 NODE_DIR = Path(__file__).parent / "node"
@@ -283,6 +284,21 @@ def test_publisher_datagrams_decoded_by_npm_osc() -> None:
         np.testing.assert_array_equal(rotations, frame.local_rotations.astype(np.float32))
         np.testing.assert_array_equal(positions, frame.world_positions.astype(np.float32))
         np.testing.assert_allclose(np.linalg.norm(rotations, axis=1), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("joints", [30, 150])
+def test_publisher_skeleton_every_n_frames_is_the_encoded_description(joints: int) -> None:
+    """The stamped skeleton templates equal skeleton_datagrams byte for byte (150 joints take several messages)."""
+    info = synthetic_info(joints, 24)
+    publisher = OscPublisher("127.0.0.1", UdpCollector().port, info=info, skeleton_every=4)
+    chunks = skeleton_chunks(info)
+    assert len(chunks) == (1 if joints == 30 else 2)
+    for frame in synthetic_frames(info, 9):
+        frame.time = frame.index / 30 + 1000.25  # a time that is not a whole number
+        expected = skeleton_datagrams(info, chunks, frame.index, frame.time) if frame.index % 4 == 0 else []
+        assert publisher.datagrams(frame) == expected + frame_datagrams(frame)
+        publisher.publish(frame)
+    publisher.close()
 
 
 @pytest.mark.parametrize("joints", [30, 150])
