@@ -97,6 +97,24 @@ def test_push_many_equals_each_stream_alone(long_audio: np.ndarray) -> None:
         push_many([StreamingSpeechFeatures(CFG), StreamingSpeechFeatures(NO_GAIN)], [clips[0][:10]] * 2)
 
 
+def test_push_many_frames_equal_chunks_at_different_phases_together(long_audio: np.ndarray) -> None:
+    """Five streams, each first fed a different lead-in (0-170 samples, so their hop phases differ), then the same
+    chunk length for all, as avatars that joined at different times: every stream's frames equal its own push."""
+    leads = [0, 37, 100, 170, 1]
+    clips = [long_audio[8000 * k : 8000 * k + 40000] for k in range(len(leads))]
+    streams = [StreamingSpeechFeatures(CFG) for _ in clips]
+    got = [[s.push(clip[:lead])] for s, clip, lead in zip(streams, clips, leads)]
+    for start in range(0, 40000, 533):
+        chunks = [clip[lead + start : lead + start + 533] for clip, lead in zip(clips, leads)]
+        for k, frames in enumerate(push_many(streams, chunks)):
+            got[k].append(frames)
+    for k, (clip, lead) in enumerate(zip(clips, leads)):
+        alone = StreamingSpeechFeatures(CFG)
+        want = [alone.push(clip[:lead])] + [alone.push(clip[lead + i : lead + i + 533]) for i in range(0, 40000, 533)]
+        assert sum(map(len, want)) > 70
+        np.testing.assert_array_equal(np.concatenate(got[k]), np.concatenate(want))
+
+
 def test_empty_pushes_and_first_frame() -> None:
     s = StreamingSpeechFeatures(NO_GAIN)
     first = s.push(np.zeros(0))
