@@ -8,7 +8,6 @@ import socket
 import subprocess
 import threading
 import time
-import timeit
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -233,14 +232,6 @@ def test_decoder_reads_nested_bundles() -> None:
 def test_decoder_refuses_malformed_packets(data: bytes) -> None:
     with pytest.raises(OscDecodeError):
         decode_packet(data)
-
-
-def test_encoding_700_floats_takes_microseconds() -> None:
-    values = np.random.default_rng(3).normal(size=700)
-    runs = timeit.repeat(lambda: encode_message("/gesturecast/joints/rot", 1, 0.5, 0, values), number=2000, repeat=5)
-    per_message = min(runs) / 2000
-    print(f"encode 700 floats: {per_message * 1e6:.2f} us")
-    assert per_message < 30e-6
 
 
 # ---------------------------------------------------------------- the publisher

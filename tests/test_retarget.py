@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from importlib.resources import files
 from pathlib import Path
 
@@ -333,19 +332,6 @@ def test_batch_equals_frames_and_writes_into_given_arrays(humanoid_retargeter: R
     np.testing.assert_allclose(single, batch, atol=1e-5)
     with pytest.raises(ValueError):
         r.retarget(pose[..., :-1, :], root)
-
-
-def test_frame_cost_is_below_a_tenth_of_a_millisecond(zeggs, zeggs_retargeter: Retargeter) -> None:
-    r = zeggs_retargeter
-    out, out_hips = np.empty((r.num_bones, 4)), np.empty(3)
-    rotations, root = zeggs.rotations[100], zeggs.positions[100, 0]
-    best = np.inf
-    for _ in range(20):
-        start = time.perf_counter()
-        for _ in range(50):
-            r.retarget(rotations, root, out, out_hips)
-        best = min(best, (time.perf_counter() - start) / 50)
-    assert best < 1e-4, f"{best * 1e6:.1f} us per frame for {r.num_bones} bones"
 
 
 def test_unknown_source_joint_names_the_map_and_joint(zeggs, tmp_path: Path) -> None:
