@@ -5,7 +5,9 @@
 # the machine with other work, at 1.1-1.4 steps/s).
 # Phases 1-6 ran before the place and turn profiles and train.style_clip existed, phases 1-8 before the mirror
 # profile: configs/default.toml now turns them all on, so re-running this script uses them from phase 1 on: a
-# different recipe, not run from scratch here.
+# different recipe. One from-scratch run of today's config (8400 steps on the noisy_listening data below,
+# 90 minutes at the quiet 1.56 steps/s) matched the shipped model's style and timing figures but missed
+# stability: docs/evaluation.md.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
