@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("onnx")
-pytest.importorskip("onnxruntime")
+pytest.importorskip("onnx", reason="onnx is not installed (the dev extras install it: pip install -e \".[dev]\")")
+pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the dev extras install it: pip install -e \".[dev]\")")
 
 import onnx  # noqa: E402
 

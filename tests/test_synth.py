@@ -39,7 +39,7 @@ def _espeak_or_skip() -> None:
     try:
         Espeak()
     except GesturecastError as exc:
-        pytest.skip(str(exc))
+        pytest.skip(f"espeak-ng is missing or unusable, so the synthesiser cannot run: {exc}")
 
 
 def _speech_in_child(seed: int, duration: float, **options):
