@@ -151,7 +151,6 @@ class OscPublisher:
         skeleton_every: int = 30,
         max_datagram: int = MAX_DATAGRAM,
     ) -> None:
-        self._info = info
         chunks = skeleton_chunks(info, max_datagram) if info is not None else []
         # the skeleton messages differ from frame to frame only in their first two arguments (index, time)
         self._skeleton = [bytearray(d) for d in skeleton_datagrams(info, chunks, 0, 0.0)] if info is not None else []

@@ -137,7 +137,6 @@ class VmcPublisher:
         bones = tuple(info.humanoid_bones) if info is not None else ()
         self._order = sorted(range(len(bones)), key=lambda index: is_finger_bone(bones[index]))
         self._names = [bones[index] for index in self._order]
-        self._send_root = send_positions
         prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
         groups: list[int | None] = [int(is_finger_bone(name)) for name in self._names]
         if send_positions:
