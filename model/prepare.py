@@ -190,8 +190,9 @@ def prepare_take(take: TakeSource, data: DataConfig, options: PrepareOptions) ->
 
 def _work(args: tuple[TakeSource, DataConfig, PrepareOptions]) -> tuple[str, list[TakeResult] | str]:
     """Process-pool entry: the take's results, or the one-line reason it was skipped."""
-    import torch
-    torch.set_num_threads(1)
+    from gesturecast.model.threads import set_threads
+
+    set_threads(1)
     take, data, options = args
     try:
         return take.name, prepare_take(take, data, options)

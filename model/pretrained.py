@@ -17,7 +17,7 @@ from gesturecast.model.config import ModelConfig
 from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.motion_features import FeatureLayout, Normalizer, motion_to_features
 from gesturecast.model.networks import GestureModel
-from gesturecast.model.packed import pack_model
+from gesturecast.model.packed import NumpyStepModel, pack_model
 from gesturecast.model.skeleton import Skeleton, resample, select_joints
 
 DEFAULT_MODEL = "default"
@@ -122,6 +122,11 @@ class PretrainedModel:
         """The networks as fp32 inference runs them (generator weights pre-transposed: model/packed.py),
         built on first use; streaming, offline generation and evaluation all step this one."""
         return pack_model(self.model)
+
+    @functools.cached_property
+    def numpy_model(self) -> NumpyStepModel:
+        """The frame step in numpy on the inference model's weights (model/packed.py): what streams step by default."""
+        return NumpyStepModel(self.inference_model)
 
     def style_distribution(self, style: str) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of a style: a name stored in the checkpoint, or a BVH exemplar clip."""

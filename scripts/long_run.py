@@ -250,9 +250,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--root", default="anchored", choices=("free", "anchored", "locked"))
     parser.add_argument("--record", help="also record the whole run as BVH here (about 2 MB per audio minute)")
     args = parser.parse_args(argv)
-    import torch
+    from gesturecast.model.threads import set_threads
 
-    torch.set_num_threads(1)
+    set_threads(1)
     report = run_long(args.model, args.wav, args.seconds, args.root, args.record, status=True)
     print(report.text())
     return 0 if report.passed() else 1

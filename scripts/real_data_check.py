@@ -18,6 +18,7 @@ from gesturecast.model.generate import generate_features
 from gesturecast.model.loudness import normalize_loudness
 from gesturecast.model.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
 from gesturecast.model.pretrained import PretrainedModel
+from gesturecast.model.threads import set_threads
 
 
 def main() -> None:
@@ -27,7 +28,7 @@ def main() -> None:
     parser.add_argument("--wav", required=True)
     parser.add_argument("--bvh", required=True, help="the take itself, used as the style exemplar")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     model = PretrainedModel.load(args.model)
     take = PreparedData.load(args.prepared).takes[0]
     embedding = model.style_embedding(args.bvh)

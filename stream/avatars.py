@@ -186,12 +186,13 @@ class AvatarRunner:
     """
 
     def __init__(self, path: str | Path, *, model: str = "default", fast: bool = False,
-                 duration: float | None = None, backend: str = "torch", precision: str = "fp32",
+                 duration: float | None = None, backend: str | None = None, precision: str = "fp32",
                  watch: bool = True, status: TextIO | None = sys.stderr) -> None:
-        if backend != "torch":
-            raise GesturecastError("--avatars steps the torch model (fp32 or int8); --backend onnx is for one avatar")
+        if backend == "onnx":
+            raise GesturecastError("--avatars steps the numpy or torch backend in batches; --backend onnx is for one "
+                                   "avatar")
         self.path, self.default_model, self.fast, self.duration = Path(path), model, fast, duration
-        self.precision, self.watch, self.status = precision, watch, status
+        self.backend, self.precision, self.watch, self.status = backend, precision, watch, status
         self._models: dict[str, PretrainedModel] = {}
         self._batches: dict[str, BatchedGenerator] = {}
         self._retargeters: dict[tuple[str, str | None], Retargeter] = {}
@@ -226,7 +227,7 @@ class AvatarRunner:
         if key not in self._models:
             model = PretrainedModel.load(key)
             self._models[key] = model
-            self._batches[key] = BatchedGenerator(model, make_step_backend(model, "torch", self.precision))
+            self._batches[key] = BatchedGenerator(model, make_step_backend(model, self.backend, self.precision))
         return key, self._models[key], self._batches[key]
 
     def join(self, spec: AvatarSpec) -> None:

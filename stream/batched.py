@@ -29,7 +29,8 @@ from gesturecast.model.errors import GesturecastError
 from gesturecast.model.networks import ConvState
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.streaming import StreamState
-from gesturecast.stream.generator import Pose, StepBackend, StreamingGenerator, decode_streams, listen_many
+from gesturecast.stream.generator import (Pose, StepBackend, StreamingGenerator, decode_streams, listen_many,
+                                          make_step_backend)
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
@@ -93,18 +94,19 @@ class _Lane:
 class BatchedGenerator:
     """Many streams of one model, keyed by name; `push` audio per stream, `step` all ready ones at once.
 
-    `backend` is the torch model (fp32, or the int8 copy from `make_step_backend`), shared by every lane;
-    the lanes' own backends are not used. Deterministic: each stream's poses equal its StreamingGenerator's.
+    `backend` is a step backend whose state is a StreamState (numpy fp32 by default, or torch fp32 or int8: see
+    `make_step_backend`), shared by every lane; the lanes' own backends are not used. Deterministic: each stream's
+    poses equal its StreamingGenerator's.
     """
 
     def __init__(self, model: PretrainedModel, backend: StepBackend | None = None) -> None:
         self.model = model
-        self.backend: StepBackend = model.inference_model if backend is None else backend
+        self.backend: StepBackend = make_step_backend(model) if backend is None else backend
         y0 = model.initial_pose()
         probe = torch.zeros(model.model.style_encoder.head.out_features // 2)
         one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)
         if not isinstance(one, StreamState):
-            raise GesturecastError("batched streams need the torch backend (fp32 or int8), not onnx")
+            raise GesturecastError("batched streams need the numpy or torch backend, not onnx")
         self._dims = batch_dims(one, two)
         self._lanes: dict[str, _Lane] = {}
         self._state: StreamState | None = None

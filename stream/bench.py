@@ -1,6 +1,6 @@
 """The benchmark behind `gesturecast bench`: what one streaming frame costs, part by part, on one thread.
 
-Per frame (fp32, int8 and onnxruntime step backends): audio features, speech-encoder step, generator
+Per frame (numpy fp32, torch fp32 and int8, onnxruntime fp32 step backends): audio features, speech-encoder step, generator
 step, decoding (features -> joints, FK), retargeting and publishing (raw OSC + VMC encoded and sent to
 a local UDP socket), each p50/p99, plus the whole frame through the real StreamingGenerator/Engine
 path; batched model steps for B streams; whole frames of B avatars in one process (the path of
@@ -33,8 +33,10 @@ from gesturecast.model.generate import features_to_full_motion, generate_feature
 from gesturecast.model.humanoid import humanoid_skeleton
 from gesturecast.model.motion_features import Normalizer, motion_to_features
 from gesturecast.model.networks import GestureModel, parameter_counts
+from gesturecast.model.packed import NumpyStepModel
 from gesturecast.model.pretrained import DEFAULT_MODEL, PretrainedModel, default_model_path
 from gesturecast.model.skeleton import Motion
+from gesturecast.model.threads import set_threads
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
 from gesturecast.stream.batched import BatchedGenerator
 from gesturecast.stream.engine import Engine, fill_many
@@ -46,21 +48,23 @@ from gesturecast.stream.session import pick_skeleton_map, stream_info
 from gesturecast.stream.sources import NoAudio
 from gesturecast.stream.vmc_publisher import VmcPublisher
 
-#: The step variants measured: name -> (backend, precision).
-VARIANTS = {"fp32": ("torch", "fp32"), "int8": ("torch", "int8"), "onnx": ("onnx", "fp32")}
+#: The step variants measured: name -> (backend, precision). "numpy" is the default fp32 path, "fp32" torch's.
+VARIANTS = {"numpy": ("numpy", "fp32"), "fp32": ("torch", "fp32"), "int8": ("torch", "int8"), "onnx": ("onnx", "fp32")}
 BATCHES = (1, 2, 4, 8, 16, 24, 32, 48, 64, 100, 128)  # the issue's sizes plus 24 (the fp32 target) and 100 (the default model's)
 COMPONENTS = ("audio_features", "speech_encoder", "generator", "model_step", "decode", "retarget", "publish")
 FRAME_BUDGET_MS = 1000.0 / 30.0
 RANDOM_STYLE = "random"
-#: The issue's acceptance figures (paper size, one thread).
-#: The issue's acceptance figures: for the paper size, and for the shipped default model.
+#: The issue's acceptance figures (one thread): for the paper size, and for the shipped default model. The fp32
+#: ones are checked for each fp32 backend that ran (suffix _numpy, none for torch, _onnx).
 TARGETS = {"generator_p50_ms_fp32": 3.0, "generator_p50_ms_int8": 1.2, "frame_p99_ms_fp32": 6.0,
-           "frame_p99_ms_fp32_onnx": 6.0, "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
-DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "frame_p99_ms_fp32_onnx": 2.0, "streams_best": 100}
+           "streams_int8": 32, "streams_fp32": 24, "offline_x_real_time": 10.0}
+DEFAULT_TARGETS = {"frame_p99_ms_fp32": 2.0, "streams_best": 100}
+#: Variants whose whole frame the fp32 frame target applies to, and the suffix of their check.
+FP32_FRAME_CHECKS = {"numpy": "_numpy", "fp32": "", "onnx": "_onnx"}
 HIGHER_IS_BETTER = {"streams_int8", "streams_fp32", "streams_best", "offline_x_real_time"}
 #: The step backends `gesturecast stream --avatars` can batch (BatchedGenerator): the onnx figures are the
 #: batched step alone, for comparison, and do not count towards the streams targets.
-AVATAR_BACKENDS = ("fp32", "int8")
+AVATAR_BACKENDS = ("numpy", "fp32", "int8")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -218,6 +222,7 @@ def component_costs(model: PretrainedModel, backend: StepBackend, chunks: list[n
     embedding = model.style_embedding(next(iter(model.styles)))
     state = backend.init_state(1, embedding, model.initial_pose())
     split = isinstance(backend, GestureModel)
+    numpy_split = isinstance(backend, NumpyStepModel)
     decoder = StreamingGenerator(model, next(iter(model.styles)), root_mode="free", backend=backend)
     timings: dict[str, list[float]] = {name: [] for name in COMPONENTS}
     with torch.no_grad():
@@ -230,6 +235,11 @@ def component_costs(model: PretrainedModel, backend: StepBackend, chunks: list[n
                 embedded, _ = backend.speech_encoder.step(feats, state.speech)
                 now = _clock(timings, "speech_encoder", now)
                 y, _ = backend.generator.step(embedded, state.generator)
+                now = _clock(timings, "generator", now)
+            elif numpy_split:
+                embedded = backend.speech_step(feats.numpy(), state)
+                now = _clock(timings, "speech_encoder", now)
+                y = torch.from_numpy(backend.generator_step(embedded, state.generator))
                 now = _clock(timings, "generator", now)
             else:
                 y, _ = backend.step(feats, state)
@@ -404,7 +414,7 @@ def _rss_mb() -> dict[str, float]:
 def first_pose_child(checkpoint: str, backend: str, precision: str, launched: float) -> None:
     """Run in a fresh interpreter: load, build the stream, push audio until the first pose; print JSON
     with the wall time since `launched` (time.time() of the parent just before spawning) and the RSS."""
-    torch.set_num_threads(1)
+    set_threads(1)
     loaded = time.time()
     model = PretrainedModel.load(checkpoint)
     step = make_step_backend(model, backend, precision)
@@ -477,31 +487,36 @@ def model_summary(spec: str, model: PretrainedModel, random_weights: bool) -> di
 
 def target_checks(report: dict[str, Any]) -> dict[str, Any]:
     """The issue's acceptance figures next to the measured ones: the default model's for the default
-    config, else the paper size's (which apply only to a paper-size run). The fp32 whole-frame target is checked
-    for torch and, when it ran, for onnxruntime (also fp32)."""
+    config, else the paper size's (which apply only to a paper-size run). The fp32 targets are checked for every
+    fp32 backend that ran (numpy, torch, onnxruntime; the generator split exists for numpy and torch)."""
     frame, offline = report["frame"], report["offline"]
-    onnx = {"frame_p99_ms_fp32_onnx": frame["onnx"]["frame"]["p99_ms"]} if "onnx" in frame else {}
     streams = {name: a["streams_at_30fps"] for name, a in report["avatars"].items()}
+    frames = {f"frame_p99_ms_fp32{suffix}": frame[name]["frame"]["p99_ms"]
+              for name, suffix in FP32_FRAME_CHECKS.items() if name in frame}
     if report["model"]["config"] == "default":
         stated_for, targets = "default", DEFAULT_TARGETS
-        measured = {"frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], **onnx,
-                    "streams_best": max(streams.values())}
+        measured = {**frames, "streams_best": max(streams.values())}
     else:
         stated_for, targets = "paper", TARGETS
-        measured = {"generator_p50_ms_fp32": frame["fp32"]["components"]["generator"]["p50_ms"],
-                    "generator_p50_ms_int8": frame["int8"]["components"]["generator"]["p50_ms"],
-                    "frame_p99_ms_fp32": frame["fp32"]["frame"]["p99_ms"], **onnx,
-                    "streams_int8": streams["int8"], "streams_fp32": streams["fp32"],
+        generators = {f"generator_p50_ms_fp32{FP32_FRAME_CHECKS[name]}": frame[name]["components"]["generator"]["p50_ms"]
+                      for name in ("numpy", "fp32") if name in frame}
+        measured = {**generators, "generator_p50_ms_int8": frame["int8"]["components"]["generator"]["p50_ms"],
+                    **frames, "streams_int8": streams["int8"],
+                    **{f"streams_fp32{FP32_FRAME_CHECKS[name]}": streams[name] for name in ("numpy", "fp32")
+                       if name in streams},
                     "offline_x_real_time": offline["fp32"]["x_real_time"]}
-    return {"stated_for": stated_for, "applies": report["model"]["config"] == stated_for,
-            "checks": {name: {"target": targets[name], "measured": value,
-                              "met": value >= targets[name] if name in HIGHER_IS_BETTER else value <= targets[name]}
-                       for name, value in measured.items()}}
+    checks = {}
+    for name, value in measured.items():
+        base = name.removesuffix("_numpy").removesuffix("_onnx")  # the issue's target for every fp32 backend
+        goal = targets[base]
+        checks[name] = {"target": goal, "measured": value,
+                        "met": value >= goal if base in HIGHER_IS_BETTER else value <= goal}
+    return {"stated_for": stated_for, "applies": report["model"]["config"] == stated_for, "checks": checks}
 
 
 def run_bench(spec: str, settings: BenchSettings, progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Measure everything for `spec` (small, paper, a config TOML or a checkpoint); returns the report."""
-    torch.set_num_threads(1)
+    set_threads(1)
     report: dict[str, Any] = {"load_average_start": list(os.getloadavg())}
     with tempfile.TemporaryDirectory(prefix="gesturecast-bench-") as workdir:
         checkpoint, random_weights = checkpoint_for(spec, Path(workdir))

@@ -20,12 +20,13 @@ from gesturecast.model.motion_features import FeatureLayout, axis_vector, featur
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
 from gesturecast.model.skeleton import forward_kinematics_matrices
+from gesturecast.model.threads import set_threads
 from gesturecast.model.speech_features import (SpeechFeatureConfig, StreamingSpeechFeatures, pose_frame_index_scalar,
                                                   push_many)
 
 ROOT_MODES = ("free", "anchored", "locked")
 #: Step backends and precisions of `make_step_backend`.
-BACKENDS = ("torch", "onnx")
+BACKENDS = ("numpy", "torch", "onnx")
 PRECISIONS = ("fp32", "int8")
 #: Time constant (s) with which "anchored" pulls the root's translation back to the origin.
 ANCHOR_TAU_S = 2.0
@@ -63,7 +64,8 @@ class Pose:
 
 
 class StepBackend(Protocol):
-    """What the generator steps once per frame: a GestureModel (fp32 or its int8 copy) or an onnxruntime session."""
+    """What the generator steps once per frame: the numpy step, a GestureModel (fp32 or its int8 copy) or an
+    onnxruntime session."""
 
     def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any: ...
 
@@ -72,16 +74,24 @@ class StepBackend(Protocol):
     def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]: ...
 
 
-def make_step_backend(model: PretrainedModel, backend: str = "torch", precision: str = "fp32",
+def default_backend(precision: str = "fp32") -> str:
+    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest at every batch
+    size on these CPUs: model/packed.py), torch for int8 (its dynamic quantisation)."""
+    return "torch" if precision == "int8" else "numpy"
+
+
+def make_step_backend(model: PretrainedModel, backend: str | None = None, precision: str = "fp32",
                       threads: int = 1) -> StepBackend:
-    """The step backend for `model`: torch fp32 (its packed inference copy), torch int8 (dynamic quantisation) or onnx."""
+    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
+    (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
+    backend = default_backend(precision) if backend is None else backend
     if backend not in BACKENDS:
         raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     if precision not in PRECISIONS:
         raise GesturecastError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}")
+    if precision == "int8" and backend != "torch":
+        raise GesturecastError(f"the {backend} backend runs fp32: int8 runs on the torch backend (--backend torch)")
     if backend == "onnx":
-        if precision != "fp32":
-            raise GesturecastError("the onnx backend runs fp32: use --precision int8 with the torch backend")
         from gesturecast.stream.onnx_backend import OnnxStepBackend
 
         return OnnxStepBackend.from_model(model, threads)
@@ -89,6 +99,8 @@ def make_step_backend(model: PretrainedModel, backend: str = "torch", precision:
         from gesturecast.model.quantize import quantize_model
 
         return quantize_model(model.model)
+    if backend == "numpy":
+        return model.numpy_model
     return model.inference_model
 
 
@@ -225,7 +237,7 @@ class StreamingGenerator:
 
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
     intra-op threads for the process (one is best for latency: DESIGN §7). `backend` steps the networks
-    (default: the packed fp32 inference model; see `make_step_backend`). Deterministic for given inputs.
+    (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given inputs.
     """
 
     def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,
@@ -239,9 +251,9 @@ class StreamingGenerator:
             raise GesturecastError(f"threads must be >= 1, got {threads}")
         if temperature < 0:
             raise GesturecastError(f"temperature must be >= 0, got {temperature}")
-        torch.set_num_threads(threads)
+        set_threads(threads)
         self.model = model
-        self.backend: StepBackend = model.inference_model if backend is None else backend
+        self.backend: StepBackend = make_step_backend(model, threads=threads) if backend is None else backend
         self.root_mode = root_mode
         self.crossfade_frames = crossfade_frames
         self.fps = model.fps

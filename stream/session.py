@@ -52,7 +52,7 @@ class SessionOptions:
     vmc_root: bool = True
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
-    backend: str = "torch"
+    backend: str | None = None  # None: generator.default_backend(precision)
     precision: str = "fp32"
     notes: list[str] = field(default_factory=list)
 

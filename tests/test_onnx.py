@@ -205,22 +205,28 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
         _check_cost(cost)
     for name in ("fp32", "int8"):
         assert report["offline"][name]["x_real_time"] > 0
+    for name in ("numpy", "fp32", "int8"):
         avatars = report["avatars"][name]  # whole frames of B avatars through BatchedGenerator + publishers
         assert set(avatars["frames"]) == {str(b) for b in BATCHES} and avatars["streams_at_30fps"] in (0, *BATCHES)
         for cost in avatars["frames"].values():
             _check_cost(cost)
-    assert set(report["avatars"]) == {"fp32", "int8"}
+    assert set(report["avatars"]) == {"numpy", "fp32", "int8"}
     assert report["process"]["peak_rss_mb"] >= report["process"]["rss_mb"] > 0
-    assert report["targets"]["applies"] is False and len(report["targets"]["checks"]) == 7  # onnx ran: its frame too
+    checks = report["targets"]["checks"]
+    assert report["targets"]["applies"] is False
+    assert set(checks) == {"generator_p50_ms_fp32_numpy", "generator_p50_ms_fp32", "generator_p50_ms_int8",
+                           "frame_p99_ms_fp32_numpy", "frame_p99_ms_fp32", "frame_p99_ms_fp32_onnx",
+                           "streams_int8", "streams_fp32_numpy", "streams_fp32", "offline_x_real_time"}
     assert len(report["load_average_start"]) == len(report["load_average_end"]) == 3
 
 
 def test_the_default_model_is_held_to_its_own_targets() -> None:
-    avatars = {name: {"streams_at_30fps": n} for name, n in (("fp32", 64), ("int8", 100))}
-    frame = {"fp32": {"frame": {"p99_ms": 2.5}}, "onnx": {"frame": {"p99_ms": 1.8}}}
+    avatars = {name: {"streams_at_30fps": n} for name, n in (("numpy", 48), ("fp32", 64), ("int8", 100))}
+    frame = {"numpy": {"frame": {"p99_ms": 1.9}}, "fp32": {"frame": {"p99_ms": 2.5}}, "onnx": {"frame": {"p99_ms": 1.8}}}
     report = {"model": {"config": "default"}, "frame": frame, "avatars": avatars, "offline": {}}
     targets = target_checks(report)
     assert targets["stated_for"] == "default" and targets["applies"]
+    assert targets["checks"]["frame_p99_ms_fp32_numpy"] == {"target": 2.0, "measured": 1.9, "met": True}
     assert targets["checks"]["frame_p99_ms_fp32"] == {"target": 2.0, "measured": 2.5, "met": False}
     assert targets["checks"]["frame_p99_ms_fp32_onnx"] == {"target": 2.0, "measured": 1.8, "met": True}
     assert targets["checks"]["streams_best"] == {"target": 100, "measured": 100, "met": True}

@@ -1,15 +1,19 @@
-"""The packed fp32 inference copy (pre-transposed generator weights) against the original networks."""
+"""The packed fp32 inference copy (pre-transposed generator weights) and the numpy step against the original
+networks."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
+from threadpoolctl import threadpool_info
 from torch import nn
 
 from gesturecast.model.config import load_config
 from gesturecast.model.networks import GestureModel
-from gesturecast.model.packed import PackedGRUCell, PackedLinear, pack_model
+from gesturecast.model.packed import NumpyStepModel, PackedGRUCell, PackedLinear, pack_model
 from gesturecast.model.quantize import is_quantized, quantize_model
+from gesturecast.model.threads import set_threads
 
 POSE_DIM = 48
 
@@ -49,3 +53,51 @@ def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -
     packed = pack_model(quantize_model(model))
     assert is_quantized(packed.generator)
     assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
+
+
+def _leaves(state) -> list[torch.Tensor]:
+    """The tensors of a GestureState, in a fixed order."""
+    return [state.speech.conv_1.buffer, state.speech.conv_2.buffer, state.generator.hidden, state.generator.prev,
+            state.generator.gamma, state.generator.beta]
+
+
+def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(model: GestureModel) -> None:
+    packed = pack_model(model)
+    numpy_model = NumpyStepModel(packed)
+    frames = torch.randn(300, 3, model.speech_encoder.in_dim)
+    styles = torch.randn(2, 3, model.cfg.style_encoder.latent_dim)
+    y0 = torch.randn(POSE_DIM)
+    with torch.no_grad():
+        torch_state, numpy_state = packed.init_state(3, styles[0], y0), numpy_model.init_state(3, styles[0], y0)
+        for t in range(300):
+            if t == 150:  # a style switch mid-stream: the cached FiLM changes, the motion state stays
+                packed.restyle(torch_state, styles[1])
+                numpy_model.restyle(numpy_state, styles[1])
+            expected, _ = packed.step(frames[t], torch_state)
+            got, _ = numpy_model.step(frames[t], numpy_state)
+            assert got.dtype == torch.float32 and got.shape == (3, POSE_DIM)
+            torch.testing.assert_close(got, expected, rtol=0, atol=1e-5)
+    for a, b in zip(_leaves(numpy_state), _leaves(torch_state)):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-5)
+    assert numpy_state.speech.conv_2.pos == torch_state.speech.conv_2.pos
+    assert not torch.equal(frames[0], frames[1])  # the rows differ, so a mixed-up row would fail above
+
+
+def test_numpy_step_shares_the_packed_weights_and_needs_them(model: GestureModel) -> None:
+    packed = pack_model(model)
+    numpy_model = NumpyStepModel(packed)
+    assert np.shares_memory(numpy_model.cells[0][0], packed.generator.cells[0].weight_ih_t.numpy())
+    with pytest.raises(TypeError, match="packed"):
+        NumpyStepModel(model)
+
+
+def test_set_threads_limits_numpy_blas_too() -> None:
+    blas = [info for info in threadpool_info() if info["user_api"] == "blas"]
+    assert blas, "numpy's BLAS was not found by threadpoolctl"
+    before = torch.get_num_threads()
+    try:
+        set_threads(1)
+        assert torch.get_num_threads() == 1
+        assert all(info["num_threads"] == 1 for info in threadpool_info() if info["user_api"] == "blas")
+    finally:
+        set_threads(before)

@@ -28,8 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
     p = sub.add_parser("bench", help="measure streaming costs on one thread (per part, batched, int8, ONNX)",
                        description="Per-frame cost split into audio features, speech encoder, generator, decoding, "
-                                   "retargeting and publishing (p50/p99, one intra-op thread) for the torch fp32, "
-                                   "int8 and onnxruntime step backends; batched steps for B = 1..64; launch to "
+                                   "retargeting and publishing (p50/p99, one thread) for the numpy fp32 (the "
+                                   "default), torch fp32 and int8, and onnxruntime step backends; batched steps for "
+                                   "B = 1..128; whole frames of B avatars; launch to "
                                    "first pose and RSS; offline generation throughput. A config name gets random "
                                    "weights (costs do not depend on their values).")
     p.add_argument("--config", default="paper",

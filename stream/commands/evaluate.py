@@ -14,12 +14,11 @@ QUICK_VARIATIONS = 3
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    import torch
-
     from gesturecast.model.evaluate import DEFAULT_REGION, EvalOptions, evaluate, format_table, write_json
     from gesturecast.model.pretrained import PretrainedModel
+    from gesturecast.model.threads import set_threads
 
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     corpus = args.corpus or []
     if len(corpus) != len(args.data):
         raise GesturecastError(f"give one --corpus per --data (the synth folder each split was prepared from); "
@@ -67,5 +66,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "(default height>0.7,extent<0.4)")
     p.add_argument("--real-speech", metavar="DIR", help="also check hand speed speaking vs pauses on these WAVs")
     p.add_argument("--seed", type=int, default=0, help="seed of the diversity style samples")
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    p.add_argument("--threads", type=int, default=1, help="compute threads (torch and BLAS)")
     p.set_defaults(handler=run)

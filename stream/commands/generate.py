@@ -23,12 +23,11 @@ def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    import torch
-
     from gesturecast.model.generate import generate_files
     from gesturecast.model.pretrained import PretrainedModel
+    from gesturecast.model.threads import set_threads
 
-    torch.set_num_threads(1)
+    set_threads(1)
     if args.variations < 1:
         raise GesturecastError("--variations must be >= 1")
     model = PretrainedModel.load(args.model)

@@ -70,8 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")
     p.add_argument("--no-vmc-root", action="store_true", help="VMC: do not send /VMC/Ext/Root/Pos")
-    p.add_argument("--backend", default="torch", choices=("torch", "onnx"),
-                   help="what steps the networks: torch, or onnxruntime (needs gesturecast[onnx])")
+    p.add_argument("--backend", choices=("numpy", "torch", "onnx"),
+                   help="what steps the networks: numpy (the default for fp32), torch (the default for int8), or "
+                        "onnxruntime (needs gesturecast[onnx])")
     p.add_argument("--precision", default="fp32", choices=("fp32", "int8"),
-                   help="torch backend: fp32, or int8 dynamic quantisation of the generator (≈3x faster step)")
+                   help="fp32, or int8 dynamic quantisation of the generator (torch backend)")
     p.set_defaults(handler=run)

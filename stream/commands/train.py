@@ -8,13 +8,12 @@ import os
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    import torch
-
     from gesturecast.model.config import load_config
     from gesturecast.model.pretrained import DEFAULT_MODEL, default_model_path
+    from gesturecast.model.threads import set_threads
     from gesturecast.model.train import train, with_overrides
 
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     cfg = with_overrides(load_config(args.config), log_every=args.log_every, checkpoint_every=args.checkpoint_every,
                          batch=args.batch)
     final = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, device=args.device,
