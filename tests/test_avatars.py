@@ -11,12 +11,15 @@ import pytest
 import torch
 
 from gesturecast.model.audio_io import load_audio
+from gesturecast.model.errors import GesturecastError
+from gesturecast.model.networks import GestureModel
+from gesturecast.model.packed import NumpyStepModel
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.stream.avatars import AvatarRunner, parse_avatars
 from gesturecast.stream.batched import BatchedGenerator
 from gesturecast.stream.cli import main
 from gesturecast.stream.engine import Engine, fill_many
-from gesturecast.stream.generator import Pose, StreamingGenerator
+from gesturecast.stream.generator import Pose, StreamingGenerator, make_step_backend
 from gesturecast.stream.osc_codec import decode_packet, iter_messages
 from gesturecast.stream.session import pick_skeleton_map, stream_info
 from gesturecast.stream.sources import NoAudio
@@ -42,15 +45,16 @@ def clips(data_dir: Path) -> list[np.ndarray]:
     return [load_audio(path, 16000)[: int(16000 * SECONDS)] for path in paths]
 
 
-def _lane(model: PretrainedModel, k: int) -> StreamingGenerator:
+def _lane(model: PretrainedModel, k: int, backend: str | None = None) -> StreamingGenerator:
     """Avatar k: its own style, seed (sampled style, temperature > 0) and root mode."""
     styles = list(model.styles)
-    return StreamingGenerator(model, styles[k % len(styles)], seed=10 + k, temperature=0.8, root_mode=ROOTS[k % 3])
+    return StreamingGenerator(model, styles[k % len(styles)], seed=10 + k, temperature=0.8, root_mode=ROOTS[k % 3],
+                              backend=make_step_backend(model, backend))
 
 
-def _alone(model: PretrainedModel, k: int, audio: np.ndarray) -> list[Pose]:
-    """Avatar k's poses from its own StreamingGenerator."""
-    generator = _lane(model, k)
+def _alone(model: PretrainedModel, k: int, audio: np.ndarray, backend: str | None = None) -> list[Pose]:
+    """Avatar k's poses from its own StreamingGenerator (on the given step backend, default numpy)."""
+    generator = _lane(model, k, backend)
     return [pose for start in range(0, len(audio), CHUNKS[k]) for pose in generator.push(audio[start:start + CHUNKS[k]])]
 
 
@@ -68,8 +72,9 @@ def _feed(batch: BatchedGenerator, name: str, audio: np.ndarray, chunk: int, sta
     return start + chunk
 
 
-def test_batched_equals_individual(model, clips):
-    batch = BatchedGenerator(model)
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_batched_equals_individual(model, clips, backend):
+    batch = BatchedGenerator(model, make_step_backend(model, backend))
     names = [f"avatar{k}" for k in range(3)]
     for k, name in enumerate(names):
         batch.add(name, _lane(model, k))
@@ -89,7 +94,7 @@ def test_batched_equals_individual(model, clips):
             for name, pose in batch.step().items():
                 got[name].append(pose)
     for k, name in enumerate(names):
-        want = _alone(model, k, clips[k])
+        want = _alone(model, k, clips[k], backend)
         assert len(got[name]) >= len(want) - 2 and len(got[name]) > 80
         _assert_same(got[name], want[: len(got[name])])
     assert len(batch.step_seconds) > 80
@@ -123,10 +128,11 @@ def test_fill_many_retargets_shared_maps_in_one_call_as_fill_does(model, clips):
     assert not np.allclose(batched[0].frame.humanoid_rotations, batched[1].frame.humanoid_rotations)
 
 
-def test_join_leave_and_held_rows_leave_others_unchanged(model, clips):
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_join_leave_and_held_rows_leave_others_unchanged(model, clips, backend):
     """A and B start; C joins after 30 frames (the ring position is then mid-cycle); B leaves after 60;
     from frame 70 on A is fed late every third frame, so it is held while C steps alone."""
-    batch = BatchedGenerator(model)
+    batch = BatchedGenerator(model, make_step_backend(model, backend))
     batch.add("A", _lane(model, 0))
     batch.add("B", _lane(model, 1))
     got: dict[str, list[Pose]] = {"A": [], "B": [], "C": []}
@@ -151,7 +157,7 @@ def test_join_leave_and_held_rows_leave_others_unchanged(model, clips):
             got[name].append(pose)
     assert batch.names == ("A", "C") and held >= 3
     for name, k in (("A", 0), ("B", 1), ("C", 2)):
-        want = _alone(model, k, clips[k])
+        want = _alone(model, k, clips[k], backend)
         assert len(got[name]) > 20
         _assert_same(got[name], want[: len(got[name])])
 
@@ -224,6 +230,19 @@ def test_missing_wav_and_single_avatar_flags_are_one_line(tmp_path, trained_run,
     assert main(["stream", "--model", model, "--avatars", str(path), "--osc", "127.0.0.1:9"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--osc is per avatar" in err, err
+
+
+def test_avatars_step_numpy_by_default_torch_on_request_and_refuse_onnx(tmp_path, trained_run, data_dir):
+    path = _write(tmp_path / "avatars.toml", AVATAR.format(name="a", wav=data_dir / "speech" / "arctic_a0007.wav", port=9))
+    checkpoint = str(trained_run / "model.pt")
+    for backend, kind in ((None, NumpyStepModel), ("torch", GestureModel)):
+        runner = AvatarRunner(path, model=checkpoint, fast=True, backend=backend, status=None)
+        try:
+            assert type(runner.batch_of("a").backend) is kind
+        finally:
+            runner.close()
+    with pytest.raises(GesturecastError, match="--backend onnx is for one avatar"):
+        AvatarRunner(path, model=checkpoint, backend="onnx", status=None)
 
 
 def test_file_watch_joins_and_leaves(tmp_path, trained_run, data_dir):

@@ -9,10 +9,14 @@ import torch
 from threadpoolctl import threadpool_info
 from torch import nn
 
+from gesturecast.model.audio_io import load_audio
 from gesturecast.model.config import load_config
+from gesturecast.model.motion_features import features_to_world
 from gesturecast.model.networks import GestureModel
 from gesturecast.model.packed import NumpyStepModel, PackedGRUCell, PackedLinear, pack_model
+from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.quantize import is_quantized, quantize_model
+from gesturecast.model.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.threads import set_threads
 
 POSE_DIM = 48
@@ -101,3 +105,23 @@ def test_set_threads_limits_numpy_blas_too() -> None:
         assert all(info["num_threads"] == 1 for info in threadpool_info() if info["user_api"] == "blas")
     finally:
         set_threads(before)
+
+
+def test_numpy_step_stays_within_float_rounding_of_torch_over_60s_of_real_speech(trained_run, data_dir) -> None:
+    """A trained model stepped closed loop for 60 s by both backends: joint positions (cm, root integrated) agree
+    to float32 rounding, so the numpy default streams what the torch model streams."""
+    model = PretrainedModel.load(trained_run / "model.pt")
+    audio = load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")[: 60 * 16000]
+    feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
+    assert feats.shape[0] >= 1800
+    embedding = model.style_embedding(next(iter(model.styles)))
+    positions = []
+    for backend in (model.inference_model, model.numpy_model):
+        state = backend.init_state(1, embedding, model.initial_pose())
+        with torch.no_grad():
+            steps = torch.cat([backend.step(feats[t : t + 1], state)[0] for t in range(feats.shape[0])])
+        features = model.motion_norm.invert(steps.double().numpy())
+        positions.append(features_to_world(features, model.layout, model.skeleton, model.fps)[1])
+    error = np.linalg.norm(positions[0] - positions[1], axis=-1)
+    assert error.max() < 1e-2
+    assert np.ptp(positions[0], axis=0).max() > 5.0  # the motion is not still, so agreeing means something

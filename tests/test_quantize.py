@@ -101,6 +101,9 @@ def test_unknown_backend_or_precision_is_a_clear_error(model):
         make_step_backend(model, "torch", "int4")
     with pytest.raises(GesturecastError, match="unknown backend"):
         make_step_backend(model, "tensorrt")
+    with pytest.raises(GesturecastError, match="int8 runs on the torch backend"):
+        make_step_backend(model, "numpy", "int8")
+    assert is_quantized(make_step_backend(model, None, "int8"))  # int8 alone picks the torch backend
 
 
 def test_stream_cli_runs_with_int8(trained_run, data_dir, tmp_path):
