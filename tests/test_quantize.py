@@ -1,5 +1,5 @@
 """int8 dynamic quantisation of the generator: structure, accuracy against fp32 over 60 s of real speech
-(offline and streaming), and the `--precision int8` option of `gesturecast stream`."""
+(offline and streaming), and the `--precision int8` and `--backend torch` options of `gesturecast stream`."""
 
 from __future__ import annotations
 
@@ -106,10 +106,11 @@ def test_unknown_backend_or_precision_is_a_clear_error(model):
     assert is_quantized(make_step_backend(model, None, "int8"))  # int8 alone picks the torch backend
 
 
-def test_stream_cli_runs_with_int8(trained_run, data_dir, tmp_path):
-    out = tmp_path / "int8.bvh"
+@pytest.mark.parametrize("flags", [["--precision", "int8"], ["--backend", "torch"]])
+def test_stream_cli_runs_with_int8_or_the_torch_backend(trained_run, data_dir, tmp_path, flags):
+    out = tmp_path / "poses.bvh"
     code = main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech" / "arctic_a0007.wav"),
-                 "--fast", "--precision", "int8", "--record", str(out), "--duration", "2"])
+                 "--fast", *flags, "--record", str(out), "--duration", "2"])
     assert code == 0
     motion = read_bvh(out)
     assert motion.num_frames >= 60 and np.isfinite(motion.positions).all()
