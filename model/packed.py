@@ -111,7 +111,8 @@ class NumpyStepModel:
 
     def __init__(self, packed: GestureModel) -> None:
         encoder, generator = packed.speech_encoder, packed.generator
-        if not all(isinstance(c, PackedGRUCell) for c in generator.cells) or not isinstance(generator.out, PackedLinear):
+        packed_cells = all(isinstance(c, PackedGRUCell) for c in generator.cells)
+        if not packed_cells or not isinstance(generator.out, PackedLinear):
             raise TypeError("NumpyStepModel needs the fp32 packed model of pack_model")
         self.torch_model = packed
         self.convs = (NumpyConv(encoder.conv_1), NumpyConv(encoder.conv_2))

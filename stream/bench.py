@@ -1,8 +1,8 @@
 """The benchmark behind `gesturecast bench`: what one streaming frame costs, part by part, on one thread.
 
-Per frame (numpy fp32, torch fp32 and int8, onnxruntime fp32 step backends): audio features, speech-encoder step, generator
-step, decoding (features -> joints, FK), retargeting and publishing (raw OSC + VMC encoded and sent to
-a local UDP socket), each p50/p99, plus the whole frame through the real StreamingGenerator/Engine
+Per frame (numpy fp32, torch fp32 and int8, onnxruntime fp32 step backends): audio features, speech-encoder
+step, generator step, decoding (features -> joints, FK), retargeting and publishing (raw OSC + VMC encoded and
+sent to a local UDP socket), each p50/p99, plus the whole frame through the real StreamingGenerator/Engine
 path; batched model steps for B streams; whole frames of B avatars in one process (the path of
 `stream --avatars`, which the streams targets count); launch-to-first-pose and RSS of a fresh process; offline
 generation throughput. A config name (small, paper, a TOML) gets random weights on the procedural
@@ -36,8 +36,8 @@ from gesturecast.model.networks import GestureModel, parameter_counts
 from gesturecast.model.packed import NumpyStepModel
 from gesturecast.model.pretrained import DEFAULT_MODEL, PretrainedModel, default_model_path
 from gesturecast.model.skeleton import Motion
-from gesturecast.model.threads import set_threads
 from gesturecast.model.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures, samples_needed
+from gesturecast.model.threads import set_threads
 from gesturecast.stream.batched import BatchedGenerator
 from gesturecast.stream.engine import Engine, fill_many
 from gesturecast.stream.frame import Frame

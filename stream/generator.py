@@ -20,9 +20,9 @@ from gesturecast.model.motion_features import FeatureLayout, axis_vector, featur
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
 from gesturecast.model.skeleton import forward_kinematics_matrices
-from gesturecast.model.threads import set_threads
 from gesturecast.model.speech_features import (SpeechFeatureConfig, StreamingSpeechFeatures, pose_frame_index_scalar,
                                                   push_many)
+from gesturecast.model.threads import set_threads
 
 ROOT_MODES = ("free", "anchored", "locked")
 #: Step backends and precisions of `make_step_backend`.
@@ -75,8 +75,8 @@ class StepBackend(Protocol):
 
 
 def default_backend(precision: str = "fp32") -> str:
-    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest at every batch
-    size on these CPUs: model/packed.py), torch for int8 (its dynamic quantisation)."""
+    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest for one stream on
+    these CPUs and as fast as torch in batches: model/packed.py), torch for int8 (its dynamic quantisation)."""
     return "torch" if precision == "int8" else "numpy"
 
 
