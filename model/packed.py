@@ -122,12 +122,14 @@ class NumpyStepModel:
         self.pose_out = (generator.out.weight_t.numpy(), generator.out.bias.numpy())
 
     def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:
-        """As GestureModel.init_state (its tensors are what `step` updates)."""
-        return self.torch_model.init_state(batch, style_embedding, y0)
+        """As GestureModel.init_state (its tensors are what `step` updates), without autograd history."""
+        with torch.no_grad():
+            return self.torch_model.init_state(batch, style_embedding, y0)
 
     def restyle(self, state: GestureState, style_embedding: Tensor) -> GestureState:
-        """As GestureModel.restyle."""
-        return self.torch_model.restyle(state, style_embedding)
+        """As GestureModel.restyle, without autograd history."""
+        with torch.no_grad():
+            return self.torch_model.restyle(state, style_embedding)
 
     def speech_step(self, frame: np.ndarray, state: GestureState) -> np.ndarray:
         """SpeechEncoder.step: audio features (B, in_dim) -> speech embedding (B, out_dim)."""

@@ -87,6 +87,16 @@ def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(model: Gest
     assert not torch.equal(frames[0], frames[1])  # the rows differ, so a mixed-up row would fail above
 
 
+def test_numpy_step_runs_on_a_state_made_with_autograd_on(model: GestureModel) -> None:
+    """init_state and restyle outside torch.no_grad (as a caller may) must not leave tensors numpy cannot read."""
+    numpy_model = NumpyStepModel(pack_model(model))
+    state = numpy_model.init_state(1, torch.randn(model.cfg.style_encoder.latent_dim), torch.zeros(POSE_DIM))
+    numpy_model.restyle(state, torch.randn(model.cfg.style_encoder.latent_dim))
+    assert not state.generator.gamma.requires_grad
+    y, _ = numpy_model.step(torch.randn(1, model.speech_encoder.in_dim), state)
+    assert y.shape == (1, POSE_DIM) and torch.isfinite(y).all()
+
+
 def test_numpy_step_shares_the_packed_weights_and_needs_them(model: GestureModel) -> None:
     packed = pack_model(model)
     numpy_model = NumpyStepModel(packed)
