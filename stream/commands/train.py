@@ -37,5 +37,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint-every", type=int, help="override train.checkpoint_every")
     p.add_argument("--batch", type=int, help="override train.batch")
     p.add_argument("--device", help="torch device (default cpu; under torchrun one GPU per process)")
-    p.add_argument("--threads", type=int, default=max(1, os.cpu_count() or 1), help="intra-op threads")
+    p.add_argument("--threads", type=int, default=max(1, os.cpu_count() or 1),
+                   help="compute threads (torch and BLAS)")
     p.set_defaults(handler=run)
