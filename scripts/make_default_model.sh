@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
-# Measured on the 2-core build machine (2026-12-13): the four data commands 43 s; training 8400 steps in 79.5 minutes
-# on 2 threads (1.6-1.8 steps/s, nothing else running). The 180-minute model shipped before it was trained in nine
-# phases on this data and its predecessors (git history of this script); docs/evaluation.md compares the two.
+# Measured on the 2-core build machine (2026-12-14): the four data commands 97 s; training 8400 steps in 76.4 minutes
+# on 2 threads (1.8 steps/s, nothing else running). The models shipped before it (the same config on 76 minutes of
+# corpus; 180 minutes in nine phases before that) are in the git history of this script; docs/evaluation.md compares them.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")
 rm -rf "$work" && mkdir -p "$work"
 region="height>0.7,extent<0.4"  # this style region never appears in training (zero-shot evaluation)
-gesturecast synth --out "$work/corpus" --minutes 76 --seed 7
+gesturecast synth --out "$work/corpus" --minutes 200 --seed 7
 python "$scripts/split_corpus.py" "$work/corpus" --train "$work/train" --held-out "$work/held_out" --region "$region"
 python "$scripts/add_room_noise.py" "$work/train" --out "$work/train_noisy"
 gesturecast prepare "$work/train_noisy" --format folder --config default --out "$work/prepared" \
