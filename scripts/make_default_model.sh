@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
-# Measured on the 2-core build machine (2026-12-14): the four data commands 97 s; training 8400 steps in 76.4 minutes
+# Measured on the 2-core build machine (2026-12-14): the four data commands 98 s; training 8400 steps in 76.4 minutes
 # on 2 threads (1.8 steps/s, nothing else running). The models shipped before it (the same config on 76 minutes of
 # corpus; 180 minutes in nine phases before that) are in the git history of this script; docs/evaluation.md compares them.
 set -euo pipefail
