@@ -77,6 +77,24 @@ def _array(tensor: Tensor) -> np.ndarray:
     return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)
 
 
+# numpy's OpenBLAS multiplies a few rows by a large matrix through its general product, which first copies the
+# whole matrix (1024x3072, 2 rows: 1.41 ms, against 0.35 ms as two matrix-vector products on these EPYC cores; from
+# 2^19 weights and up to 8 rows the row products win, below 2^19 the general product does).
+ROWWISE_MIN_WEIGHTS = 1 << 19
+ROWWISE_MAX_ROWS = 8
+
+
+def product(x: np.ndarray, weight_t: np.ndarray) -> np.ndarray:
+    """x (B, in) @ weight_t (in, out), as one matrix-vector product per row where that is faster (see above)."""
+    rows = x.shape[0]
+    if rows == 1 or rows > ROWWISE_MAX_ROWS or weight_t.size < ROWWISE_MIN_WEIGHTS:
+        return x @ weight_t
+    out = np.empty((rows, weight_t.shape[1]), dtype=np.result_type(x, weight_t))
+    for row in range(rows):
+        np.matmul(x[row], weight_t, out=out[row])
+    return out
+
+
 def _elu(x: np.ndarray) -> np.ndarray:
     """F.elu with alpha 1."""
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
@@ -101,7 +119,7 @@ class NumpyConv:
         ring[:, :, p] = x
         ring[:, :, p + k] = x
         state.pos = (p + 1) % k
-        return ring[:, :, p + 1 : p + 1 + k].reshape(x.shape[0], -1) @ self.weight_t + self.bias
+        return product(ring[:, :, p + 1 : p + 1 + k].reshape(x.shape[0], -1), self.weight_t) + self.bias
 
 
 class NumpyStepModel:
@@ -135,7 +153,7 @@ class NumpyStepModel:
         """SpeechEncoder.step: audio features (B, in_dim) -> speech embedding (B, out_dim)."""
         hidden = _elu(self.convs[0].step(frame, state.speech.conv_1))
         hidden = _elu(self.convs[1].step(hidden, state.speech.conv_2))
-        return hidden @ self.speech_out[0] + self.speech_out[1]
+        return product(hidden, self.speech_out[0]) + self.speech_out[1]
 
     def generator_step(self, speech: np.ndarray, state: GeneratorState) -> np.ndarray:
         """GestureGenerator.step: speech embedding (B, S) -> y_t (B, D); new hiddens and y_t go into `state`."""
@@ -146,12 +164,12 @@ class NumpyStepModel:
         for layer, (weight_ih_t, weight_hh_t, bias_ih, bias_hh) in enumerate(self.cells):
             h = hidden[layer]
             size = h.shape[-1]
-            gates_x, gates_h = x @ weight_ih_t + bias_ih, h @ weight_hh_t + bias_hh
+            gates_x, gates_h = product(x, weight_ih_t) + bias_ih, product(h, weight_hh_t) + bias_hh
             reset_update = _sigmoid(gates_x[:, : 2 * size] + gates_h[:, : 2 * size])
             new = np.tanh(gates_x[:, 2 * size :] + reset_update[:, :size] * gates_h[:, 2 * size :])
             new_hidden[layer] = new + reset_update[:, size:] * (h - new)
             x = (1.0 + gamma[layer]) * new_hidden[layer] + beta[layer]
-        y = x @ self.pose_out[0] + self.pose_out[1]
+        y = product(x, self.pose_out[0]) + self.pose_out[1]
         state.hidden, state.prev = torch.from_numpy(new_hidden), torch.from_numpy(y)
         return y
 

@@ -3,6 +3,8 @@ networks."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -13,7 +15,8 @@ from gesturecast.model.audio_io import load_audio
 from gesturecast.model.config import load_config
 from gesturecast.model.motion_features import features_to_world
 from gesturecast.model.networks import GestureModel
-from gesturecast.model.packed import NumpyStepModel, PackedGRUCell, PackedLinear, pack_model
+from gesturecast.model.packed import (ROWWISE_MAX_ROWS, ROWWISE_MIN_WEIGHTS, NumpyStepModel, PackedGRUCell,
+                                      PackedLinear, pack_model, product)
 from gesturecast.model.pretrained import PretrainedModel
 from gesturecast.model.quantize import is_quantized, quantize_model
 from gesturecast.model.speech_features import SpeechFeatureConfig, speech_features
@@ -27,6 +30,15 @@ def model() -> GestureModel:
     torch.set_num_threads(1)
     torch.manual_seed(3)
     return GestureModel(load_config("small"), POSE_DIM).eval()
+
+
+@pytest.fixture(scope="module")
+def wide_model() -> GestureModel:
+    """GRU cells wide enough (512: 512 x 1536 weights) for the numpy step's row-by-row products."""
+    torch.manual_seed(4)
+    cfg = load_config("small")
+    cfg = dataclasses.replace(cfg, generator=dataclasses.replace(cfg.generator, gru_size=512))
+    return GestureModel(cfg, POSE_DIM).eval()
 
 
 def test_packed_cell_is_the_gru_cell_math() -> None:
@@ -65,7 +77,23 @@ def _leaves(state) -> list[torch.Tensor]:
             state.generator.gamma, state.generator.beta]
 
 
-def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(model: GestureModel) -> None:
+def test_product_is_the_matrix_product_for_every_batch_size() -> None:
+    rng = np.random.default_rng(0)
+    large = rng.standard_normal((1024, 512)).astype(np.float32)  # 2^19 weights: rows 2..8 go one at a time
+    small = rng.standard_normal((64, 48)).astype(np.float32)
+    assert large.size >= ROWWISE_MIN_WEIGHTS > small.size
+    for weight in (large, small):
+        for rows in range(1, ROWWISE_MAX_ROWS + 3):
+            x = rng.standard_normal((rows, weight.shape[0])).astype(np.float32)
+            got = product(x, weight)
+            assert got.shape == (rows, weight.shape[1]) and got.dtype == np.float32
+            np.testing.assert_allclose(got, x.astype(np.float64) @ weight, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("model_name", ["model", "wide_model"])
+def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(model_name: str,
+                                                                      request: pytest.FixtureRequest) -> None:
+    model = request.getfixturevalue(model_name)
     packed = pack_model(model)
     numpy_model = NumpyStepModel(packed)
     frames = torch.randn(300, 3, model.speech_encoder.in_dim)
