@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ["pytester"]  # tests/test_prerequisites.py runs pytest inside pytest
+
 _REPO = Path(__file__).resolve().parents[1]
 
 

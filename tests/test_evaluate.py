@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from prerequisites import missing
 
 from gesturecast.model.errors import GesturecastError
 from gesturecast.model.evaluate import (
@@ -229,7 +230,7 @@ def tiny_split(tmp_path_factory):
     try:
         Espeak()
     except GesturecastError as exc:
-        pytest.skip(f"espeak-ng is missing or unusable, so the synthesiser cannot run: {exc}")
+        missing(f"espeak-ng is missing or unusable, so the synthesiser cannot run: {exc}")
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("evaluate")
     styles = held_out_styles("height>0.7,extent<0.4", 3, seed=4)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from prerequisites import missing
 
 from gesturecast.model.errors import GesturecastError, InputFileError
 from gesturecast.model.rotations import quat_from_axis_angle
@@ -350,7 +351,7 @@ def test_unity_receiver_compiles_and_behaves_against_stubs(tmp_path):
     import shutil
 
     if shutil.which("mcs") is None or shutil.which("mono") is None:
-        pytest.skip("Mono's C# compiler is not installed (Debian: apt-get install mono-mcs)")
+        missing("Mono's C# compiler is not installed (Debian: apt-get install mono-mcs)")
     sources = [str(UNITY_DIR / "GesturecastOscReceiver.cs"), str(UNITY_DIR / "stubs/UnityEngineStubs.cs"),
                str(UNITY_DIR / "stubs/OscJackStubs.cs")]
     library = subprocess.run(["mcs", "-target:library", "-warn:4", f"-out:{tmp_path / 'receiver.dll'}", *sources],

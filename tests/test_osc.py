@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from prerequisites import missing
 from pythonosc.osc_bundle_builder import IMMEDIATELY as IMMEDIATELY_PYTHON_OSC
 from pythonosc.osc_bundle_builder import OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
@@ -74,15 +75,15 @@ def synthetic_frames(info: StreamInfo, count: int, seed: int = 0) -> Iterator[Fr
 def node_decoder_ready() -> None:
     """Skip unless node and the npm `osc` package are available (installing it from the lock file if needed)."""
     if shutil.which("node") is None:
-        pytest.skip("node is not installed: the independent npm `osc` decoder cannot run")
+        missing("node is not installed: the independent npm `osc` decoder cannot run")
     if (NODE_DIR / "node_modules" / "osc").is_dir():
         return
     if shutil.which("npm") is None:
-        pytest.skip("npm is not installed, so tests/node's `osc` package cannot be installed")
+        missing("npm is not installed, so tests/node's `osc` package cannot be installed")
     done = subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--omit=optional"], cwd=NODE_DIR,
                           capture_output=True, text=True, timeout=300)
     if done.returncode != 0:
-        pytest.skip(f"`npm ci` in tests/node failed: {done.stderr.strip()[-300:]}")
+        missing(f"`npm ci` in tests/node failed: {done.stderr.strip()[-300:]}")
 
 
 def decode_with_node(send: Callable[[int], int]) -> list[dict]:

@@ -13,6 +13,7 @@ import librosa
 import numpy as np
 import pytest
 import soundfile as sf
+from prerequisites import missing
 
 from gesturecast.model.bvh import read_bvh
 from gesturecast.model.errors import GesturecastError
@@ -39,7 +40,7 @@ def _espeak_or_skip() -> None:
     try:
         Espeak()
     except GesturecastError as exc:
-        pytest.skip(f"espeak-ng is missing or unusable, so the synthesiser cannot run: {exc}")
+        missing(f"espeak-ng is missing or unusable, so the synthesiser cannot run: {exc}")
 
 
 def _speech_in_child(seed: int, duration: float, **options):

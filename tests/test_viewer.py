@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from prerequisites import missing
 
 REPO = Path(__file__).resolve().parents[1]
 BROWSER_DIR = Path(__file__).parent / "browser"
@@ -37,22 +38,22 @@ def chromium_path() -> str:
     """The system Chromium, or skip (CI installs the Debian package `chromium`)."""
     found = shutil.which("chromium") or shutil.which("chromium-browser")
     if found is None:
-        pytest.skip("chromium is not installed (apt-get install chromium): the viewer cannot be tested")
+        missing("chromium is not installed (apt-get install chromium): the viewer cannot be tested")
     return found
 
 
 def driver_ready() -> None:
     """Skip unless node is present; install tests/browser's playwright-core from its lock file if needed."""
     if shutil.which("node") is None:
-        pytest.skip("node is not installed: tests/browser/driver.js cannot run")
+        missing("node is not installed: tests/browser/driver.js cannot run")
     if (BROWSER_DIR / "node_modules" / "playwright-core").is_dir():
         return
     if shutil.which("npm") is None:
-        pytest.skip("npm is not installed, so tests/browser's playwright-core cannot be installed")
+        missing("npm is not installed, so tests/browser's playwright-core cannot be installed")
     done = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=BROWSER_DIR, capture_output=True,
                           text=True, timeout=300)
     if done.returncode != 0:
-        pytest.skip(f"`npm ci` in tests/browser failed: {done.stderr.strip()[-300:]}")
+        missing(f"`npm ci` in tests/browser failed: {done.stderr.strip()[-300:]}")
 
 
 def free_port() -> int:
