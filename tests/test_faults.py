@@ -163,7 +163,7 @@ def test_recorder_on_a_full_disk_reports_and_the_stream_continues(model: Pretrai
                                                                   speech_wav: Path) -> None:
     """The recording's data file replaced by /dev/full: writes fail with ENOSPC as on a full disk."""
     if not Path("/dev/full").exists():
-        pytest.skip("/dev/full is Linux-only")
+        pytest.skip(reason="/dev/full is Linux-only")
     recorder = BvhRecorder(tmp_path / "rec.bvh", model.skeleton, model.full_skeleton, model.fps)
     recorder._rows.close()
     recorder._rows = open("/dev/full", "w", encoding="utf-8", buffering=1)  # line-buffered: fails on the first row
@@ -227,7 +227,7 @@ def test_recording_into_an_unwritable_folder_is_refused_at_start(trained_run: Pa
                                                                  capsys: pytest.CaptureFixture[str]) -> None:
     folder = Path("/proc/self")  # exists, and nobody (not even root) can create files in it
     if not folder.is_dir():
-        pytest.skip("needs Linux /proc")
+        pytest.skip(reason="needs Linux /proc")
     argv = ["stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--fast",
             "--record", str(folder / "rec.bvh")]
     assert main(argv) == 2

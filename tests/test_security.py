@@ -135,7 +135,7 @@ def test_default_server_is_not_reachable_on_other_interfaces(info: StreamInfo) -
     finally:
         probe.close()
     if address.startswith("127."):
-        pytest.skip("this machine has no non-loopback IPv4 address to probe")
+        pytest.skip(reason="this machine has no non-loopback IPv4 address to probe")
     with WebSocketServer(port=0, info=info) as server:
         assert server.host == "127.0.0.1"
         with pytest.raises(ConnectionRefusedError):

@@ -354,7 +354,7 @@ def _input_devices_or_empty() -> list[dict]:
 
 def test_device_listing_without_devices_says_so() -> None:
     if _input_devices_or_empty():
-        pytest.skip("this machine has audio input devices")
+        pytest.skip(reason="this machine has audio input devices")
     text, ok = devices.format_devices()
     assert not ok and ("no audio input devices" in text or "PortAudio not found" in text)
     with pytest.raises(GesturecastError, match="no audio input devices|PortAudio not found"):
