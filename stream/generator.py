@@ -236,8 +236,8 @@ class StreamingGenerator:
     """One live stream of poses from audio with a style; `push` audio as it arrives, get poses back.
 
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
-    intra-op and numpy's BLAS threads for the process (one is best for latency: DESIGN §7). `backend` steps the networks
-    (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given inputs.
+    intra-op and numpy's BLAS threads for the process (one is best for latency: DESIGN §7). `backend` steps
+    the networks (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given inputs.
     """
 
     def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,

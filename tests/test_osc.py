@@ -73,7 +73,8 @@ def synthetic_frames(info: StreamInfo, count: int, seed: int = 0) -> Iterator[Fr
 
 
 def node_decoder_ready() -> None:
-    """Skip unless node and the npm `osc` package are available (installing it from the lock file if needed)."""
+    """Skip (fail under CI) unless node and the npm `osc` package are available (installing it from the lock
+    file if needed)."""
     if shutil.which("node") is None:
         missing("node is not installed: the independent npm `osc` decoder cannot run")
     if (NODE_DIR / "node_modules" / "osc").is_dir():

@@ -35,7 +35,7 @@ SECOND_STYLE = "lively"
 
 
 def chromium_path() -> str:
-    """The system Chromium, or skip (CI installs the Debian package `chromium`)."""
+    """The system Chromium, or skip (fail under CI, which installs the Debian package `chromium`)."""
     found = shutil.which("chromium") or shutil.which("chromium-browser")
     if found is None:
         missing("chromium is not installed (apt-get install chromium): the viewer cannot be tested")
@@ -43,7 +43,8 @@ def chromium_path() -> str:
 
 
 def driver_ready() -> None:
-    """Skip unless node is present; install tests/browser's playwright-core from its lock file if needed."""
+    """Skip (fail under CI) unless node is present; install tests/browser's playwright-core from its lock file
+    if needed."""
     if shutil.which("node") is None:
         missing("node is not installed: tests/browser/driver.js cannot run")
     if (BROWSER_DIR / "node_modules" / "playwright-core").is_dir():
