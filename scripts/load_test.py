@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from websockets.asyncio.client import ClientConnection, connect
 
-from gesturecast.stream.frame import HUMAN_BODY_BONES, Frame, StreamInfo, allocate_frame
-from gesturecast.stream.ws_protocol import decode_frame, encode_frame
-from gesturecast.stream.ws_server import WebSocketServer
+from gesturecast.stream.wire.frame import HUMAN_BODY_BONES, Frame, StreamInfo, allocate_frame
+from gesturecast.stream.wire.ws_protocol import decode_frame, encode_frame
+from gesturecast.stream.wire.ws_server import WebSocketServer
 
 REQUIRED_FRACTION = 0.99
 SILENCE_S = 2.0  # a reader stops after this long without a frame

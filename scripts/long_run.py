@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 from websockets.asyncio.client import connect
 
-from gesturecast.model.bvh import read_bvh
-from gesturecast.stream.frame import Frame
-from gesturecast.stream.generator import ANCHOR_RADIUS_M
-from gesturecast.stream.session import SessionOptions, build_engine
-from gesturecast.stream.ws_server import WebSocketServer
+from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.stream.wire.frame import Frame
+from gesturecast.stream.live.generator import ANCHOR_RADIUS_M
+from gesturecast.stream.live.session import SessionOptions, build_engine
+from gesturecast.stream.wire.ws_server import WebSocketServer
 
 MAX_RSS_GROWTH_MB = 20.0
 RSS_EVERY_S = 10.0  # audio seconds between RSS samples
@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--root", default="anchored", choices=("free", "anchored", "locked"))
     parser.add_argument("--record", help="also record the whole run as BVH here (about 2 MB per audio minute)")
     args = parser.parse_args(argv)
-    from gesturecast.model.threads import set_threads
+    from gesturecast.model.core.threads import set_threads
 
     set_threads(1)
     report = run_long(args.model, args.wav, args.seconds, args.root, args.record, status=True)

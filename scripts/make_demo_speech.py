@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
-from gesturecast.model.synth_speech import VoiceParams, synthesize_speech
+from gesturecast.model.synth.speech import VoiceParams, synthesize_speech
 
 OUT = Path(__file__).resolve().parents[1] / "model" / "assets" / "demo_speech.wav"
 

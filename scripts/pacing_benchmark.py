@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from gesturecast.model.pretrained import asset_path
-from gesturecast.stream.osc_codec import decode_packet, iter_messages
+from gesturecast.model.inference.pretrained import asset_path
+from gesturecast.stream.wire.osc_codec import decode_packet, iter_messages
 
 
 def main() -> None:

@@ -12,13 +12,13 @@ import argparse
 import numpy as np
 import torch
 
-from gesturecast.model.audio_io import load_audio
-from gesturecast.model.dataset import PreparedData
-from gesturecast.model.generate import generate_features
-from gesturecast.model.loudness import normalize_loudness
-from gesturecast.model.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
-from gesturecast.model.pretrained import PretrainedModel
-from gesturecast.model.threads import set_threads
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.training.dataset import PreparedData
+from gesturecast.model.training.generate import generate_features
+from gesturecast.model.features.loudness import normalize_loudness
+from gesturecast.model.evaluation.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.core.threads import set_threads
 
 
 def main() -> None:

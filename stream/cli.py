@@ -13,7 +13,7 @@ from collections.abc import Callable
 from importlib import import_module
 from importlib.metadata import version
 
-from gesturecast.model.errors import GesturecastError
+from gesturecast.model.core.errors import GesturecastError
 
 Handler = Callable[[argparse.Namespace], int]
 

@@ -34,8 +34,8 @@ def data_dir() -> Path:
 @pytest.fixture(scope="session")
 def prepared_zeggs(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The real ZEGGS take prepared with `prepare --format folder` (energy VAD: it has no transcript)."""
-    from gesturecast.model.config import load_config
-    from gesturecast.model.prepare import PrepareOptions, prepare_dataset
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
 
     src = tmp_path_factory.mktemp("zeggs_src")
     for suffix in (".bvh", ".wav"):
@@ -53,8 +53,8 @@ def trained_run(prepared_zeggs: Path, tmp_path_factory: pytest.TempPathFactory) 
     """A 30-step run of the small config on the prepared take (checkpoint at 15 and 30, loss logged each step)."""
     import torch
 
-    from gesturecast.model.config import load_config
-    from gesturecast.model.train import train, with_overrides
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.training.train import train, with_overrides
 
     torch.set_num_threads(1)
     cfg = with_overrides(load_config("small"), batch=8, log_every=1, checkpoint_every=15)

@@ -1,5 +1,5 @@
 // The gesturecast WebSocket protocol, read side: the JSON hello and the little-endian binary frames
-// (layout in stream/ws_protocol.py: 24-byte header, then float32 root, joint rotations and positions,
+// (layout in stream/wire/ws_protocol.py: 24-byte header, then float32 root, joint rotations and positions,
 // humanoid rotations). Pure functions, no DOM, so they can be reasoned about (and tested) alone.
 
 export const MAGIC = "GCF1";
@@ -72,7 +72,7 @@ export function decodeFrame(buffer) {
   };
 }
 
-/** The JSON control messages the server accepts (stream/ws_protocol.py parse_control). */
+/** The JSON control messages the server accepts (stream/wire/ws_protocol.py parse_control). */
 export const controlMessages = {
   style: (name) => ({ type: "style", name }),
   blend: (name, weight) => ({ type: "blend", name, weight: Math.min(1, Math.max(0, weight)) }),

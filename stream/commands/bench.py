@@ -10,8 +10,8 @@ def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
-    from gesturecast.model.atomic import atomic_write
-    from gesturecast.stream.bench import BenchSettings, format_report, run_bench
+    from gesturecast.model.core.atomic import atomic_write
+    from gesturecast.stream.tools.bench import BenchSettings, format_report, run_bench
 
     settings = BenchSettings.quick_settings() if args.quick else BenchSettings()
     report = run_bench(args.config, settings, progress=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))

@@ -14,8 +14,8 @@ LAUNCHED = time.monotonic()
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.pretrained import asset_path
-    from gesturecast.stream.session import SessionOptions, build_engine
+    from gesturecast.model.inference.pretrained import asset_path
+    from gesturecast.stream.live.session import SessionOptions, build_engine
 
     options = SessionOptions(model=args.model, style=args.style, mic=args.mic, device=args.device,
                              wav=None if args.mic else str(asset_path("demo_speech.wav")), loop=True,

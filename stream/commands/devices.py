@@ -7,7 +7,7 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.stream.devices import format_devices
+    from gesturecast.stream.live.devices import format_devices
 
     text, ok = format_devices()
     print(text)

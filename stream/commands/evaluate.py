@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gesturecast.model.errors import GesturecastError
+from gesturecast.model.core.errors import GesturecastError
 
 QUICK_STABILITY_MINUTES = 2.0
 QUICK_DIVERSITY_TAKES = 4
@@ -14,9 +14,9 @@ QUICK_VARIATIONS = 3
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.evaluate import DEFAULT_REGION, EvalOptions, evaluate, format_table, write_json
-    from gesturecast.model.pretrained import PretrainedModel
-    from gesturecast.model.threads import set_threads
+    from gesturecast.model.evaluation.evaluate import DEFAULT_REGION, EvalOptions, evaluate, format_table, write_json
+    from gesturecast.model.inference.pretrained import PretrainedModel
+    from gesturecast.model.core.threads import set_threads
 
     set_threads(args.threads)
     corpus = args.corpus or []

@@ -7,8 +7,8 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.onnx_export import INPUT_NAMES, OUTPUT_NAMES, export_step
-    from gesturecast.model.pretrained import PretrainedModel
+    from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, export_step
+    from gesturecast.model.inference.pretrained import PretrainedModel
 
     path = export_step(PretrainedModel.load(args.model), args.out)
     print(f"wrote {path}: inputs {', '.join(INPUT_NAMES)}; outputs {', '.join(OUTPUT_NAMES)} "

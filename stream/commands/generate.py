@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gesturecast.model.errors import GesturecastError
+from gesturecast.model.core.errors import GesturecastError
 
 
 def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
@@ -23,9 +23,9 @@ def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.generate import generate_files
-    from gesturecast.model.pretrained import PretrainedModel
-    from gesturecast.model.threads import set_threads
+    from gesturecast.model.training.generate import generate_files
+    from gesturecast.model.inference.pretrained import PretrainedModel
+    from gesturecast.model.core.threads import set_threads
 
     set_threads(1)
     if args.variations < 1:

@@ -7,8 +7,8 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.config import load_config
-    from gesturecast.model.networks import GestureModel, parameter_counts
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.nets.networks import GestureModel, parameter_counts
 
     cfg = load_config(args.config)
     model = GestureModel(cfg, pose_dim=args.pose_dim)

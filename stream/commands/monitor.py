@@ -11,8 +11,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from gesturecast.model.errors import GesturecastError
-    from gesturecast.stream.monitor import Monitor, MonitorOptions
+    from gesturecast.model.core.errors import GesturecastError
+    from gesturecast.stream.tools.monitor import Monitor, MonitorOptions
 
     transport, address = next((name, getattr(args, name)) for name in ("osc", "vmc", "ws")
                               if getattr(args, name) is not None)

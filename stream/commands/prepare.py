@@ -8,8 +8,8 @@ import os
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.config import load_config
-    from gesturecast.model.prepare import PrepareOptions, prepare_dataset
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
 
     cfg = load_config(args.config)
     options = PrepareOptions(max_silence=args.max_silence, min_hand_speed=args.min_hand_speed,

@@ -10,14 +10,14 @@ TOKEN_VARIABLE = "GESTURECAST_TOKEN"
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
     if args.avatars is not None:
-        from gesturecast.stream.avatars import run_from_args
+        from gesturecast.stream.live.avatars import run_from_args
 
         return run_from_args(args)
     import os
     import signal
     import threading
 
-    from gesturecast.stream.session import SessionOptions, build_engine
+    from gesturecast.stream.live.session import SessionOptions, build_engine
 
     options = SessionOptions(model=args.model, style=args.style, wav=args.wav, mic=args.mic, device=args.device,
                              fast=args.fast, loop=args.loop, osc=args.osc, vmc=args.vmc, ws=args.ws,

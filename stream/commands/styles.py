@@ -7,7 +7,7 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.pretrained import PretrainedModel
+    from gesturecast.model.inference.pretrained import PretrainedModel
 
     model = PretrainedModel.load(args.model)
     print(f"{model.path}: {len(model.styles)} named styles")

@@ -7,7 +7,7 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.synth_corpus import DEFAULT_LISTENING, synthesize_corpus
+    from gesturecast.model.synth.corpus import DEFAULT_LISTENING, synthesize_corpus
 
     summary = synthesize_corpus(args.out, args.minutes, seed=args.seed, take_seconds=args.take_seconds,
                                 listening=DEFAULT_LISTENING if args.listening is None else args.listening,

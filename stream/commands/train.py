@@ -8,10 +8,10 @@ import os
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.config import load_config
-    from gesturecast.model.pretrained import DEFAULT_MODEL, default_model_path
-    from gesturecast.model.threads import set_threads
-    from gesturecast.model.train import train, with_overrides
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.inference.pretrained import DEFAULT_MODEL, default_model_path
+    from gesturecast.model.core.threads import set_threads
+    from gesturecast.model.training.train import train, with_overrides
 
     set_threads(args.threads)
     cfg = with_overrides(load_config(args.config), log_every=args.log_every, checkpoint_every=args.checkpoint_every,

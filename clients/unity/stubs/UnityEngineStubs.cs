@@ -119,7 +119,7 @@ namespace UnityEngine
         public Vector3 InverseTransformPoint(Vector3 point) { return Quaternion.Inverse(rotation) * (point - position); }
     }
 
-    // Unity's HumanBodyBones, in Unity's enum order (the same order as gesturecast.stream.frame.HUMAN_BODY_BONES).
+    // Unity's HumanBodyBones, in Unity's enum order (the same order as gesturecast.stream.wire.frame.HUMAN_BODY_BONES).
     public enum HumanBodyBones
     {
         Hips, LeftUpperLeg, RightUpperLeg, LeftLowerLeg, RightLowerLeg, LeftFoot, RightFoot, Spine, Chest, Neck, Head,

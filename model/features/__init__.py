@@ -1,0 +1,2 @@
+"""What the networks read and write: audio I/O, loudness, word timings, causal speech features and the
+pose feature layout with its decoding."""

@@ -1,0 +1,2 @@
+"""The networks and their settings: the causal gesture model, the streaming-state base, the config
+dataclasses and one-file checkpoints."""

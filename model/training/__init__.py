@@ -1,0 +1,2 @@
+"""Learning from data: the prepared-data format, data preparation, the losses, the training loop and
+offline generation."""

@@ -1,0 +1,53 @@
+"""Offline generation (`gesturecast generate`): a WAV file and a style in, a 30 fps BVH on the model's
+full skeleton out (dropped joints restored at rest), optionally several style variations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gesturecast.model.core.atomic import check_writable
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.geometry.bvh import write_bvh
+from gesturecast.model.features.motion_features import features_to_motion
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.geometry.skeleton import Motion, restore_joints
+from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
+
+
+def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor) -> np.ndarray:
+    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding (same math as streaming)."""
+    feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
+    with torch.no_grad():
+        pred = model.inference_model.generate(feats[None], embedding, model.initial_pose())[0]
+    return model.motion_norm.invert(pred.double().numpy())
+
+
+def features_to_full_motion(model: PretrainedModel, features: np.ndarray) -> Motion:
+    """Pose features -> Motion on the model's full skeleton (dropped joints at rest)."""
+    motion = features_to_motion(features, model.layout, model.skeleton, model.fps)
+    return restore_joints(motion, model.full_skeleton)
+
+
+def variation_paths(out: Path, count: int) -> list[Path]:
+    """`out` itself for one output, else out_01.bvh, out_02.bvh, ..."""
+    if count == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}_{i + 1:02d}{out.suffix}") for i in range(count)]
+
+
+def generate_files(model: PretrainedModel, wav: str | Path, style: str, out: str | Path, seed: int = 0,
+                   variations: int = 1, temperature: float = 1.0, blend: list[tuple[str, float]] = ()) -> list[Path]:
+    """Write one BVH per variation; a single output uses the style's mean (mu), variations sample it."""
+    paths = variation_paths(Path(out), variations)
+    for path in paths:
+        check_writable(path)
+    audio = load_audio(wav)
+    embeddings = [model.style_embedding(style, blend)] if variations == 1 else [
+        model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]
+    motions = [features_to_full_motion(model, generate_features(model, audio, e)) for e in embeddings]
+    for path, motion in zip(paths, motions):
+        write_bvh(path, motion)
+    return paths

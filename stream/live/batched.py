@@ -1,0 +1,210 @@
+"""B live streams of one model stepped in ONE network call per frame (issue 7: many avatars per process).
+
+Each stream keeps its own StreamingGenerator as a *lane*: audio features, style crossfade and root modes
+stay per stream (`listen`, `advance_style`); the network step is shared, on one state of batch B whose
+row r belongs to lane r, and so is pose decoding (`decode_streams`: one batch of FK for all lanes).
+
+Joining: a joiner's row is a fresh batch-1 state concatenated onto the batch. The speech encoder's ring
+buffers share one write position across the batch (networks.ConvState.pos); a fresh ring holds only
+zeros, and an all-zero ring reads the same at every position, so the joiner is aligned to the batch's
+position with nothing to copy. Leaving drops the row (later rows move up). Holding: a lane that has no
+audio for this frame yet can be held while the others step: its rows are restored afterwards and its
+ring buffers rolled by one slot, so its ring reads as if the shared position had not moved for it.
+Rows never mix, so every stream's poses equal those of running it alone (to float rounding).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.nets.networks import ConvState
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.streaming import StreamState
+from gesturecast.stream.live.generator import (Pose, StepBackend, StreamingGenerator, decode_streams, listen_many,
+                                          make_step_backend)
+
+
+def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
+    """Rebuild a state from `fn(dim, *leaves)` over parallel tensor leaves; `dims` is the tree of batch
+    dims (see `batch_dims`), non-tensor leaves (ring positions) are taken from the first state."""
+    first = states[0]
+    if isinstance(first, torch.Tensor):
+        return fn(dims, *states)
+    if isinstance(first, StreamState):
+        return type(first)(**{f.name: _zip_leaves(fn, getattr(dims, f.name, None), *(getattr(s, f.name) for s in states))
+                              for f in dataclasses.fields(first)})
+    return first
+
+
+def batch_dims(one: StreamState, two: StreamState) -> Any:
+    """The batch dimension of every tensor of a state, found by comparing the same state at batch 1 and 2
+    (so it holds for any StreamState: the conv rings are batch-first, the GRU hiddens batch-second)."""
+    def dim(_: Any, a: torch.Tensor, b: torch.Tensor) -> int:
+        differing = [d for d in range(a.dim()) if a.shape[d] != b.shape[d]]
+        if len(differing) != 1:
+            raise GesturecastError(f"cannot find the batch dimension of a state tensor of shape {tuple(a.shape)}")
+        return differing[0]
+    return _zip_leaves(dim, None, one, two)
+
+
+def concat_rows(state: StreamState, joiner: StreamState, dims: Any) -> StreamState:
+    """`state` with the rows of a fresh `joiner` state appended (its ring positions are the batch's)."""
+    return _zip_leaves(lambda d, a, b: torch.cat([a, b], dim=d), dims, state, joiner)
+
+
+def take_rows(state: StreamState, rows: Sequence[int], dims: Any) -> StreamState:
+    """The state of the streams in `rows` only, in that order (new tensors)."""
+    index = torch.as_tensor(list(rows), dtype=torch.long)
+    return _zip_leaves(lambda d, a: a.index_select(d, index), dims, state)
+
+
+def hold_rows(stepped: StreamState, before: StreamState, rows: Sequence[int], dims: Any) -> None:
+    """Undo one step for `rows` in place: their tensors back to `before` (a clone taken before the step)
+    and their conv rings rolled by one slot, because the shared ring position has advanced past them."""
+    index = torch.as_tensor(list(rows), dtype=torch.long)
+    if isinstance(stepped, ConvState):
+        saved = before.buffer.index_select(dims.buffer, index)
+        stepped.buffer.index_copy_(dims.buffer, index, torch.roll(saved, 1, dims=-1))
+        return
+    for field in dataclasses.fields(stepped):
+        value, old, dim = getattr(stepped, field.name), getattr(before, field.name), getattr(dims, field.name)
+        if isinstance(value, torch.Tensor):
+            value.index_copy_(dim, index, old.index_select(dim, index))
+        elif isinstance(value, StreamState):
+            hold_rows(value, old, rows, dim)
+
+
+@dataclass
+class _Lane:
+    """One stream of the batch: its generator (features, style, decoding) and its frames not yet stepped."""
+
+    generator: StreamingGenerator
+    pending: deque[tuple[int, torch.Tensor, float]]
+
+
+class BatchedGenerator:
+    """Many streams of one model, keyed by name; `push` audio per stream, `step` all ready ones at once.
+
+    `backend` is a step backend whose state is a StreamState (numpy fp32 by default, or torch fp32 or int8: see
+    `make_step_backend`), shared by every lane; the lanes' own backends are not used. Deterministic: each stream's
+    poses equal its StreamingGenerator's.
+    """
+
+    def __init__(self, model: PretrainedModel, backend: StepBackend | None = None) -> None:
+        self.model = model
+        self.backend: StepBackend = make_step_backend(model) if backend is None else backend
+        y0 = model.initial_pose()
+        probe = torch.zeros(model.model.style_encoder.head.out_features // 2)
+        one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)
+        if not isinstance(one, StreamState):
+            raise GesturecastError("batched streams need the numpy or torch backend, not onnx")
+        self._dims = batch_dims(one, two)
+        self._lanes: dict[str, _Lane] = {}
+        self._state: StreamState | None = None
+        self._embeddings = torch.zeros(0, probe.shape[0])
+        self.step_seconds: deque[float] = deque(maxlen=1024)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The streams in row order."""
+        return tuple(self._lanes)
+
+    def generator(self, name: str) -> StreamingGenerator:
+        """The lane of stream `name` (for style, variation and pause controls)."""
+        return self._lane(name).generator
+
+    def pending(self, name: str) -> int:
+        """How many frames of stream `name` have audio features but are not stepped yet."""
+        return len(self._lane(name).pending)
+
+    def add(self, name: str, generator: StreamingGenerator) -> None:
+        """Join a stream whose generator has heard no audio yet: a fresh state row, at the end of the batch."""
+        if name in self._lanes:
+            raise GesturecastError(f"a stream named {name!r} is already running")
+        if generator.model is not self.model:
+            raise GesturecastError(f"stream {name!r} uses another model than this batch")
+        embedding = generator.current_embedding
+        fresh = self.backend.init_state(1, embedding, self.model.initial_pose())
+        self._state = fresh if self._state is None else concat_rows(self._state, fresh, self._dims)
+        self._embeddings = torch.cat([self._embeddings, embedding.reshape(1, -1)])
+        self._lanes[name] = _Lane(generator, deque())
+
+    def remove(self, name: str) -> StreamingGenerator:
+        """Leave: drop the stream's row (its pending frames are discarded); returns its generator."""
+        lane = self._lane(name)
+        keep = [row for row, other in enumerate(self._lanes) if other != name]
+        del self._lanes[name]
+        self._state = take_rows(self._state, keep, self._dims) if keep else None
+        self._embeddings = self._embeddings[keep]
+        return lane.generator
+
+    def push(self, name: str, samples: np.ndarray) -> int:
+        """Feed stream `name` 16 kHz mono samples (feature extraction only); returns how many frames it queued."""
+        return self.push_many({name: samples})[name]
+
+    def push_many(self, samples: dict[str, np.ndarray]) -> dict[str, int]:
+        """`push` for several streams at once, their features extracted together (one FFT, one normalisation);
+        returns how many frames each queued."""
+        lanes = [self._lane(name) for name in samples]
+        heard = listen_many([lane.generator for lane in lanes], list(samples.values()))
+        for lane, (first, feats, levels) in zip(lanes, heard):
+            lane.pending.extend(zip(range(first, first + feats.shape[0]), feats, levels.tolist()))
+        return {name: feats.shape[0] for name, (_, feats, _) in zip(samples, heard)}
+
+    def ready(self) -> bool:
+        """Whether every stream has its next frame's audio (the lockstep condition of `step`)."""
+        return bool(self._lanes) and all(lane.pending for lane in self._lanes.values())
+
+    def step(self, hold_missing: bool = False) -> dict[str, Pose]:
+        """One batched network step: each stream with a pending frame gets its next Pose. Without
+        `hold_missing` every stream must be ready; with it, streams without audio are held (unchanged)."""
+        lanes = list(self._lanes.values())
+        missing = [row for row, lane in enumerate(lanes) if not lane.pending]
+        if not lanes or len(missing) == len(lanes):
+            return {}
+        if missing and not hold_missing:
+            raise GesturecastError("step needs every stream's next frame: check ready() or pass hold_missing")
+        started = time.perf_counter()
+        restyle = False
+        for row, lane in enumerate(lanes):
+            if lane.pending:
+                embedding = lane.generator.advance_style()
+                if embedding is not None:
+                    self._embeddings[row] = embedding
+                    restyle = True
+        feats = torch.stack([lane.pending[0][1] if lane.pending else self._silence() for lane in lanes])
+        with torch.no_grad():
+            if restyle:
+                self.backend.restyle(self._state, self._embeddings)
+            before = self._state.clone() if missing else None
+            y, _ = self.backend.step(feats, self._state)
+            if missing:
+                hold_rows(self._state, before, missing, self._dims)
+        rows = [row for row, lane in enumerate(lanes) if lane.pending]
+        frames = [lanes[row].pending.popleft() for row in rows]
+        decoded = decode_streams([lanes[row].generator for row in rows], [index for index, _, _ in frames], y[rows],
+                                 [level for _, _, level in frames])
+        names = list(self._lanes)
+        poses = {names[row]: pose for row, pose in zip(rows, decoded)}
+        self.step_seconds.append(time.perf_counter() - started)
+        return poses
+
+    def _silence(self) -> torch.Tensor:
+        """A placeholder feature row for a held stream (its result is discarded)."""
+        return torch.zeros(self.model.model.speech_encoder.in_dim)
+
+    def _lane(self, name: str) -> _Lane:
+        """The lane of `name`, or a GesturecastError naming the running streams."""
+        lane = self._lanes.get(name)
+        if lane is None:
+            raise GesturecastError(f"no stream named {name!r} (running: {', '.join(self._lanes) or 'none'})")
+        return lane

@@ -1,0 +1,287 @@
+"""The frame loop of `gesturecast stream`: audio blocks from a source go through the streaming
+generator; each pose is filled into one preallocated Frame (metres, humanoid rotations) and handed to
+every publisher and the recorder; latency is measured from the audio's arrival to the moment the
+frame's datagrams have left. Control messages from clients arrive through a bounded queue and are
+applied between blocks, so nothing outside the loop ever touches the generator."""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Literal, Protocol, Sequence, TextIO
+
+import numpy as np
+
+from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
+from gesturecast.stream.live.generator import UNITS_PER_METRE, Pose, StreamingGenerator
+from gesturecast.stream.live.retarget import Retargeter
+from gesturecast.stream.live.sources import AudioBlock, AudioSource
+from gesturecast.stream.live.recorder import BvhRecorder
+from gesturecast.stream.wire.ws_protocol import BlendControl, Control, PauseControl, StyleControl, VariationControl
+
+LATENCY_WINDOW = 1024
+CONTROL_QUEUE = 64
+#: Real-time pacing: frame k leaves at t0 + k/fps + PACE_DELAY_S, where t0 is the wall time of audio sample 0.
+#: A frame's audio is complete at most one STFT hop (12.5 ms) after k/fps and arrives in blocks (10 ms), so
+#: 30 ms covers that plus the frame's compute and keeps the send interval steady at 1/fps.
+PACE_DELAY_S = 0.030
+#: How fast the estimate of t0 may move later (s per s of audio), so a slow audio clock cannot accumulate lateness.
+PACE_DRIFT = 0.001
+NOTED_CONTROL_ERRORS = 10  # ignored controls described in the summary; later ones are only counted
+
+
+def _sleep_until(deadline: float) -> None:
+    """Sleep until time.monotonic() reaches `deadline` (returns at once when it has passed)."""
+    delay = deadline - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+
+
+class Publisher(Protocol):
+    """What the engine needs of a publisher (OSC, VMC, WebSocket)."""
+
+    def publish(self, frame: Frame) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ControlInbox:
+    """Control messages from client threads to the frame loop: bounded, never blocks the sender."""
+
+    def __init__(self, size: int = CONTROL_QUEUE) -> None:
+        self._queue: queue.Queue[Control] = queue.Queue(maxsize=size)
+        self.dropped = 0
+
+    def submit(self, control: Control) -> None:
+        """Queue a control (thread-safe); dropped and counted when the queue is full."""
+        try:
+            self._queue.put_nowait(control)
+        except queue.Full:
+            self.dropped += 1
+
+    def drain(self) -> list[Control]:
+        """Everything queued so far, oldest first."""
+        items = []
+        while True:
+            try:
+                items.append(self._queue.get_nowait())
+            except queue.Empty:
+                return items
+
+
+class LatencyStats:
+    """Per-frame latencies (ms) in a fixed ring of the most recent LATENCY_WINDOW frames."""
+
+    def __init__(self, window: int = LATENCY_WINDOW) -> None:
+        self._ring = np.zeros(window)
+        self.count = 0
+
+    def add(self, value_ms: float) -> None:
+        """Record one frame's latency."""
+        self._ring[self.count % len(self._ring)] = value_ms
+        self.count += 1
+
+    def percentiles(self) -> tuple[float, float]:
+        """(p50, p99) over the window, NaN before the first frame."""
+        if self.count == 0:
+            return float("nan"), float("nan")
+        values = self._ring[: min(self.count, len(self._ring))]
+        p50, p99 = np.percentile(values, [50, 99])
+        return float(p50), float(p99)
+
+
+@dataclass
+class RunSummary:
+    """What the engine reports on exit."""
+
+    frames: int = 0
+    first_frame_at: float = float("nan")
+    audio_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    latency_p50_ms: float = float("nan")
+    latency_p99_ms: float = float("nan")
+    controls_applied: int = 0
+    controls_dropped: int = 0
+    controls_ignored: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def text(self) -> str:
+        """The summary printed when the stream ends."""
+        fps = self.frames / self.wall_seconds if self.wall_seconds > 0 else 0.0
+        lines = [f"streamed {self.frames} frames ({self.audio_seconds:.1f} s of audio) in {self.wall_seconds:.1f} s "
+                 f"({fps:.1f} fps); latency p50 {self.latency_p50_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms"]
+        if self.controls_ignored > NOTED_CONTROL_ERRORS:
+            lines.append(f"ignored {self.controls_ignored} control messages in all")
+        return "\n".join(lines + self.notes)
+
+
+class Engine:
+    """Runs one avatar: source -> generator -> frame -> publishers (+ recorder)."""
+
+    def __init__(self, source: AudioSource, generator: StreamingGenerator, info: StreamInfo,
+                 publishers: list[Publisher], retargeter: Retargeter | None = None,
+                 recorder: BvhRecorder | None = None, inbox: ControlInbox | None = None,
+                 status: TextIO | None | Literal["stderr"] = "stderr", pace: bool = False) -> None:
+        """`status`: where the progress line goes ("stderr": sys.stderr as it is when the engine is made).
+        `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S."""
+        self.source, self.generator, self.info = source, generator, info
+        self.publishers, self.retargeter, self.recorder = publishers, retargeter, recorder
+        self.status = sys.stderr if status == "stderr" else status
+        self.frame = allocate_frame(info)
+        self.scale = 1.0 / UNITS_PER_METRE.get(generator.model.skeleton.units, 100.0)
+        self.latency = LatencyStats()
+        self.inbox = inbox or ControlInbox()
+        self.summary = RunSummary()
+        if retargeter is not None:
+            self.frame.humanoid_positions[:] = retargeter.rest_positions
+        self._in_root = np.zeros((len(generator.model.skeleton.names), 4))
+        self.pace = pace
+        self._origin: float | None = None
+
+    def apply_controls(self) -> None:
+        """Apply the control messages queued since the last call (called by the frame loop between blocks)."""
+        for control in self.inbox.drain():
+            try:
+                if isinstance(control, StyleControl):
+                    self.generator.set_style(control.name)
+                elif isinstance(control, BlendControl):
+                    self.generator.set_style(self.frame.style, blend=[(control.name, control.weight)])
+                elif isinstance(control, VariationControl):
+                    self.generator.vary(control.seed, control.temperature)
+                elif isinstance(control, PauseControl):
+                    self.generator.set_paused(control.paused)
+                self.summary.controls_applied += 1
+            except Exception as exc:  # a control naming an unknown style must not stop the stream
+                self.summary.controls_ignored += 1
+                if self.summary.controls_ignored <= NOTED_CONTROL_ERRORS:
+                    self.summary.notes.append(f"ignored control {control}: {exc}")
+
+    def fill(self, pose: Pose) -> Frame:
+        """Copy a pose into the preallocated frame (metres; humanoid bones relative to the root)."""
+        frame = self._copy(pose)
+        if self.retargeter is not None:
+            # VMC's Root/Pos carries the root; the Hips bone is expressed relative to it.
+            local = self._in_root
+            local[:] = pose.local_rotations
+            local[0] = pose.base_rotation
+            self.retargeter.retarget(local, pose.base_position, out_rotations=frame.humanoid_rotations)
+        return frame
+
+    def _copy(self, pose: Pose) -> Frame:
+        """The part of `fill` before retargeting: the pose's own arrays into the frame, in metres."""
+        frame, s = self.frame, self.scale
+        frame.index, frame.time = pose.index, pose.time
+        frame.root_position[:] = pose.root_position * s
+        frame.root_rotation[:] = pose.root_rotation
+        frame.local_rotations[:] = pose.local_rotations
+        frame.world_positions[:] = pose.world_positions * s
+        frame.audio_level, frame.style = pose.audio_level, pose.style
+        return frame
+
+    def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:
+        """Stream until the source ends, `duration` seconds of audio have been streamed, or `stop` is set."""
+        stop = stop or threading.Event()
+        started = last_status = time.monotonic()
+        try:
+            while not stop.is_set():
+                block = self.source.read(timeout=0.1)
+                if block is None:
+                    if self.source.ended:
+                        break
+                    continue
+                self.apply_controls()
+                if self.pace:
+                    self._track_origin(block)
+                for pose in self.generator.push(block.samples):
+                    frame = self.fill(pose)
+                    if self.pace:
+                        _sleep_until(self._origin + pose.index / self.generator.fps + PACE_DELAY_S)
+                    for publisher in self.publishers:
+                        publisher.publish(frame)
+                    self.latency.add((time.monotonic() - block.arrival_time) * 1000.0)
+                    if self.recorder is not None:
+                        self._record(pose)
+                    if self.summary.frames == 0:
+                        self.summary.first_frame_at = time.monotonic()
+                    self.summary.frames += 1
+                    self.summary.audio_seconds = pose.time
+                    if duration is not None and pose.time >= duration:
+                        stop.set()
+                        break
+                now = time.monotonic()
+                if self.status is not None and now - last_status >= 0.5:
+                    last_status = now
+                    self._print_status(now - started)
+        finally:
+            self.summary.wall_seconds = time.monotonic() - started
+            self.summary.latency_p50_ms, self.summary.latency_p99_ms = self.latency.percentiles()
+            self.summary.controls_dropped = self.inbox.dropped
+            self.close()
+        return self.summary
+
+    def _track_origin(self, block: AudioBlock) -> None:
+        """Estimate the wall time of audio sample 0 from a block's arrival (earliest seen, drifting later slowly)."""
+        rate = self.source.sample_rate
+        estimate = block.arrival_time - block.end_sample / rate
+        if self._origin is None or estimate < self._origin:
+            self._origin = estimate
+        else:
+            self._origin = min(estimate, self._origin + PACE_DRIFT * len(block.samples) / rate)
+
+    def _record(self, pose: Pose) -> None:
+        """Append a pose to the recording; its first failure (a full disk) is reported at once, the stream goes on."""
+        failed_before = self.recorder.error is not None
+        self.recorder.add(pose.local_rotations, pose.local_positions)
+        if not failed_before and self.recorder.error is not None and self.status is not None:
+            self.status.write(f"\n{self.recorder.error}; the live stream continues\n")
+            self.status.flush()
+
+    def _print_status(self, elapsed: float) -> None:
+        p50, p99 = self.latency.percentiles()
+        fps = self.summary.frames / elapsed if elapsed > 0 else 0.0
+        line = (f"frame {self.summary.frames}  {fps:5.1f} fps  latency p50 {p50:5.1f} ms p99 {p99:5.1f} ms  "
+                f"style {self.frame.style}")
+        extra = [getattr(p, "status_text", lambda: "")() for p in self.publishers]
+        line += "".join(f"  {e}" for e in extra if e)
+        if self.status.isatty():
+            self.status.write("\r" + line[:160].ljust(160))
+        elif int(elapsed) % 5 == 0:
+            self.status.write(line + "\n")
+        self.status.flush()
+
+    def close(self) -> None:
+        """Close publishers, the recorder and the source (each once, errors noted, never raised)."""
+        if self.status is not None and self.status.isatty():
+            self.status.write("\n")
+        for publisher in self.publishers:
+            publisher.close()
+        self.publishers = []
+        if self.recorder is not None:
+            self.recorder.close()
+            if self.recorder.error:
+                self.summary.notes.append(self.recorder.error)
+            else:
+                self.summary.notes.append(f"recorded {self.recorder.frames} frames to {self.recorder.path}")
+            self.recorder = None
+        self.source.close()
+
+
+def fill_many(engines: Sequence[Engine], poses: Sequence[Pose]) -> list[Frame]:
+    """`Engine.fill` of one pose per engine, retargeting the engines that share one Retargeter in one batched call
+    (many avatars of one model in one process: a call per avatar costs more than the arithmetic)."""
+    frames = [engine._copy(pose) for engine, pose in zip(engines, poses)]
+    groups: dict[int, list[int]] = {}
+    for k, engine in enumerate(engines):
+        if engine.retargeter is not None:
+            groups.setdefault(id(engine.retargeter), []).append(k)
+    for rows in groups.values():
+        local = np.stack([poses[k].local_rotations for k in rows])
+        local[:, 0] = [poses[k].base_rotation for k in rows]
+        base = np.stack([poses[k].base_position for k in rows])
+        rotations, _ = engines[rows[0]].retargeter.retarget(local, base)
+        for row, k in enumerate(rows):
+            frames[k].humanoid_rotations[:] = rotations[row]
+    return frames

@@ -1,0 +1,406 @@
+"""The streaming generator: 16 kHz audio in, one decoded pose per 30 fps frame out (DESIGN §5).
+
+Per frame: causal speech features -> normalise -> GestureModel.step (batch 1, FiLM cached) ->
+denormalise -> local joint transforms + incrementally integrated root -> root mode -> FK. The math is
+the offline path's (`gesturecast.model.training.generate.generate_features` + `features_to_motion`), so a WAV
+streamed in chunks of any size gives the offline poses; state is fixed-size (nothing grows per frame).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+import torch
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.motion_features import FeatureLayout, axis_vector, features_to_local_matrices
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
+from gesturecast.model.geometry.skeleton import forward_kinematics_matrices
+from gesturecast.model.features.speech_features import (SpeechFeatureConfig, StreamingSpeechFeatures, pose_frame_index_scalar,
+                                                  push_many)
+from gesturecast.model.core.threads import set_threads
+
+ROOT_MODES = ("free", "anchored", "locked")
+#: Step backends and precisions of `make_step_backend`.
+BACKENDS = ("numpy", "torch", "onnx")
+PRECISIONS = ("fp32", "int8")
+#: Time constant (s) with which "anchored" pulls the root's translation back to the origin.
+ANCHOR_TAU_S = 2.0
+#: Farthest "anchored" lets the root get from the origin, in metres (converted to skeleton units).
+ANCHOR_RADIUS_M = 0.5
+#: Skeleton units per metre; skeletons in other units are treated as centimetres (ZEGGS, GENEA, BEAT).
+UNITS_PER_METRE = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
+#: Floor of the reported audio level (digital silence).
+SILENCE_DBFS = -120.0
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One generated frame. Arrays are read-only (held poses share them). Positions in skeleton units,
+    quaternions w, x, y, z; local transforms are BVH-style (the skeleton's roots placed in the world)."""
+
+    index: int
+    time: float  # s of the audio that produced it: index / fps
+    features: np.ndarray  # (D,) raw (denormalised) pose features
+    local_rotations: np.ndarray  # (J, 4) relative to the parent joint
+    local_positions: np.ndarray  # (J, 3)
+    root_rotation: np.ndarray  # (4,) the root frame after the root mode
+    root_position: np.ndarray  # (3,)
+    world_matrices: np.ndarray  # (J, 3, 3) world rotations as matrices (FK's own form)
+    world_positions: np.ndarray  # (J, 3)
+    base_rotation: np.ndarray  # (4,) joint 0 relative to the root frame, before the root is applied
+    base_position: np.ndarray  # (3,) (what VMC's Hips bone carries: its Root/Pos carries the root)
+    audio_level: float  # RMS dBFS of the 50 ms of input audio that ends where this frame's audio ends
+    style: str
+
+    @property
+    def world_rotations(self) -> np.ndarray:
+        """World rotations (J, 4), converted on demand (the publishers do not need them)."""
+        return quat_from_matrix(self.world_matrices)
+
+
+class StepBackend(Protocol):
+    """What the generator steps once per frame: the numpy step, a GestureModel (fp32 or its int8 copy) or an
+    onnxruntime session."""
+
+    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any: ...
+
+    def restyle(self, state: Any, style_embedding: torch.Tensor) -> Any: ...
+
+    def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]: ...
+
+
+def default_backend(precision: str = "fp32") -> str:
+    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest for one stream on
+    these CPUs and as fast as torch in batches: model/inference/numpy_step.py), torch for int8 (its dynamic quantisation)."""
+    return "torch" if precision == "int8" else "numpy"
+
+
+def make_step_backend(model: PretrainedModel, backend: str | None = None, precision: str = "fp32",
+                      threads: int = 1) -> StepBackend:
+    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
+    (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
+    backend = default_backend(precision) if backend is None else backend
+    if backend not in BACKENDS:
+        raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if precision not in PRECISIONS:
+        raise GesturecastError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}")
+    if precision == "int8" and backend != "torch":
+        raise GesturecastError(f"the {backend} backend runs fp32: int8 runs on the torch backend (--backend torch)")
+    if backend == "onnx":
+        from gesturecast.model.inference.onnx_runtime import OnnxStepBackend
+
+        return OnnxStepBackend.from_model(model, threads)
+    if precision == "int8":
+        from gesturecast.model.inference.int8 import quantize_model
+
+        return quantize_model(model.model)
+    if backend == "numpy":
+        return model.numpy_model
+    return model.inference_model
+
+
+class RootIntegrator:
+    """Incremental twin of `integrate_root`: frame 0 at identity/origin; frame t turns by its yaw rate / fps,
+    then moves by its velocity / fps in its own frame (running sums in the offline cumsum's order)."""
+
+    def __init__(self, layout: FeatureLayout, fps: float) -> None:
+        self._up = axis_vector(layout.up_axis)
+        self._velocity, self._rate = layout.root_velocity, layout.root_angular_velocity
+        self._fps = fps
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to before frame 0."""
+        self._frames = 0
+        self._yaw = 0.0
+        self._position = np.zeros(3)
+
+    def step(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Root rotation (4,) and position (3,) of the next frame, given its raw features (D,)."""
+        rotations, positions = RootIntegrator.step_streams([self], features[None])
+        return rotations[0], positions[0]
+
+    @staticmethod
+    def step_streams(integrators: Sequence[RootIntegrator], features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`step` of several integrators (of one layout) at once, row r of features (B, D) for integrator r:
+        rotations (B, 4) and positions (B, 3), in one batch of array operations."""
+        first = integrators[0]
+        started = np.array([r._frames > 0 for r in integrators])
+        turn = np.sum(features[:, first._rate] * first._up, axis=-1) / first._fps
+        yaw = np.array([r._yaw for r in integrators]) + np.where(started, turn, 0.0)
+        rotations = quat_from_axis_angle(first._up, yaw)
+        moved = quat_apply(rotations, features[:, first._velocity]) / first._fps
+        positions = np.stack([r._position for r in integrators]) + np.where(started[:, None], moved, 0.0)
+        for r, y, p in zip(integrators, yaw, positions):
+            r._yaw, r._position, r._frames = float(y), p.copy(), r._frames + 1
+        return rotations, positions
+
+
+def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: float) -> np.ndarray:
+    """Anchored root: add the free root's displacement this frame, shrink towards the origin by `decay`,
+    and clip to `radius` (so the avatar wanders a little, smoothly, but never far)."""
+    moved = (offset + delta) * decay
+    norm = float(np.linalg.norm(moved))
+    return moved * (radius / norm) if norm > radius else moved
+
+
+def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations: np.ndarray,
+                    root_positions: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Raw features (B, D) of B frames and their roots (B, 4), (B, 3) -> local rotations (B, J, 4) and
+    positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), world rotation matrices
+    (B, J, 3, 3) and positions (B, J, 3), and joint 0 in the root frame (B, 4), (B, 3), by matrix FK:
+    one batch of array operations for any B."""
+    skeleton = model.skeleton
+    roots = list(skeleton.children(-1))
+    matrices, positions = features_to_local_matrices(features, model.layout, skeleton)
+    base_matrix, base_position = matrices[:, 0].copy(), positions[:, 0].copy()
+    root_matrices = quat_to_matrix(root_rotations)[:, None]
+    matrices[:, roots] = root_matrices @ matrices[:, roots]
+    positions[:, roots] = root_positions[:, None] + (root_matrices @ positions[:, roots, :, None])[..., 0]
+    world_matrices, world_positions = forward_kinematics_matrices(matrices, positions, skeleton.parents)
+    rotations = quat_from_matrix(np.concatenate([matrices, base_matrix[:, None]], axis=1))
+    return rotations[:, :-1], positions, world_matrices, world_positions, rotations[:, -1], base_position
+
+
+def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
+                   levels: Sequence[float]) -> list[Pose]:
+    """The Poses of one frame of several streams of one model from their normalised outputs (B, D),
+    decoded in one batch (`StreamingGenerator.decode` for each, in one go); paused streams hold."""
+    poses: list[Pose | None] = [None] * len(generators)
+    active = []
+    for k, generator in enumerate(generators):
+        if generator.paused:
+            poses[k] = generator.held_pose(indices[k], levels[k])
+        else:
+            active.append(k)
+    if active:
+        model = generators[active[0]].model
+        features = model.motion_norm.invert(outputs[active].double().numpy())
+        streams = [generators[k] for k in active]
+        root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
+        for row, generator in enumerate(streams):
+            root_rotations[row], root_positions[row] = generator.apply_root_mode(root_rotations[row],
+                                                                                 root_positions[row])
+        transforms = pose_transforms(model, features, root_rotations, root_positions)
+        _read_only(features, root_rotations, root_positions, *transforms)  # and so every row view handed out
+        for row, k in enumerate(active):
+            poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
+                                                 *(t[row] for t in transforms), levels[k])
+    return poses
+
+
+def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np.ndarray:
+    """RMS dBFS of the len(tail) samples ending at each of `ends` (indices into tail ++ chunk)."""
+    window = tail.shape[0]
+    buffer = np.concatenate([tail, chunk])
+    # one dot product per end: a frame brings one or two ends, so this beats a running sum over the chunk
+    segments = (buffer[end - window : end] for end in (min(max(int(e), window), buffer.shape[0]) for e in ends))
+    mean_square = np.array([np.dot(segment, segment) for segment in segments], dtype=np.float64) / window
+    return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
+
+
+def listen_many(generators: Sequence[StreamingGenerator],
+                chunks: Sequence[np.ndarray]) -> list[tuple[int, torch.Tensor, np.ndarray]]:
+    """`StreamingGenerator.listen` of one chunk for each of several streams of one model, with one FFT and one
+    normalisation for all of them (the per-stream audio work of many avatars in one process)."""
+    if not generators:
+        return []
+    if any(g.model is not generators[0].model for g in generators):
+        raise GesturecastError("listen_many needs streams of one model")
+    mono = []
+    for samples in chunks:
+        chunk = np.asarray(samples, dtype=np.float64)
+        if chunk.ndim > 1 and sorted(chunk.shape)[-2] > 1:
+            raise GesturecastError(f"audio must be mono, got an array of shape {chunk.shape}")
+        mono.append(chunk.reshape(-1))
+    firsts = [g._speech.frames_emitted for g in generators]
+    frames = push_many([g._speech for g in generators], mono)
+    counts = [f.shape[0] for f in frames]
+    levels = [g._levels(chunk, first, n) for g, chunk, first, n in zip(generators, mono, firsts, counts)]
+    feats = generators[0].model.audio_features(np.concatenate(frames)).split(counts)
+    return list(zip(firsts, feats, levels))
+
+
+def _read_only(*arrays: np.ndarray) -> None:
+    """Freeze arrays handed out inside Poses (views of a frozen array are frozen too)."""
+    for array in arrays:
+        array.setflags(write=False)
+
+
+class StreamingGenerator:
+    """One live stream of poses from audio with a style; `push` audio as it arrives, get poses back.
+
+    The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
+    intra-op and numpy's BLAS threads for the process (one is best for latency: DESIGN §7). `backend` steps
+    the networks (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given inputs.
+    """
+
+    def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,
+                 root_mode: str = "anchored", crossfade_frames: int = 15, threads: int = 1,
+                 backend: StepBackend | None = None) -> None:
+        if root_mode not in ROOT_MODES:
+            raise GesturecastError(f"unknown root mode {root_mode!r}: use one of {', '.join(ROOT_MODES)}")
+        if crossfade_frames < 0:
+            raise GesturecastError(f"crossfade frames must be >= 0, got {crossfade_frames}")
+        if threads < 1:
+            raise GesturecastError(f"threads must be >= 1, got {threads}")
+        if temperature < 0:
+            raise GesturecastError(f"temperature must be >= 0, got {temperature}")
+        set_threads(threads)
+        self.model = model
+        self.backend: StepBackend = make_step_backend(model, threads=threads) if backend is None else backend
+        self.root_mode = root_mode
+        self.crossfade_frames = crossfade_frames
+        self.fps = model.fps
+        self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
+        self._root = RootIntegrator(model.layout, model.fps)
+        self._decay = math.exp(-1.0 / (model.fps * ANCHOR_TAU_S))
+        self.anchor_radius = ANCHOR_RADIUS_M * UNITS_PER_METRE.get(model.skeleton.units, 100.0)
+        self._initial_style = style
+        self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
+        self.reset()
+
+    def reset(self) -> None:
+        """Restore the state right after construction: no audio heard, initial style, root at the origin, unpaused."""
+        self._speech.reset()
+        self._root.reset()
+        self._state = self.backend.init_state(1, self._initial_embedding, self.model.initial_pose())
+        self._embedding = self._initial_embedding.clone()
+        self._fade_from = self._fade_to = self._embedding
+        self._fade_pos = self._fade_len = 0
+        self._style, self._blend = self._initial_style, ()
+        self._label = self._style
+        self._paused = False
+        self._tail = np.zeros(self._speech.cfg.n_fft)
+        self._received = 0
+        self._free_position = np.zeros(3)
+        self._anchor = np.zeros(3)
+        self._last = self._rest_pose()
+
+    @property
+    def current_embedding(self) -> torch.Tensor:
+        """The style embedding (64,) the generator's FiLM was last computed from (a copy)."""
+        return self._embedding.clone()
+
+    @property
+    def paused(self) -> bool:
+        """Whether the pose is held (see `set_paused`)."""
+        return self._paused
+
+    def set_style(self, name_or_bvh: str, blend: Sequence[tuple[str, float]] = (), frames: int | None = None) -> None:
+        """Crossfade to a named style or a BVH exemplar (its mu), optionally blended with other styles,
+        linearly over `frames` frames (default `crossfade_frames`; 0 switches at the next frame)."""
+        target = self.model.style_embedding(name_or_bvh, list(blend))
+        self._style, self._blend, self._label = name_or_bvh, tuple(blend), name_or_bvh
+        self._fade(target, frames)
+
+    def vary(self, seed: int, temperature: float = 1.0) -> None:
+        """Crossfade to a new sample of the current style (mu + temperature * sigma * eps, seeded)."""
+        self._fade(self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature),
+                   None)
+
+    def set_paused(self, paused: bool) -> None:
+        """Hold the pose (audio is still consumed and the model still steps, so time runs on and the
+        speech context stays current); unpausing resumes from the model's current motion."""
+        self._paused = bool(paused)
+
+    def push(self, samples: np.ndarray) -> list[Pose]:
+        """Feed 16 kHz mono float samples (any length); returns the poses that became complete."""
+        first, feats, levels = self.listen(samples)
+        poses = []
+        with torch.no_grad():
+            for offset in range(feats.shape[0]):
+                embedding = self.advance_style()
+                if embedding is not None:
+                    self.backend.restyle(self._state, embedding)
+                y, _ = self.backend.step(feats[offset : offset + 1], self._state)
+                poses.append(self.decode(first + offset, y[0], float(levels[offset])))
+        return poses
+
+    def listen(self, samples: np.ndarray) -> tuple[int, torch.Tensor, np.ndarray]:
+        """The audio half of `push` (no network step): samples -> (index of the first new frame, its
+        normalised audio features (n, 81), the frames' audio levels (n,)). A batched caller steps them."""
+        return listen_many([self], [samples])[0]
+
+    def _levels(self, chunk: np.ndarray, first: int, count: int) -> np.ndarray:
+        """Audio levels of the `count` frames from `first` that `chunk` completed; then keeps its tail."""
+        cfg, offset = self._speech.cfg, self._received - self._tail.shape[0]
+        ends = [pose_frame_index_scalar(k, cfg)[1] * cfg.hop - offset for k in range(first, first + count)]
+        levels = audio_levels(self._tail, chunk, ends) if count else np.zeros(0)
+        self._advance_tail(chunk)
+        return levels
+
+    def _advance_tail(self, chunk: np.ndarray) -> None:
+        """Keep the last n_fft raw input samples for the audio level."""
+        window = self._tail.shape[0]
+        if chunk.shape[0] >= window:
+            self._tail[:] = chunk[-window:]
+        elif chunk.shape[0] > 0:
+            self._tail[:-chunk.shape[0]] = self._tail[chunk.shape[0]:]
+            self._tail[-chunk.shape[0]:] = chunk
+        self._received += chunk.shape[0]
+
+    def _fade(self, target: torch.Tensor, frames: int | None) -> None:
+        """Start a linear crossfade from the current embedding to `target`."""
+        frames = self.crossfade_frames if frames is None else frames
+        if frames < 0:
+            raise GesturecastError(f"crossfade frames must be >= 0, got {frames}")
+        self._fade_from, self._fade_to = self._embedding, target
+        self._fade_pos, self._fade_len = 0, max(frames, 1)
+
+    def advance_style(self) -> torch.Tensor | None:
+        """One crossfade step, before each frame's network step: the embedding to restyle the network
+        with, or None while not fading (then the cached FiLM is used as is)."""
+        if self._fade_pos >= self._fade_len:
+            return None
+        self._fade_pos += 1
+        if self._fade_pos == self._fade_len:
+            self._embedding = self._fade_to
+        else:
+            weight = self._fade_pos / self._fade_len
+            self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to
+        return self._embedding
+
+    def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The root this stream sends, from its integrated (free) root of this frame: free as is, anchored
+        pulled back towards the origin, locked at identity and the origin."""
+        delta = position - self._free_position
+        self._free_position = position.copy()
+        if self.root_mode == "free":
+            return rotation, position.copy()
+        if self.root_mode == "anchored":
+            self._anchor = anchor_step(self._anchor, delta, self._decay, self.anchor_radius)
+            return rotation, self._anchor.copy()
+        return quat_identity(()), np.zeros(3)
+
+    def finish_pose(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
+                    rotations: np.ndarray, positions: np.ndarray, world_matrices: np.ndarray,
+                    world_positions: np.ndarray, base_rotation: np.ndarray, base_position: np.ndarray,
+                    level: float) -> Pose:
+        """Wrap one frame's decoded arrays (see `pose_transforms`; read-only views of its batch) in a Pose and
+        remember it as the last."""
+        self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
+                          world_matrices, world_positions, base_rotation, base_position, level, self._label)
+        return self._last
+
+    def held_pose(self, index: int, level: float) -> Pose:
+        """The last pose again, stamped as frame `index` (what a paused stream sends)."""
+        return replace(self._last, index=index, time=index / self.fps, audio_level=level, style=self._label)
+
+    def _rest_pose(self) -> Pose:
+        """What a stream paused before its first frame holds: the initial (rest) pose at the origin."""
+        features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
+        rotation, position = quat_identity((1,)), np.zeros((1, 3))
+        transforms = pose_transforms(self.model, features[None], rotation, position)
+        _read_only(features, rotation, position, *transforms)
+        return self.finish_pose(-1, features, rotation[0], position[0], *(t[0] for t in transforms), SILENCE_DBFS)
+
+    def decode(self, index: int, y: torch.Tensor, level: float) -> Pose:
+        """The Pose of frame `index` from the model's normalised output y (D,) (advancing the root), or
+        the held pose when paused. Called once per frame, in order, by whoever stepped the network."""
+        return decode_streams([self], [index], y[None], [level])[0]

@@ -1,0 +1,1 @@
+"""Tools around a live stream: the benchmark and the monitor."""

@@ -1,0 +1,187 @@
+"""Raw OSC over UDP: each pose as datagrams of <= 1400 bytes under /gesturecast/... (docs/osc-address-space.md).
+
+Every datagram is one message whose first two arguments are the frame index (`i`) and timestamp (`f`), so a
+receiver can reassemble a frame from its chunks and notice a lost one. Sending never raises into the frame loop:
+errors (receiver down: ECONNREFUSED, full socket buffer) are counted in `stats`.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.stream.wire.osc_codec import encode_fixed_message, encode_message, message_size, osc_string, padded_size
+
+MAX_DATAGRAM = 1400  # larger datagrams fragment on Ethernet; a lost fragment loses the whole datagram
+FRAME_ADDRESS = "/gesturecast/frame"
+ROOT_ADDRESS = "/gesturecast/root"
+ROTATIONS_ADDRESS = "/gesturecast/joints/rot"
+POSITIONS_ADDRESS = "/gesturecast/joints/pos"
+SKELETON_ADDRESS = "/gesturecast/skeleton"
+_INDEX_TIME = struct.Struct(">if")  # the first two arguments of every message
+
+
+@dataclass
+class SendStats:
+    """Counters of one UDP publisher; `send_errors` counts datagrams the OS refused (they are dropped)."""
+
+    frames: int = 0
+    datagrams: int = 0
+    bytes: int = 0
+    send_errors: int = 0
+    last_error: str = ""
+
+
+class UdpSender:
+    """One non-blocking, connected UDP socket whose send errors are counted, never raised."""
+
+    def __init__(self, host: str, port: int) -> None:
+        family, address = _resolve(host, port)
+        self.stats = SendStats()
+        self._socket = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            if family == socket.AF_INET:
+                self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+            self._socket.setblocking(False)
+            self._socket.connect(address)  # connected: the kernel reports ECONNREFUSED from ICMP
+        except OSError as exc:
+            self._socket.close()
+            raise GesturecastError(f"cannot send to {host}:{port}: {exc.strerror or exc}") from exc
+
+    def send(self, datagram: bytes) -> None:
+        """Send one datagram; count it, or count the error and drop it."""
+        try:
+            self._socket.send(datagram)
+        except OSError as exc:
+            self.stats.send_errors += 1
+            self.stats.last_error = errno.errorcode.get(exc.errno or 0, str(exc))
+            return
+        self.stats.datagrams += 1
+        self.stats.bytes += len(datagram)
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        self._socket.close()
+
+
+def _resolve(host: str, port: int) -> tuple[socket.AddressFamily, tuple]:
+    """Return (address family, socket address) for a UDP destination, or raise GesturecastError."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise GesturecastError(f"cannot resolve host {host!r}: {exc}") from exc
+    family, _, _, _, address = infos[0]
+    return family, address
+
+
+@lru_cache(maxsize=64)
+def items_per_chunk(address: str, prefix_tags: str, floats_per_item: int, limit: int = MAX_DATAGRAM) -> int:
+    """The most items (of `floats_per_item` floats each) that fit one message after `prefix_tags` under `limit`."""
+    count = 0
+    while message_size(address, prefix_tags + "f" * floats_per_item * (count + 1)) <= limit:
+        count += 1
+    if count == 0:
+        raise ValueError(f"{limit} bytes cannot hold one item of {address}")
+    return count
+
+
+def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
+    """Encode one frame: header, root, then joint rotation and position chunks, each <= `limit` bytes."""
+    index, time = int(frame.index), float(frame.time)
+    datagrams = [
+        encode_message(FRAME_ADDRESS, index, time, len(frame.local_rotations), float(frame.audio_level), frame.style),
+        encode_fixed_message(ROOT_ADDRESS, "if", (index, time), frame.root_position, frame.root_rotation),
+    ]
+    for address, values, width in (
+        (ROTATIONS_ADDRESS, frame.local_rotations, 4),
+        (POSITIONS_ADDRESS, frame.world_positions, 3),
+    ):
+        per_chunk = items_per_chunk(address, "ifi", width, limit)
+        for start in range(0, len(values), per_chunk):
+            chunk = values[start : start + per_chunk]
+            datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), chunk))
+    return datagrams
+
+
+def skeleton_message_size(names: tuple[str, ...]) -> int:
+    """Size of a /gesturecast/skeleton message (`i f i i` then `s i` per joint) carrying `names`."""
+    pairs = sum(len(osc_string(name)) + 4 for name in names)
+    return len(osc_string(SKELETON_ADDRESS)) + padded_size(6 + 2 * len(names)) + 16 + pairs
+
+
+def skeleton_chunks(info: StreamInfo, limit: int = MAX_DATAGRAM) -> list[range]:
+    """Split the joints into consecutive ranges whose skeleton messages each fit in `limit` bytes."""
+    chunks: list[range] = []
+    start = 0
+    while start < info.joint_count:
+        stop = start
+        while stop < info.joint_count and skeleton_message_size(info.joint_names[start : stop + 1]) <= limit:
+            stop += 1
+        if stop == start:
+            raise GesturecastError(f"joint name {info.joint_names[start]!r} is too long for one OSC datagram")
+        chunks.append(range(start, stop))
+        start = stop
+    return chunks
+
+
+def skeleton_datagrams(info: StreamInfo, chunks: list[range], index: int, time: float) -> list[bytes]:
+    """Encode the joint names and parents, one /gesturecast/skeleton message per chunk."""
+    datagrams = []
+    for chunk in chunks:
+        pairs: list[str | int] = []
+        for joint in chunk:
+            pairs += [info.joint_names[joint], info.parents[joint]]
+        datagrams.append(encode_message(SKELETON_ADDRESS, int(index), float(time), info.joint_count, chunk.start, *pairs))
+    return datagrams
+
+
+class OscPublisher:
+    """Publishes frames as raw OSC (see docs/osc-address-space.md) to one UDP destination."""
+
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        info: StreamInfo | None = None,
+        skeleton_every: int = 30,
+        max_datagram: int = MAX_DATAGRAM,
+    ) -> None:
+        chunks = skeleton_chunks(info, max_datagram) if info is not None else []
+        # the skeleton messages differ from frame to frame only in their first two arguments (index, time)
+        self._skeleton = [bytearray(d) for d in skeleton_datagrams(info, chunks, 0, 0.0)] if info is not None else []
+        self._stamp_at = [len(osc_string(SKELETON_ADDRESS)) + len(osc_string(",ifii" + "si" * len(chunk)))
+                          for chunk in chunks]
+        self._skeleton_every = max(1, skeleton_every)
+        self._limit = max_datagram
+        self._sender = UdpSender(host, port)
+
+    @property
+    def stats(self) -> SendStats:
+        """Frames, datagrams and bytes sent, and send errors counted so far."""
+        return self._sender.stats
+
+    def datagrams(self, frame: Frame) -> list[bytes]:
+        """What `publish` sends for this frame: the skeleton description every `skeleton_every` frames (when
+        `info` was given; its encoded template stamped with the frame's index and time), then the frame."""
+        datagrams = []
+        if self._skeleton and self._sender.stats.frames % self._skeleton_every == 0:
+            for template, offset in zip(self._skeleton, self._stamp_at):
+                _INDEX_TIME.pack_into(template, offset, int(frame.index), float(frame.time))
+                datagrams.append(bytes(template))
+        return datagrams + frame_datagrams(frame, self._limit)
+
+    def publish(self, frame: Frame) -> None:
+        """Send one frame (see `datagrams`); send errors are counted in `stats`, never raised."""
+        for datagram in self.datagrams(frame):
+            self._sender.send(datagram)
+        self._sender.stats.frames += 1
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sender.close()
+

@@ -1,0 +1,173 @@
+"""VMC protocol, Performer side: humanoid bone rotations as OSC bundles for VSeeFace, Warudo, EVMC4U and friends.
+
+Per frame: /VMC/Ext/Root/Pos, one /VMC/Ext/Bone/Pos per humanoid bone (body bones first, fingers in their own
+bundles), then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle. Each bundle is at most 1400 bytes (a 55-bone
+bundle is ~4.5 KB and would fragment). Every float is `f` float32 and every int `i`: EVMC4U drops `d` arguments
+and stops for good after a too-short message. Coordinates are converted to Unity's left-handed Y-up frame.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from gesturecast.stream.wire.frame import Frame, StreamInfo, is_finger_bone
+from gesturecast.stream.wire.osc_codec import BUNDLE_HEAD, BUNDLE_OVERHEAD, ELEMENT_OVERHEAD, encode_bundle, encode_message
+from gesturecast.stream.wire.osc_publisher import MAX_DATAGRAM, SendStats, UdpSender
+
+VMC_PORT = 39539
+ROOT_ADDRESS = "/VMC/Ext/Root/Pos"
+BONE_ADDRESS = "/VMC/Ext/Bone/Pos"
+OK_ADDRESS = "/VMC/Ext/OK"
+TIME_ADDRESS = "/VMC/Ext/T"
+LOADED = 1  # /VMC/Ext/OK argument: the avatar is loaded
+
+
+_MIRROR_X = np.array([-1.0, 1.0, 1.0])
+_XYZW = [1, 2, 3, 0]
+_QUATERNION_SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
+
+
+def unity_positions(positions: np.ndarray) -> np.ndarray:
+    """Right-handed Y-up positions (..., 3) to Unity's left-handed Y-up: mirror the X axis, (-x, y, z)."""
+    return np.asarray(positions) * _MIRROR_X
+
+
+def unity_quaternions(quaternions_wxyz: np.ndarray) -> np.ndarray:
+    """Right-handed w,x,y,z quaternions (..., 4) to Unity x,y,z,w under the X mirror: (x, -y, -z, w)."""
+    return np.asarray(quaternions_wxyz)[..., _XYZW] * _QUATERNION_SIGNS
+
+
+POSE_BYTES = 7 * 4  # position xyz + quaternion xyzw, float32 each
+
+
+def pose_rows(position: np.ndarray, rotation_wxyz: np.ndarray) -> np.ndarray:
+    """Rows of the 7 floats VMC sends per bone (Unity position xyz, quaternion xyzw), big-endian float32."""
+    return np.concatenate((unity_positions(position), unity_quaternions(rotation_wxyz)), axis=-1).astype(">f4")
+
+
+def message_prefix(address: str, name: str) -> bytes:
+    """The bytes of a `s f f f f f f f` message before its 7 floats (address, type tags, name)."""
+    return encode_message(address, name, np.zeros(7))[:-POSE_BYTES]
+
+
+def pose_messages(prefixes: list[bytes], rows: np.ndarray) -> list[bytes]:
+    """Complete one message per prefix with its row of 7 floats, converting all rows in one call."""
+    data = rows.tobytes()
+    return [prefix + data[POSE_BYTES * i : POSE_BYTES * (i + 1)] for i, prefix in enumerate(prefixes)]
+
+
+def plan_bundles(sizes: list[int], groups: list[int | None], limit: int = MAX_DATAGRAM) -> list[list[int]]:
+    """Pack messages (by index) into bundles <= `limit` bytes; a change of group starts a new bundle.
+
+    A message whose group is None joins whatever bundle is open when it fits (used for /VMC/Ext/OK and T).
+    """
+    bundles: list[list[int]] = []
+    used, current = limit + 1, None
+    for index, (size, group) in enumerate(zip(sizes, groups)):
+        if BUNDLE_OVERHEAD + ELEMENT_OVERHEAD + size > limit:
+            raise ValueError(f"message {index} of {size} bytes cannot fit a {limit}-byte bundle")
+        if used + ELEMENT_OVERHEAD + size > limit or (group is not None and group != current):
+            bundles.append([])
+            used = BUNDLE_OVERHEAD
+        current = current if group is None else group
+        bundles[-1].append(index)
+        used += ELEMENT_OVERHEAD + size
+    return bundles
+
+
+def _conversion_plan(order: np.ndarray, bones: int, with_root: bool) -> tuple[np.ndarray, np.ndarray]:
+    """`pose_rows` of a frame's root and humanoid bones (in `order`) as one gather and one product: indices into
+    [root_position, root_rotation, humanoid_positions, humanoid_rotations] (flattened, joined) and signs, 7 per row."""
+    positions = 7 + 3 * order[:, None] + np.arange(3)
+    rotations = 7 + 3 * bones + 4 * order[:, None] + np.array(_XYZW)
+    rows = np.concatenate([positions, rotations], axis=1)
+    if with_root:
+        rows = np.concatenate([np.concatenate([np.arange(3), 3 + np.array(_XYZW)])[None], rows])
+    return rows.reshape(-1), np.tile(np.concatenate([_MIRROR_X, _QUATERNION_SIGNS]), len(rows))
+
+
+class _BundleTemplate:
+    """The bytes of one bundle of a frame, with the offsets of its variable parts: the 7 floats of each pose
+    message and the time of /VMC/Ext/T. Filling it costs a copy of the floats instead of encoding ~60 messages."""
+
+    def __init__(self, messages: list[bytes], indices: list[int]) -> None:
+        """`messages`: all messages of a frame (the last is T); `indices`: those of this bundle, in order."""
+        self._buffer = bytearray(encode_bundle(messages[index] for index in indices))
+        self._view = np.frombuffer(self._buffer, dtype=np.uint8)
+        poses, slots, offset = [], [], len(BUNDLE_HEAD) + 8
+        self._time_offset: int | None = None
+        for index in indices:
+            offset += 4  # the element's size
+            end = offset + len(messages[index])
+            if index < len(messages) - 2:
+                poses.append(index)
+                slots.append(np.arange(end - POSE_BYTES, end))
+            elif index == len(messages) - 1:
+                self._time_offset = end - 4
+            offset = end
+        self._rows = np.array(poses, dtype=np.intp)
+        self._slots = np.array(slots, dtype=np.intp).reshape(len(poses), POSE_BYTES)
+
+    def fill(self, data: np.ndarray, time: float) -> bytes:
+        """The bundle for pose rows `data` (messages, POSE_BYTES) uint8 and the frame time."""
+        self._view[self._slots] = data[self._rows]
+        if self._time_offset is not None:
+            struct.pack_into(">f", self._buffer, self._time_offset, time)
+        return bytes(self._buffer)
+
+
+class VmcPublisher:
+    """Sends each frame's humanoid pose over the VMC protocol to one Marionette (receiver)."""
+
+    def __init__(
+        self,
+        host: str,
+        port: int = VMC_PORT,
+        info: StreamInfo | None = None,
+        send_positions: bool = True,
+        max_datagram: int = MAX_DATAGRAM,
+    ) -> None:
+        """`send_positions=False` leaves out /VMC/Ext/Root/Pos so the receiver keeps the avatar where it is.
+
+        Bone messages always carry the rest local offsets (frame.humanoid_positions): receivers apply bone
+        positions as they are, zeros would collapse the avatar, and a shorter message breaks EVMC4U.
+        """
+        bones = tuple(info.humanoid_bones) if info is not None else ()
+        self._order = sorted(range(len(bones)), key=lambda index: is_finger_bone(bones[index]))
+        self._names = [bones[index] for index in self._order]
+        prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
+        groups: list[int | None] = [int(is_finger_bone(name)) for name in self._names]
+        if send_positions:
+            prefixes.insert(0, message_prefix(ROOT_ADDRESS, "root"))
+            groups.insert(0, 0)
+        # every message of a frame with zero floats: the templates' bytes (pose floats and the time are overwritten)
+        messages = pose_messages(prefixes, np.zeros((len(prefixes), 7), ">f4"))
+        messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, 0.0)]
+        self._bundles = [_BundleTemplate(messages, bundle)
+                         for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)]
+        self._gather, self._signs = _conversion_plan(np.array(self._order, dtype=np.intp), len(bones), send_positions)
+        self._sender = UdpSender(host, port)
+
+    @property
+    def stats(self) -> SendStats:
+        """Frames, datagrams and bytes sent, and send errors counted so far."""
+        return self._sender.stats
+
+    def frame_bundles(self, frame: Frame) -> list[bytes]:
+        """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
+        source = np.concatenate((frame.root_position, frame.root_rotation, frame.humanoid_positions.reshape(-1),
+                                 frame.humanoid_rotations.reshape(-1)))
+        data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
+        return [bundle.fill(data, float(frame.time)) for bundle in self._bundles]
+
+    def publish(self, frame: Frame) -> None:
+        """Send one frame; send errors are counted in `stats`, never raised."""
+        for bundle in self.frame_bundles(frame):
+            self._sender.send(bundle)
+        self._sender.stats.frames += 1
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sender.close()

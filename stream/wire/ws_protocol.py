@@ -1,0 +1,273 @@
+"""The WebSocket protocol, without I/O: the JSON hello, the binary frame layout, and client control messages.
+
+Binary frame (little-endian), one WebSocket binary message per pose:
+    header, 24 bytes: magic b"GCF1", uint32 frame index (wraps at 2**32), float64 time (s), uint16 J, uint16 H,
+    float32 audio level
+    then float32: root position (3), root rotation w,x,y,z (4), joint local rotations w,x,y,z (J*4),
+    joint world positions in metres (J*3), humanoid local rotations w,x,y,z (H*4).
+Size = 24 + 4 * (7 + 7J + 4H) bytes. The hello (JSON text, first message) describes the same layout.
+Control messages (JSON text from a client, at most 4096 bytes):
+    {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
+    {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from gesturecast.stream.wire.frame import Frame, StreamInfo
+
+PROTOCOL_VERSION = 1
+MAGIC = b"GCF1"
+HEADER = struct.Struct("<4sIdHHf")
+MAX_CONTROL_BYTES = 4096
+MAX_NAME_LENGTH = 128
+MAX_SEED = 2**63 - 1
+MAX_TEMPERATURE = 10.0
+MAX_BRACKETS = 32  # '[' and '{' in one control message, names included
+
+
+class ProtocolError(ValueError):
+    """A message from a client (or a frame) that breaks the protocol; the text says why."""
+
+
+@dataclass(frozen=True)
+class StyleControl:
+    """Switch to the named style (crossfaded by the generator)."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class BlendControl:
+    """Blend the named style in with `weight` in [0, 1]."""
+
+    name: str
+    weight: float
+
+
+@dataclass(frozen=True)
+class VariationControl:
+    """Sample the style embedding with this seed, its spread scaled by `temperature` (0 = the mean)."""
+
+    seed: int
+    temperature: float
+
+
+@dataclass(frozen=True)
+class PauseControl:
+    """Pause (True) or resume (False) the motion."""
+
+    paused: bool
+
+
+Control = StyleControl | BlendControl | VariationControl | PauseControl
+
+
+@dataclass(frozen=True)
+class DecodedFrame:
+    """A binary frame read back (for tests and Python clients)."""
+
+    index: int
+    time: float
+    audio_level: float
+    root_position: np.ndarray
+    root_rotation: np.ndarray
+    local_rotations: np.ndarray
+    world_positions: np.ndarray
+    humanoid_rotations: np.ndarray
+
+
+_BODY_FIELDS = (
+    ("root_position", ("3",)),
+    ("root_rotation", ("4",)),
+    ("local_rotations", ("J", "4")),
+    ("world_positions", ("J", "3")),
+    ("humanoid_rotations", ("H", "4")),
+)
+
+
+def frame_size(joints: int, humanoid: int) -> int:
+    """Bytes of one binary frame for J joints and H humanoid bones."""
+    return HEADER.size + 4 * (7 + 7 * joints + 4 * humanoid)
+
+
+def binary_layout(info: StreamInfo) -> dict[str, object]:
+    """The binary frame layout as JSON-able data, for the hello."""
+    return {
+        "endianness": "little",
+        "magic": MAGIC.decode("ascii"),
+        "header_bytes": HEADER.size,
+        "header": [
+            {"name": "magic", "type": "bytes", "count": 4},
+            {"name": "index", "type": "uint32"},
+            {"name": "time", "type": "float64", "unit": "s"},
+            {"name": "joint_count", "type": "uint16"},
+            {"name": "humanoid_count", "type": "uint16"},
+            {"name": "audio_level", "type": "float32"},
+        ],
+        "body": [{"name": name, "type": "float32", "shape": list(shape)} for name, shape in _BODY_FIELDS],
+        "quaternion_order": "wxyz",
+        "frame_bytes": frame_size(info.joint_count, len(info.humanoid_bones)),
+    }
+
+
+def hello_message(info: StreamInfo) -> str:
+    """The JSON text a client receives first: skeleton, units, rate, conventions, styles and frame layout."""
+    return json.dumps(
+        {
+            "type": "hello",
+            "version": PROTOCOL_VERSION,
+            "joint_names": list(info.joint_names),
+            "parents": list(info.parents),
+            "rest_offsets": np.asarray(info.rest_offsets, dtype=float).round(6).tolist(),
+            "units": info.units,
+            "fps": info.fps,
+            "coordinates": info.coordinates,
+            "styles": list(info.styles),
+            "humanoid_bones": list(info.humanoid_bones),
+            "binary": binary_layout(info),
+            "controls": ["style", "blend", "variation", "pause"],
+        },
+        allow_nan=False,
+    )
+
+
+def style_message(name: str) -> str:
+    """The JSON text sent to every client when the frames' style changes."""
+    return json.dumps({"type": "style", "name": name})
+
+
+def encode_frame(frame: Frame) -> bytes:
+    """Encode one frame in the binary layout above (little-endian)."""
+    joints, humanoid = len(frame.local_rotations), len(frame.humanoid_rotations)
+    header = HEADER.pack(MAGIC, frame.index & 0xFFFFFFFF, frame.time, joints, humanoid, frame.audio_level)
+    body = np.concatenate(
+        (
+            np.ravel(frame.root_position),
+            np.ravel(frame.root_rotation),
+            np.ravel(frame.local_rotations),
+            np.ravel(frame.world_positions),
+            np.ravel(frame.humanoid_rotations),
+        ),
+        dtype="<f4",
+        casting="same_kind",
+    )
+    return header + body.tobytes()
+
+
+def decode_frame(data: bytes) -> DecodedFrame:
+    """Decode a binary frame; raises ProtocolError on a wrong magic or length."""
+    if len(data) < HEADER.size:
+        raise ProtocolError(f"frame of {len(data)} bytes is shorter than its {HEADER.size}-byte header")
+    magic, index, time, joints, humanoid, level = HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise ProtocolError(f"bad magic {magic!r}")
+    if len(data) != frame_size(joints, humanoid):
+        raise ProtocolError(f"frame of {len(data)} bytes, expected {frame_size(joints, humanoid)} for J={joints}")
+    values = np.frombuffer(data, dtype="<f4", offset=HEADER.size).astype(np.float32)
+    bounds = np.cumsum([0, 3, 4, 4 * joints, 3 * joints, 4 * humanoid])
+    parts = [values[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    return DecodedFrame(
+        index=index,
+        time=time,
+        audio_level=level,
+        root_position=parts[0],
+        root_rotation=parts[1],
+        local_rotations=parts[2].reshape(joints, 4),
+        world_positions=parts[3].reshape(joints, 3),
+        humanoid_rotations=parts[4].reshape(humanoid, 4),
+    )
+
+
+def parse_control(text: str | bytes) -> Control | None:
+    """Validate one control message from a client; None for an empty/keepalive message, ProtocolError if bad."""
+    if not isinstance(text, str):
+        raise ProtocolError("control messages are JSON text, not binary")
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_CONTROL_BYTES:
+        raise ProtocolError(f"control message over {MAX_CONTROL_BYTES} bytes")
+    if not text.strip():
+        return None
+    message = _load_json(text)
+    kind = message.get("type")
+    builders = {"style": _style, "blend": _blend, "variation": _variation, "pause": _pause}
+    if not isinstance(kind, str) or kind not in builders:
+        raise ProtocolError(f"unknown control type {kind!r}; expected one of {', '.join(builders)}")
+    return builders[kind](message)
+
+
+def _load_json(text: str) -> dict[str, object]:
+    """Parse a JSON object, refusing NaN/Infinity and over-deep nesting (counted first: that is cheap,
+    while the parser's own recursion limit costs a traceback's worth of work per hostile message)."""
+    if text.count("[") + text.count("{") > MAX_BRACKETS:
+        raise ProtocolError(f"more than {MAX_BRACKETS} brackets: a control message is a flat JSON object")
+    try:
+        message = json.loads(text, parse_constant=_refuse_constant)
+    except (ValueError, RecursionError) as exc:
+        raise ProtocolError(f"not valid JSON: {exc}") from None
+    if not isinstance(message, dict):
+        raise ProtocolError("a control message is a JSON object")
+    return message
+
+
+def _refuse_constant(name: str) -> float:
+    """json.loads hook: NaN and Infinity are not JSON."""
+    raise ValueError(f"{name} is not allowed")
+
+
+def _check_keys(message: dict[str, object], keys: set[str]) -> None:
+    """Refuse missing or unexpected fields."""
+    present = set(message) - {"type"}
+    if present != keys:
+        missing, extra = sorted(keys - present), sorted(present - keys)
+        raise ProtocolError(f"{message['type']}: missing {missing or 'nothing'}, unexpected {extra or 'nothing'}")
+
+
+def _name(message: dict[str, object]) -> str:
+    """A style name: a non-empty string of printable characters, not too long."""
+    name = message["name"]
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME_LENGTH or not name.isprintable():
+        raise ProtocolError(f"name must be a printable string of 1..{MAX_NAME_LENGTH} characters")
+    return name
+
+
+def _number(message: dict[str, object], key: str, low: float, high: float) -> float:
+    """A finite number (not a bool) within [low, high]."""
+    value = message[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise ProtocolError(f"{key} must be a number in [{low}, {high}]")  # NaN fails the range test too
+    return float(value)
+
+
+def _style(message: dict[str, object]) -> StyleControl:
+    """{"type": "style", "name": str}."""
+    _check_keys(message, {"name"})
+    return StyleControl(_name(message))
+
+
+def _blend(message: dict[str, object]) -> BlendControl:
+    """{"type": "blend", "name": str, "weight": number in [0, 1]}."""
+    _check_keys(message, {"name", "weight"})
+    return BlendControl(_name(message), _number(message, "weight", 0.0, 1.0))
+
+
+def _variation(message: dict[str, object]) -> VariationControl:
+    """{"type": "variation", "seed": int >= 0, "temperature": number in [0, MAX_TEMPERATURE]}."""
+    _check_keys(message, {"seed", "temperature"})
+    seed = message["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ProtocolError(f"seed must be an integer in [0, {MAX_SEED}]")
+    return VariationControl(seed, _number(message, "temperature", 0.0, MAX_TEMPERATURE))
+
+
+def _pause(message: dict[str, object]) -> PauseControl:
+    """{"type": "pause", "paused": bool}."""
+    _check_keys(message, {"paused"})
+    paused = message["paused"]
+    if not isinstance(paused, bool):
+        raise ProtocolError("paused must be true or false")
+    return PauseControl(paused)

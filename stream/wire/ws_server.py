@@ -1,0 +1,479 @@
+"""WebSocket server in its own asyncio thread: hello + one binary message per frame to every client.
+
+The frame loop is not async: `publish()` encodes a frame once and hands the bytes to the server's loop.
+A client whose write buffer is over `buffer_limit` skips frames (the latest frame wins), so a client that
+never reads neither delays the others nor grows the server's memory. Plain HTTP GETs on the same port are
+served from `static_dir` (the browser viewer), refusing anything outside it.
+
+Access: the server listens on loopback unless given a token; with a token, a WebSocket client must
+present it (`?token=` or `Authorization: Bearer`) or is refused with 401/403 before the handshake
+completes. Browsers are held to the same origin (a page served by this server) and, on loopback, to
+a loopback Host header (no DNS rebinding). Control messages are rate-limited per client, and at most
+`max_clients` connect at once (later ones get 503 until one leaves).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import email.utils
+import errno
+import hmac
+import ipaddress
+import logging
+import mimetypes
+import socket
+import threading
+import time
+import urllib.parse
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field, replace
+from http import HTTPStatus
+from pathlib import Path
+
+from websockets.asyncio.server import Server, ServerConnection, broadcast, serve
+from websockets.datastructures import Headers
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.stream.wire.ws_protocol import (
+    Control,
+    ProtocolError,
+    encode_frame,
+    hello_message,
+    parse_control,
+    style_message,
+)
+
+DEFAULT_PORT = 8765
+BUFFER_LIMIT = 64 * 1024  # bytes waiting in a client's transport above which its frames are skipped
+KERNEL_SEND_BUFFER = 64 * 1024  # SO_SNDBUF per client: without it Linux autotunes up to 4 MB of stale frames
+MAX_MESSAGE = 64 * 1024  # larger client messages close that connection (websockets' max_size)
+MAX_CLIENTS = 64  # further connection attempts are refused with 503 until a client leaves
+LOGGED_REJECTIONS = 10  # per client; later rejected control messages are only counted
+START_TIMEOUT = 10.0
+CONTROL_RATE = 20.0  # control messages per second and client; the excess is ignored and counted
+MIN_TOKEN_LENGTH = 16
+LOOPBACK_NAMES = ("localhost",)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ClientStats:
+    """Counters of one connected client."""
+
+    address: str
+    frames_sent: int = 0
+    frames_skipped: int = 0
+    max_buffered: int = 0  # the largest write buffer seen for this client, bytes
+    controls_accepted: int = 0
+    controls_rejected: int = 0
+    controls_limited: int = 0  # over the rate limit: ignored without being parsed
+
+
+@dataclass
+class ServerStats:
+    """A snapshot of the server's counters."""
+
+    clients: int
+    frames_published: int
+    frames_coalesced: int  # frames replaced by a newer one before the server loop could send them
+    refused: dict[int, int] = field(default_factory=dict)  # WebSocket handshakes refused, by HTTP status
+    per_client: list[ClientStats] = field(default_factory=list)
+
+
+class RateLimit:
+    """Token bucket: at most `burst` messages at once, refilled at `rate` per second."""
+
+    def __init__(self, rate: float, burst: float | None = None) -> None:
+        self.rate = float(rate)
+        self.burst = float(burst if burst is not None else max(1.0, rate))
+        self._tokens = self.burst
+        self._last: float | None = None
+
+    def allow(self, now: float | None = None) -> bool:
+        """Take one token if there is one; False means the message is over the limit."""
+        now = time.monotonic() if now is None else now
+        if self._last is not None:
+            self._tokens = min(self.burst, self._tokens + max(0.0, now - self._last) * self.rate)
+        self._last = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
+
+
+@dataclass
+class _Client:
+    """A connection that has received the hello, with its counters."""
+
+    connection: ServerConnection
+    stats: ClientStats
+    limit: RateLimit
+
+
+def is_loopback_host(host: str) -> bool:
+    """True when `host` (a name or an address literal) can only mean this machine: "localhost" or 127/8, ::1."""
+    name = host.strip().strip("[]").rstrip(".").lower()
+    if name in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
+
+
+def check_exposure(host: str, token: str | None) -> None:
+    """Refuse to listen beyond loopback without a token, and refuse a token too weak to protect anything."""
+    if token is not None and (len(token) < MIN_TOKEN_LENGTH or not token.isascii() or not token.isprintable()
+                              or " " in token):
+        raise GesturecastError(f"--token must be at least {MIN_TOKEN_LENGTH} printable ASCII characters without "
+                               "spaces (e.g. python -c 'import secrets; print(secrets.token_urlsafe())')")
+    if token is None and not is_loopback_host(host):
+        raise GesturecastError(f"listening on {host or 'all interfaces'} exposes the stream to the network: "
+                               "give --token SECRET (clients send it as ?token=SECRET or 'Authorization: Bearer "
+                               "SECRET'), or listen on 127.0.0.1")
+
+
+def presented_token(request: Request) -> str | None:
+    """The token a client presents: `Authorization: Bearer T`, else the `token` query parameter."""
+    scheme, _, value = request.headers.get("Authorization", "").partition(" ")
+    if scheme.lower() == "bearer" and value.strip():
+        return value.strip()
+    values = urllib.parse.parse_qs(urllib.parse.urlsplit(request.path).query).get("token")
+    return values[0] if values else None
+
+
+def split_host_header(value: str) -> str:
+    """The host name of a Host header value ("name:port", "[v6]:port" or "name"), lower-case."""
+    value = value.strip().lower()
+    if value.startswith("["):
+        return value[1 : value.find("]")] if "]" in value else value
+    return value.rpartition(":")[0] if value.count(":") == 1 else value
+
+
+def origin_allowed(origin: str | None, host_header: str, allowed: tuple[str, ...] = ()) -> bool:
+    """Browsers send Origin: allow none (native clients), the server's own origin, or one listed in `allowed`."""
+    if origin is None:
+        return True
+    origin = origin.strip().lower().rstrip("/")
+    if origin in (o.lower().rstrip("/") for o in allowed):
+        return True
+    host = host_header.strip().lower()
+    return bool(host) and origin in (f"http://{host}", f"https://{host}")
+
+
+def resolve_static(root: Path, request_path: str) -> Path | None:
+    """The file under `root` that a GET for `request_path` names, or None (missing, hidden or outside root)."""
+    try:
+        decoded = urllib.parse.unquote(urllib.parse.urlsplit(request_path).path, errors="strict")
+    except (UnicodeDecodeError, ValueError):
+        return None
+    if any(bad in decoded for bad in ("\\", "\x00", "%")):
+        return None  # a backslash, a NUL or a second layer of %-encoding
+    parts = [part for part in decoded.split("/") if part]
+    if any(part.startswith(".") for part in parts):
+        return None  # "..", "." and hidden files
+    try:
+        base = root.resolve(strict=True)
+        candidate = base.joinpath(*parts).resolve(strict=True)
+        if candidate.is_dir():
+            candidate = (candidate / "index.html").resolve(strict=True)
+    except (OSError, RuntimeError):
+        return None
+    if not candidate.is_relative_to(base) or not candidate.is_file():
+        return None  # a symbolic link pointing out of root
+    return candidate
+
+
+def http_response(status: HTTPStatus, body: bytes, content_type: str) -> Response:
+    """A complete HTTP/1.1 response that closes the connection."""
+    headers = Headers(
+        [
+            ("Date", email.utils.formatdate(usegmt=True)),
+            ("Connection", "close"),
+            ("Content-Length", str(len(body))),
+            ("Content-Type", content_type),
+            ("Cache-Control", "no-cache"),
+            ("X-Content-Type-Options", "nosniff"),
+        ]
+    )
+    return Response(status.value, status.phrase, headers, body)
+
+
+def static_response(root: Path | None, request_path: str) -> Response:
+    """Serve a plain HTTP GET: the file under `root`, or 404 (426 when there are no static files)."""
+    if root is None:
+        return http_response(HTTPStatus.UPGRADE_REQUIRED, b"gesturecast: connect with a WebSocket client\n",
+                             "text/plain; charset=utf-8")
+    path = resolve_static(root, request_path)
+    if path is None:
+        return http_response(HTTPStatus.NOT_FOUND, b"not found\n", "text/plain; charset=utf-8")
+    content_type = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+    if content_type.startswith("text/") or content_type in ("application/javascript", "application/json"):
+        content_type += "; charset=utf-8"
+    return http_response(HTTPStatus.OK, path.read_bytes(), content_type)
+
+
+class WebSocketServer:
+    """Streams frames to WebSocket clients from a background thread; see the module docstring."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = DEFAULT_PORT,
+        *,
+        info: StreamInfo,
+        static_dir: Path | None = None,
+        on_control: Callable[[Control], None] | None = None,
+        buffer_limit: int = BUFFER_LIMIT,
+        token: str | None = None,
+        allowed_origins: tuple[str, ...] = (),
+        control_rate: float = CONTROL_RATE,
+        max_clients: int = MAX_CLIENTS,
+    ) -> None:
+        """`on_control` runs in the server thread for every valid control message: keep it short, thread-safe.
+        A host other than loopback requires `token`; `allowed_origins` adds browser origins (e.g. a dev server);
+        at most `max_clients` are connected at once (each costs a send buffer and a share of every frame)."""
+        check_exposure(host, token)
+        self.host = host
+        self.port = port
+        self._token = token
+        self._allowed_origins = tuple(allowed_origins)
+        self._control_rate = float(control_rate)
+        self._max_clients = int(max_clients)
+        self._refused: dict[int, int] = {}
+        self._hello = hello_message(info)
+        self._static_dir = Path(static_dir) if static_dir is not None else None
+        self._on_control = on_control
+        self._buffer_limit = buffer_limit
+        self._clients: dict[int, _Client] = {}
+        self._lock = threading.Lock()
+        self._pending: tuple[bytes, str] | None = None
+        self._scheduled = False
+        self._published = 0
+        self._coalesced = 0
+        self._style = ""
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._stopping: asyncio.Event | None = None
+
+    def start(self) -> None:
+        """Listen and serve in a background thread; raises GesturecastError when the address is unusable."""
+        if self._thread is not None:
+            return
+        ready: Future[int] = Future()
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._run, args=(ready,), name="gesturecast-websocket", daemon=True)
+        self._thread.start()
+        try:
+            self.port = ready.result(timeout=START_TIMEOUT)
+        except OSError as exc:
+            self._join()
+            reason = "address in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+            raise GesturecastError(f"cannot listen on {self.host}:{self.port}: {reason}") from None
+
+    def stop(self) -> None:
+        """Close every connection and the listening socket, then end the thread (idempotent)."""
+        if self._loop is not None and self._stopping is not None and not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self._stopping.set)
+        self._join()
+
+    def close(self) -> None:
+        """The publisher interface's name for `stop()`."""
+        self.stop()
+
+    def publish(self, frame: Frame) -> None:
+        """Encode `frame` once and queue it for every client; called from the frame thread, never blocks."""
+        loop = self._loop
+        if loop is None or self._stopping is None:
+            return
+        data = encode_frame(frame)
+        with self._lock:
+            self._published += 1
+            if self._pending is not None:
+                self._coalesced += 1
+            self._pending = (data, frame.style)
+            schedule, self._scheduled = not self._scheduled, True
+        if schedule:
+            try:
+                loop.call_soon_threadsafe(self._flush)
+            except RuntimeError:  # stop() closed the loop meanwhile: the frame has nowhere to go
+                pass
+
+    @property
+    def stats(self) -> ServerStats:
+        """A snapshot of the counters (clients connected now, frames sent and skipped per client)."""
+        clients = list(self._clients.values())
+        return ServerStats(
+            clients=len(clients),
+            frames_published=self._published,
+            frames_coalesced=self._coalesced,
+            refused=dict(self._refused),
+            per_client=[replace(client.stats) for client in clients],
+        )
+
+    def __enter__(self) -> WebSocketServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    def _join(self) -> None:
+        """Wait for the server thread and release its loop."""
+        if self._thread is not None:
+            self._thread.join()
+        if self._loop is not None and not self._loop.is_closed():
+            self._loop.close()
+        self._thread = self._loop = self._stopping = None
+
+    def _run(self, ready: Future[int]) -> None:
+        """Body of the server thread."""
+        assert self._loop is not None
+        asyncio.set_event_loop(self._loop)
+        self._loop.run_until_complete(self._serve(ready))
+
+    async def _serve(self, ready: Future[int]) -> None:
+        """Listen until stop() is called, then close connections (aborting stuck ones) and the socket."""
+        self._stopping = asyncio.Event()
+        try:
+            server = await serve(
+                self._handle,
+                self.host,
+                self.port,
+                process_request=self._process_request,
+                compression=None,
+                max_size=MAX_MESSAGE,
+                close_timeout=1.0,
+            )
+        except OSError as exc:
+            ready.set_exception(exc)
+            return
+        ready.set_result(_bound_port(server, self.port))
+        await self._stopping.wait()
+        for client in list(self._clients.values()):
+            if client.connection.transport.get_write_buffer_size() > self._buffer_limit:
+                client.connection.transport.abort()
+        server.close()
+        await server.wait_closed()
+
+    def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
+        """Let permitted WebSocket upgrades through; answer any other GET with a static file or an error."""
+        if request.headers.get("Upgrade", "").lower() != "websocket":
+            return static_response(self._static_dir, request.path)
+        refusal = self._refusal(request)
+        if refusal is None:
+            return None
+        status, reason = refusal
+        self._refused[status.value] = self._refused.get(status.value, 0) + 1
+        log.warning("refused WebSocket client %s: %s", _peer(connection), reason)
+        response = http_response(status, f"gesturecast: {reason}\n".encode(), "text/plain; charset=utf-8")
+        if status == HTTPStatus.UNAUTHORIZED:
+            response.headers["WWW-Authenticate"] = 'Bearer realm="gesturecast"'
+        return response
+
+    def _refusal(self, request: Request) -> tuple[HTTPStatus, str] | None:
+        """Why a WebSocket upgrade is refused (status and reason), or None to accept it."""
+        host_header = request.headers.get("Host", "")
+        if is_loopback_host(self.host) and not is_loopback_host(split_host_header(host_header)):
+            return HTTPStatus.FORBIDDEN, f"Host {host_header!r} is not this machine's loopback address"
+        if not origin_allowed(request.headers.get("Origin"), host_header, self._allowed_origins):
+            return HTTPStatus.FORBIDDEN, f"Origin {request.headers.get('Origin')!r} is not allowed"
+        if self._token is None:
+            return self._capacity_refusal()
+        token = presented_token(request)
+        if token is None:
+            return HTTPStatus.UNAUTHORIZED, "a token is required (?token=... or Authorization: Bearer ...)"
+        if not hmac.compare_digest(token.encode("utf-8", "surrogatepass"), self._token.encode()):
+            return HTTPStatus.FORBIDDEN, "wrong token"
+        return self._capacity_refusal()
+
+    def _capacity_refusal(self) -> tuple[HTTPStatus, str] | None:
+        """Refuse a permitted client while `max_clients` are connected."""
+        if len(self._clients) >= self._max_clients:
+            return HTTPStatus.SERVICE_UNAVAILABLE, f"{self._max_clients} clients are connected, the most this server takes"
+        return None
+
+    async def _handle(self, connection: ServerConnection) -> None:
+        """One client: send the hello (and current style), then read control messages until it leaves."""
+        client = _Client(connection, ClientStats(address=_peer(connection)), RateLimit(self._control_rate))
+        _limit_send_buffer(connection)
+        try:
+            await connection.send(self._hello)
+            if self._style:
+                await connection.send(style_message(self._style))
+            self._clients[id(client)] = client
+            async for message in connection:
+                self._receive(client, message)
+        except ConnectionClosed:
+            pass
+        finally:
+            self._clients.pop(id(client), None)
+
+    def _receive(self, client: _Client, message: str | bytes) -> None:
+        """Validate one control message and pass it on; a bad or excess one is logged (a few times) and ignored."""
+        if not client.limit.allow():
+            client.stats.controls_limited += 1
+            if client.stats.controls_limited == 1:
+                log.warning("%s sends over %g control messages/s: ignoring the excess", client.stats.address,
+                            self._control_rate)
+            return
+        try:
+            control = parse_control(message)
+        except ProtocolError as exc:
+            client.stats.controls_rejected += 1
+            if client.stats.controls_rejected <= LOGGED_REJECTIONS:
+                log.warning("ignored control message from %s: %s", client.stats.address, exc)
+            return
+        if control is None or self._on_control is None:
+            return
+        client.stats.controls_accepted += 1
+        try:
+            self._on_control(control)
+        except Exception as exc:  # a failing handler must not end the connection or the server
+            log.error("control handler failed on %s: %s", control, exc)
+
+    def _flush(self) -> None:
+        """In the server loop: send the latest frame to every client whose write buffer has room."""
+        with self._lock:
+            pending, self._pending, self._scheduled = self._pending, None, False
+        if pending is None:
+            return
+        data, style = pending
+        clients = list(self._clients.values())
+        if style != self._style:
+            self._style = style
+            broadcast([client.connection for client in clients], style_message(style))
+        ready = []
+        for client in clients:
+            buffered = client.connection.transport.get_write_buffer_size()
+            client.stats.max_buffered = max(client.stats.max_buffered, buffered)
+            if buffered > self._buffer_limit:
+                client.stats.frames_skipped += 1
+            else:
+                client.stats.frames_sent += 1
+                ready.append(client.connection)
+        broadcast(ready, data)
+
+
+def _bound_port(server: Server, requested: int) -> int:
+    """The port actually listened on (differs from `requested` when it was 0)."""
+    sockets = list(server.sockets)
+    return int(sockets[0].getsockname()[1]) if sockets else requested
+
+
+def _limit_send_buffer(connection: ServerConnection) -> None:
+    """Cap the kernel's send buffer for this client, so a slow reader is detected within about a second."""
+    sock = connection.transport.get_extra_info("socket")
+    if sock is not None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, KERNEL_SEND_BUFFER)
+
+
+def _peer(connection: ServerConnection) -> str:
+    """The client's address as HOST:PORT, for logs and stats."""
+    address = connection.remote_address
+    return f"{address[0]}:{address[1]}" if address else "?"

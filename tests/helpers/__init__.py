@@ -1,0 +1,1 @@
+"""Helpers the tests share: independent decoders, stand-in devices, chunked feeding, prerequisites."""

@@ -1,0 +1,116 @@
+"""int8 dynamic quantisation of the generator: structure, accuracy against fp32 over 60 s of real speech
+(offline and streaming), and the `--precision int8` and `--backend torch` options of `gesturecast stream`."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.training.generate import generate_features
+from gesturecast.model.features.motion_features import features_to_world
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.inference.int8 import is_quantized, quantize_model
+from gesturecast.stream.cli import main
+from gesturecast.stream.live.generator import StreamingGenerator, make_step_backend
+
+#: Documented bound (docs/performance.md): root-space joint-position MAE of int8 vs fp32, cm.
+INT8_MAE_CM = 0.5
+
+
+@pytest.fixture(scope="module")
+def model(trained_run) -> PretrainedModel:
+    torch.set_num_threads(1)
+    return PretrainedModel.load(trained_run / "model.pt")
+
+
+@pytest.fixture(scope="module")
+def speech(data_dir) -> np.ndarray:
+    """60 s of the real ZEGGS take's speech."""
+    audio = load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")
+    assert audio.shape[0] >= 60 * 16000
+    return audio[: 60 * 16000]
+
+
+def test_only_the_generator_cells_and_output_are_quantized(model):
+    quantized = quantize_model(model.model)
+    assert is_quantized(quantized) and not is_quantized(model.model)
+    generator = quantized.generator
+    for cell in generator.cells:
+        assert type(cell).__module__.startswith("torch.ao.nn.quantized.dynamic") and type(cell).__name__ == "GRUCell"
+    assert is_quantized(generator.out) and type(generator.out).__name__ == "Linear"
+    assert not any(is_quantized(film) for film in generator.film) and not is_quantized(quantized.speech_encoder)
+    # the original keeps its fp32 weights (quantize_model works on a copy)
+    assert model.model.generator.cells[0].weight_ih.dtype == torch.float32
+
+
+def _root_space_positions(model: PretrainedModel, features: np.ndarray) -> np.ndarray:
+    _, positions = features_to_world(features, model.layout, model.skeleton, model.fps, root_space=True)
+    return positions
+
+
+def test_int8_offline_stays_within_the_bound_over_60s(model, speech):
+    embedding = model.style_embedding(next(iter(model.styles)))
+    fp32 = generate_features(model, speech, embedding)
+    int8 = generate_features(dataclasses.replace(model, model=quantize_model(model.model)), speech, embedding)
+    assert fp32.shape == int8.shape and fp32.shape[0] >= 1800  # 60 s at 30 fps
+    error = np.linalg.norm(_root_space_positions(model, fp32) - _root_space_positions(model, int8), axis=-1)
+    assert error.mean() < INT8_MAE_CM
+    assert 0.0 < error.mean()  # really a different computation, not the fp32 model again
+    assert np.isfinite(int8).all()
+
+
+def test_int8_streaming_matches_fp32_streaming(model, speech):
+    audio = speech[: 10 * 16000]
+    style = next(iter(model.styles))
+
+    def stream(backend):
+        generator = StreamingGenerator(model, style, root_mode="locked", backend=backend)
+        poses = [p for i in range(0, audio.shape[0], 1600) for p in generator.push(audio[i : i + 1600])]
+        return np.stack([p.world_positions for p in poses])
+
+    fp32 = stream(None)
+    int8 = stream(make_step_backend(model, "torch", "int8"))
+    assert fp32.shape == int8.shape and fp32.shape[0] >= 300
+    error = np.linalg.norm(fp32 - int8, axis=-1)
+    assert 0.0 < error.mean() < INT8_MAE_CM
+
+
+def test_int8_batched_step_is_close_per_stream(model):
+    """Batched int8 quantises activations per batch, so rows influence each other slightly: still close."""
+    quantized = quantize_model(model.model)
+    torch.manual_seed(0)
+    frames = torch.randn(30, 3, 81)
+    embedding = model.style_embedding(next(iter(model.styles)))
+    with torch.no_grad():
+        batch = quantized.init_state(3, embedding, model.initial_pose())
+        singles = [quantized.init_state(1, embedding, model.initial_pose()) for _ in range(3)]
+        for frame in frames:
+            together, _ = quantized.step(frame, batch)
+            alone = torch.cat([quantized.step(frame[i : i + 1], singles[i])[0] for i in range(3)])
+    torch.testing.assert_close(together, alone, atol=0.05, rtol=0.0)
+
+
+def test_unknown_backend_or_precision_is_a_clear_error(model):
+    with pytest.raises(GesturecastError, match="unknown precision"):
+        make_step_backend(model, "torch", "int4")
+    with pytest.raises(GesturecastError, match="unknown backend"):
+        make_step_backend(model, "tensorrt")
+    with pytest.raises(GesturecastError, match="int8 runs on the torch backend"):
+        make_step_backend(model, "numpy", "int8")
+    assert is_quantized(make_step_backend(model, None, "int8"))  # int8 alone picks the torch backend
+
+
+@pytest.mark.parametrize("flags", [["--precision", "int8"], ["--backend", "torch"]])
+def test_stream_cli_runs_with_int8_or_the_torch_backend(trained_run, data_dir, tmp_path, flags):
+    out = tmp_path / "poses.bvh"
+    code = main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech" / "arctic_a0007.wav"),
+                 "--fast", *flags, "--record", str(out), "--duration", "2"])
+    assert code == 0
+    motion = read_bvh(out)
+    assert motion.num_frames >= 60 and np.isfinite(motion.positions).all()

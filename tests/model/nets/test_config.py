@@ -1,0 +1,103 @@
+"""Model configs: shipped TOML files, strict keys and types, errors that name the file, dict round trip."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gesturecast.model.nets.config import ModelConfig, load_config, shipped_configs
+from gesturecast.model.core.errors import GesturecastError, InputFileError
+
+
+def test_paper_config_holds_the_paper_sizes() -> None:
+    cfg = load_config("paper")
+    assert cfg.name == "paper"
+    assert (cfg.speech_encoder.in_dim, cfg.speech_encoder.channels, cfg.speech_encoder.kernel_1,
+            cfg.speech_encoder.kernel_2, cfg.speech_encoder.out_dim, cfg.speech_encoder.dropout) == (81, 64, 3, 31, 64, 0.2)
+    assert cfg.speech_encoder.receptive_field == 33
+    assert (cfg.style_encoder.conv_channels, cfg.style_encoder.kernel, cfg.style_encoder.gru_size,
+            cfg.style_encoder.latent_dim, cfg.style_encoder.dropout) == (512, 3, 512, 64, 0.2)
+    assert (cfg.generator.gru_size, cfg.generator.layers) == (1024, 2)
+    train = cfg.train
+    assert (train.lr, train.lr_decay, train.decay_every, train.batch, train.window, train.style_min,
+            train.style_max, train.steps) == (1e-4, 0.995, 1000, 32, 128, 128, 256, 100000)
+    assert (cfg.data.root_joint, cfg.data.fps) == ("Spine2", 30)
+
+
+def test_paper_file_equals_the_dataclass_defaults() -> None:
+    assert load_config("paper").to_dict() == ModelConfig(name="paper").to_dict()
+
+
+def test_small_and_default_configs() -> None:
+    small = load_config("small")
+    assert small.name == "small"
+    assert (small.style_encoder.conv_channels, small.style_encoder.gru_size, small.generator.gru_size) == (128, 128, 256)
+    assert small.speech_encoder == load_config("paper").speech_encoder
+    default = load_config("default")
+    assert (default.speech_encoder, default.style_encoder, default.generator) == (
+        small.speech_encoder, small.style_encoder, small.generator)
+    assert default.name == "default" and default.data.root_joint == "Chest"  # the procedural humanoid's spine
+    assert {"paper", "small", "default"} <= set(shipped_configs())
+
+
+def test_dict_round_trip_uses_plain_types() -> None:
+    cfg = load_config("small")
+    data = cfg.to_dict()
+    assert isinstance(data["data"]["drop"], list)
+    assert ModelConfig.from_dict(data) == cfg
+
+
+def test_load_from_path_and_defaults_fill_missing_keys(tmp_path: Path) -> None:
+    path = tmp_path / "mine.toml"
+    path.write_text("[generator]\ngru_size = 32\n\n[train]\nlr = 1\n", encoding="utf-8")
+    cfg = load_config(path)
+    assert cfg.name == "mine" and cfg.generator.gru_size == 32 and cfg.train.lr == 1.0
+    assert isinstance(cfg.train.lr, float) and cfg.generator.layers == 2
+    assert load_config(str(path)) == cfg
+
+
+def test_unknown_key_names_file_key_and_line(tmp_path: Path) -> None:
+    path = tmp_path / "typo.toml"
+    path.write_text('name = "x"\n[train]\nlr = 1e-4\nbatchsize = 8\n', encoding="utf-8")
+    with pytest.raises(InputFileError) as caught:
+        load_config(path)
+    assert str(caught.value) == f"{path}:4: unknown key 'train.batchsize'"
+
+
+def test_unknown_table_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "table.toml"
+    path.write_text("[optimiser]\nlr = 1\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"table\.toml:1: unknown key 'optimiser'"):
+        load_config(path)
+
+
+def test_bad_toml_names_the_file_and_line(tmp_path: Path) -> None:
+    path = tmp_path / "broken.toml"
+    path.write_text('name = "x"\n[train\nlr = 1\n', encoding="utf-8")
+    with pytest.raises(InputFileError) as caught:
+        load_config(path)
+    assert str(caught.value).startswith(f"{path}:2: invalid TOML")
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("[generator]\ngru_size = \"big\"\n", "'generator.gru_size' must be an integer"),
+    ("[generator]\nlayers = 1.5\n", "'generator.layers' must be an integer"),
+    ("[data]\ndrop = \"*End\"\n", "'data.drop' must be a list of strings"),
+    ("[train]\nwindow = 300\n", "window <= style_min"),
+    ("[speech_encoder]\ndropout = 1.0\n", "dropout must be in"),
+    ("generator = 3\n", "'generator' must be a table"),
+])
+def test_bad_values_are_input_errors(tmp_path: Path, text: str, problem: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(InputFileError, match="bad.toml") as caught:
+        load_config(path)
+    assert problem in str(caught.value)
+
+
+def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
+    with pytest.raises(InputFileError, match="no such file"):
+        load_config(tmp_path / "absent.toml")
+    with pytest.raises(GesturecastError, match="no config named 'huge'.*paper"):
+        load_config("huge")

@@ -1,0 +1,281 @@
+"""The streaming generator: offline parity for any chunking, causality, determinism, style crossfades,
+root modes, pausing and reset, on a tiny model trained for two steps on the real ZEGGS take."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+import torch
+
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.nets.config import load_config
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.training.generate import generate_features
+from gesturecast.model.features.motion_features import FeatureLayout, features_to_motion, integrate_root
+from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.geometry.rotations import quat_apply, quat_inv, quat_mul
+from gesturecast.model.features.speech_features import samples_needed
+from gesturecast.model.training.train import train, with_overrides
+from gesturecast.stream.live.generator import (
+    SILENCE_DBFS,
+    Pose,
+    RootIntegrator,
+    StreamingGenerator,
+    anchor_step,
+    audio_levels,
+)
+
+TAKE = "067_Speech_2_x_1_0"
+SR = 16000
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    """One intra-op thread: the machine is shared, and inference is meant to run on one."""
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> PretrainedModel:
+    """The small config trained for two steps on the ZEGGS take (weights are nearly random, which is fine here)."""
+    root = tmp_path_factory.mktemp("tiny_model")
+    src = root / "src"
+    src.mkdir()
+    for ext in ("bvh", "wav"):
+        (src / f"{TAKE}.{ext}").symlink_to(data_dir / "zeggs" / f"{TAKE}.{ext}")
+    cfg = with_overrides(load_config("small"), batch=2, log_every=1, checkpoint_every=2)
+    prepare_dataset("folder", src, root / "prepared", cfg.data, PrepareOptions(workers=1))
+    return PretrainedModel.load(train(cfg, root / "prepared", root / "run", max_steps=2))
+
+
+@pytest.fixture(scope="module")
+def speech(data_dir: Path) -> np.ndarray:
+    """A real 4 s read-speech clip at 16 kHz."""
+    return load_audio(data_dir / "speech" / "arctic_a0007.wav")
+
+
+def _style(model: PretrainedModel) -> str:
+    return next(iter(model.styles))
+
+
+def _stream(generator: StreamingGenerator, audio: np.ndarray, chunk: int) -> list[Pose]:
+    """All poses of `audio` pushed in chunks of `chunk` samples."""
+    poses: list[Pose] = []
+    for start in range(0, audio.shape[0], chunk):
+        poses += generator.push(audio[start : start + chunk])
+    return poses
+
+
+def _features(poses: list[Pose]) -> np.ndarray:
+    return np.stack([p.features for p in poses])
+
+
+def test_root_integrator_equals_integrate_root() -> None:
+    layout = FeatureLayout(num_joints=2)
+    rng = np.random.default_rng(3)
+    features = rng.normal(size=(200, layout.dim))
+    features[:, layout.root_angular_velocity] *= 3.0
+    features[:, layout.root_velocity] += [20.0, 0.0, 10.0]
+    rotation, position = integrate_root(features, layout, 30.0)
+    integrator = RootIntegrator(layout, 30.0)
+    steps = [integrator.step(f) for f in features]
+    np.testing.assert_allclose(np.stack([r for r, _ in steps]), rotation, atol=1e-12)
+    np.testing.assert_allclose(np.stack([p for _, p in steps]), position, atol=1e-9)
+    assert np.abs(position[-1]).max() > 1.0  # the comparison covers real motion
+    integrator.reset()
+    np.testing.assert_array_equal(integrator.step(features[5])[1], np.zeros(3))
+
+
+def test_anchor_step_is_bounded_and_returns_home() -> None:
+    offset, decay, radius = np.zeros(3), float(np.exp(-1 / 60)), 50.0
+    path = []
+    for _ in range(600):  # 20 s walking 5 units per frame in +x
+        offset = anchor_step(offset, np.array([5.0, 0.0, 0.0]), decay, radius)
+        path.append(np.linalg.norm(offset))
+    assert max(path) <= radius + 1e-9 and path[-1] == pytest.approx(radius)
+    assert all(b >= a for a, b in zip(path, path[1:]))  # smooth: no jumps back
+    for _ in range(300):  # 10 s standing still: back near the origin (5 time constants)
+        offset = anchor_step(offset, np.zeros(3), decay, radius)
+    assert np.linalg.norm(offset) < radius * np.exp(-4.9)
+
+
+def test_audio_levels() -> None:
+    tail = np.zeros(800)
+    chunk = np.full(1600, 0.5)
+    levels = audio_levels(tail, chunk, np.array([800, 1200, 1600, 2400]))
+    assert levels[0] == SILENCE_DBFS
+    np.testing.assert_allclose(levels[1:], [20 * np.log10(0.5) - 10 * np.log10(2), 20 * np.log10(0.5),
+                                            20 * np.log10(0.5)], atol=1e-9)
+
+
+@pytest.mark.parametrize("chunk", [1, 533, 4096])
+def test_streaming_equals_offline(tiny_model: PretrainedModel, speech: np.ndarray, chunk: int) -> None:
+    style = _style(tiny_model)
+    offline = generate_features(tiny_model, speech, tiny_model.style_embedding(style))
+    poses = _stream(StreamingGenerator(tiny_model, style, root_mode="free"), speech, chunk)
+    assert [p.index for p in poses] == list(range(offline.shape[0]))
+    np.testing.assert_allclose([p.time for p in poses], np.arange(offline.shape[0]) / 30.0)
+    torch.testing.assert_close(torch.from_numpy(_features(poses)), torch.from_numpy(offline), atol=1e-4, rtol=1e-5)
+    motion = features_to_motion(offline, tiny_model.layout, tiny_model.skeleton, tiny_model.fps)
+    world_rot, world_pos = motion.world()
+    np.testing.assert_allclose(np.stack([p.world_positions for p in poses]), world_pos, atol=1e-3, rtol=0)
+    np.testing.assert_allclose(np.stack([p.world_rotations for p in poses]), world_rot, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.stack([p.local_positions for p in poses]), motion.positions, atol=1e-3, rtol=0)
+    assert np.abs(world_pos[-1, 0] - world_pos[0, 0]).max() > 1e-3  # the root really moved
+
+
+def test_causal_end_to_end(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    cut = int(2.0 * SR)
+    perturbed = speech.copy()
+    perturbed[cut:] = np.random.default_rng(0).normal(scale=0.3, size=speech.shape[0] - cut).astype(np.float32)
+    style = _style(tiny_model)
+    clean = _stream(StreamingGenerator(tiny_model, style), speech, 533)
+    noisy = _stream(StreamingGenerator(tiny_model, style), perturbed, 533)
+    before = [k for k, p in enumerate(clean) if p.time < 2.0 - 1 / 80]
+    after = [k for k, p in enumerate(clean) if p.time > 2.1]
+    np.testing.assert_array_equal(_features([clean[k] for k in before]), _features([noisy[k] for k in before]))
+    np.testing.assert_array_equal([clean[k].audio_level for k in before], [noisy[k].audio_level for k in before])
+    assert not np.allclose(_features([clean[k] for k in after]), _features([noisy[k] for k in after]))
+
+
+def test_deterministic_for_a_seed_and_vary_differs(tiny_model: PretrainedModel, speech: np.ndarray,
+                                                    data_dir: Path) -> None:
+    style, clip = str(data_dir / "zeggs" / f"{TAKE}.bvh"), speech[: SR * 2]
+
+    def run(seed: int) -> np.ndarray:
+        generator = StreamingGenerator(tiny_model, style)
+        generator.vary(seed, temperature=1.0)
+        return _features(_stream(generator, clip, 1000))
+
+    first, again, other = run(1), run(1), run(2)
+    np.testing.assert_array_equal(first, again)
+    assert np.abs(first - other).max() > 1e-3
+    sampled = StreamingGenerator(tiny_model, style, seed=4, temperature=1.0)
+    torch.testing.assert_close(sampled.current_embedding,
+                               tiny_model.style_embedding(style, seed=4, temperature=1.0))
+
+
+@pytest.fixture
+def other_style(tiny_model: PretrainedModel) -> Iterator[str]:
+    """A second named style, for as long as one test runs (the tiny model was trained on one take)."""
+    old_mu, old_logvar = tiny_model.styles[_style(tiny_model)]
+    tiny_model.styles["other"] = (old_mu + torch.linspace(-1.0, 1.0, old_mu.shape[0]), old_logvar)
+    yield "other"
+    del tiny_model.styles["other"]
+
+
+def test_crossfade_moves_monotonically_over_exactly_n_frames(tiny_model: PretrainedModel, speech: np.ndarray,
+                                                             other_style: str) -> None:
+    style = _style(tiny_model)
+    old = tiny_model.style_embedding(style)
+    generator = StreamingGenerator(tiny_model, style, crossfade_frames=15)
+    assert len(generator.push(speech[: samples_needed(29)])) == 30
+    generator.set_style(other_style)
+    new = tiny_model.style_embedding(other_style)
+    fractions, labels = [], []
+    for k in range(30, 55):  # push exactly the audio each next frame needs: one pose per push
+        (pose,) = generator.push(speech[samples_needed(k - 1) : samples_needed(k)])
+        done = (generator.current_embedding - old) / (new - old)
+        torch.testing.assert_close(done, done[0].expand_as(done))  # on the straight line old -> new
+        fractions.append(float(done[0]))
+        labels.append(pose.style)
+    assert fractions[:15] == pytest.approx([(k + 1) / 15 for k in range(15)])
+    assert all(f == 1.0 for f in fractions[14:])
+    torch.testing.assert_close(generator.current_embedding, new, atol=0, rtol=0)
+    assert set(labels) == {other_style}
+
+
+def test_restyle_changes_the_motion_and_unknown_style_is_an_error(tiny_model: PretrainedModel,
+                                                                  speech: np.ndarray, other_style: str) -> None:
+    style = _style(tiny_model)
+    plain = StreamingGenerator(tiny_model, style)
+    faded = StreamingGenerator(tiny_model, style)
+    with pytest.raises(GesturecastError, match="unknown style"):
+        faded.set_style("no-such-style")
+    faded.set_style(style, blend=[(style, 0.5)], frames=0)  # same style: embedding unchanged
+    np.testing.assert_allclose(_features(_stream(plain, speech[:SR], 800)),
+                               _features(_stream(faded, speech[:SR], 800)), atol=1e-5)
+    faded.set_style(other_style, frames=5)
+    assert np.abs(_features(_stream(plain, speech[SR:], 800)) - _features(_stream(faded, speech[SR:], 800))).max() > 1e-3
+
+
+def test_root_modes_on_a_long_run(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    looped = np.tile(speech, int(np.ceil(60 * SR / speech.shape[0])))[: 60 * SR]
+    runs = {}
+    for mode, seconds in (("free", 60), ("anchored", 60), ("locked", 10)):
+        generator = StreamingGenerator(tiny_model, _style(tiny_model), root_mode=mode)
+        poses = _stream(generator, looped[: seconds * SR], 4096)
+        runs[mode] = (np.stack([p.root_position for p in poses]), np.stack([p.root_rotation for p in poses]))
+    reach = {mode: np.linalg.norm(position, axis=1).max() for mode, (position, _) in runs.items()}
+    assert reach["anchored"] <= generator.anchor_radius == pytest.approx(50.0)  # 0.5 m in centimetres
+    assert reach["free"] > 2 * reach["anchored"]
+    np.testing.assert_array_equal(runs["anchored"][1], runs["free"][1])  # anchored keeps the rotation
+    assert np.abs(runs["free"][1][:, 2]).max() > 1e-4  # ... which really turns
+    assert np.all(runs["locked"][0] == 0.0)
+    np.testing.assert_array_equal(runs["locked"][1], np.tile([1.0, 0.0, 0.0, 0.0], (runs["locked"][1].shape[0], 1)))
+
+
+def test_base_is_joint_0_in_the_root_frame(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    looped = np.tile(speech, 3)[: 20 * SR]
+    poses = _stream(StreamingGenerator(tiny_model, _style(tiny_model), root_mode="free"), looped, 4096)
+    turned = [p for p in poses if abs(p.root_rotation[2]) > 1e-3 and np.linalg.norm(p.root_position) > 1.0]
+    assert turned  # the root really turns and moves, so the check below is not trivial
+    for pose in turned[:: max(1, len(turned) // 20)]:
+        inverse = quat_inv(pose.root_rotation)
+        np.testing.assert_allclose(pose.base_rotation, quat_mul(inverse, pose.local_rotations[0]), atol=1e-9)
+        np.testing.assert_allclose(pose.base_position,
+                                   quat_apply(inverse, pose.local_positions[0] - pose.root_position), atol=1e-9)
+
+
+def test_pause_holds_the_pose_while_time_runs(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    generator = StreamingGenerator(tiny_model, _style(tiny_model))
+    held = generator.push(speech[:SR])[-1]
+    generator.set_paused(True)
+    paused = generator.push(speech[SR : 2 * SR])
+    assert generator.paused and [p.index for p in paused] == list(range(held.index + 1, held.index + 1 + len(paused)))
+    for pose in paused:
+        np.testing.assert_array_equal(pose.world_positions, held.world_positions)
+        np.testing.assert_array_equal(pose.features, held.features)
+    assert paused[-1].time == pytest.approx(paused[-1].index / 30.0)
+    assert len({p.audio_level for p in paused}) > 1  # the level still follows the audio
+    generator.set_paused(False)
+    resumed = generator.push(speech[2 * SR : 3 * SR])
+    assert np.abs(resumed[-1].features - held.features).max() > 1e-6
+
+
+def test_reset_restores_the_initial_state(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    generator = StreamingGenerator(tiny_model, _style(tiny_model), seed=3, temperature=0.5)
+    start = generator.current_embedding
+    first = _features(_stream(generator, speech[:SR], 700))
+    generator.vary(9)
+    generator.set_paused(True)
+    generator.push(speech[SR : 2 * SR])
+    generator.reset()
+    assert not generator.paused
+    torch.testing.assert_close(generator.current_embedding, start, atol=0, rtol=0)
+    again = _stream(generator, speech[:SR], 700)
+    assert again[0].index == 0
+    np.testing.assert_array_equal(_features(again), first)
+
+
+def test_pose_arrays_are_read_only_and_shapes(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    pose = StreamingGenerator(tiny_model, _style(tiny_model)).push(speech[:4000])[-1]
+    joints = tiny_model.skeleton.num_joints
+    assert pose.local_rotations.shape == pose.world_rotations.shape == (joints, 4)
+    assert pose.local_positions.shape == pose.world_positions.shape == (joints, 3)
+    assert pose.features.shape == (tiny_model.layout.dim,)
+    with pytest.raises(ValueError):
+        pose.world_positions[0, 0] = 1.0
+
+
+def test_bad_arguments(tiny_model: PretrainedModel) -> None:
+    with pytest.raises(GesturecastError, match="root mode"):
+        StreamingGenerator(tiny_model, _style(tiny_model), root_mode="floating")
+    with pytest.raises(GesturecastError, match="crossfade"):
+        StreamingGenerator(tiny_model, _style(tiny_model), crossfade_frames=-1)
+    with pytest.raises(GesturecastError, match="mono"):
+        StreamingGenerator(tiny_model, _style(tiny_model)).push(np.zeros((100, 2), np.float32))
