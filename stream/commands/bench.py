@@ -11,10 +11,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from gesturecast.model.core.atomic import atomic_write
-    from gesturecast.stream.tools.bench import BenchSettings, format_report, run_bench
+    from gesturecast.stream.tools.bench.report import format_report
+    from gesturecast.stream.tools.bench.run import run_bench
+    from gesturecast.stream.tools.bench.settings import BenchSettings
 
     settings = BenchSettings.quick_settings() if args.quick else BenchSettings()
-    report = run_bench(args.config, settings, progress=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+    report = run_bench(
+        args.config, settings, progress=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True)
+    )
     print(format_report(report), flush=True)
     if args.json:
         with atomic_write(args.json) as stream:
@@ -26,15 +30,21 @@ def run(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
-    p = sub.add_parser("bench", help="measure streaming costs on one thread (per part, batched, int8, ONNX)",
-                       description="Per-frame cost split into audio features, speech encoder, generator, decoding, "
-                                   "retargeting and publishing (p50/p99, one thread) for the numpy fp32 (the "
-                                   "default), torch fp32 and int8, and onnxruntime step backends; batched steps for "
-                                   "B = 1..128; whole frames of B avatars; launch to "
-                                   "first pose and RSS; offline generation throughput. A config name gets random "
-                                   "weights (costs do not depend on their values).")
-    p.add_argument("--config", default="paper",
-                   help="small, paper or a model config TOML (random weights), or a checkpoint .pt (default: paper)")
+    p = sub.add_parser(
+        "bench",
+        help="measure streaming costs on one thread (per part, batched, int8, ONNX)",
+        description="Per-frame cost split into audio features, speech encoder, generator, decoding, "
+        "retargeting and publishing (p50/p99, one thread) for the numpy fp32 (the "
+        "default), torch fp32 and int8, and onnxruntime step backends; batched steps for "
+        "B = 1..128; whole frames of B avatars; launch to "
+        "first pose and RSS; offline generation throughput. A config name gets random "
+        "weights (costs do not depend on their values).",
+    )
+    p.add_argument(
+        "--config",
+        default="paper",
+        help="small, paper or a model config TOML (random weights), or a checkpoint .pt (default: paper)",
+    )
     p.add_argument("--json", metavar="OUT", help="also write every figure to this JSON file")
     p.add_argument("--quick", action="store_true", help="few iterations: a smoke test, not figures to report")
     p.set_defaults(handler=run)

@@ -1,0 +1,52 @@
+"""Generating the test takes with a model and decoding pose features into what the metrics measure: root-space
+joint positions in centimetres, the hands' joint indices, and the style statistics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.evaluation.metrics import root_space_positions
+from gesturecast.model.features.motion_decoding import features_to_motion
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.synth.style import measure_style
+
+HANDS = ("LeftHand", "RightHand")
+
+
+def generate_batch(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor) -> list[np.ndarray]:
+    """Raw pose features for each (speech features (T_i, 81), embedding) pair, batched (zero-padded at the end,
+    which a causal model never sees)."""
+    lengths = [len(a) for a in audio]
+    feats = torch.zeros(len(audio), max(lengths), model.audio_norm.mean.shape[0])
+    for i, a in enumerate(audio):
+        feats[i, : len(a)] = model.audio_features(a)
+    with torch.no_grad():
+        pred = model.inference_model.generate(feats, embeddings, model.initial_pose())
+    return [model.motion_norm.invert(pred[i, :n].double().numpy()) for i, n in enumerate(lengths)]
+
+
+def unit_scale(model: PretrainedModel) -> float:
+    """Factor from skeleton units to centimetres."""
+    return 100.0 if model.skeleton.units == "m" else 1.0
+
+
+def root_positions(model: PretrainedModel, features: np.ndarray) -> np.ndarray:
+    """Joint positions (T, J, 3) in cm in each frame's root frame."""
+    return root_space_positions(features, model.layout, model.skeleton, model.fps) * unit_scale(model)
+
+
+def style_statistics(model: PretrainedModel, features: np.ndarray) -> dict[str, float]:
+    """measure_style of decoded pose features (the same function for ground truth and generated motion)."""
+    return measure_style(features_to_motion(features, model.layout, model.skeleton, model.fps))
+
+
+def hand_indices(model: PretrainedModel) -> list[int]:
+    """Joint indices of the two hands in the model's skeleton."""
+    missing = [h for h in HANDS if h not in model.skeleton.names]
+    if missing:
+        raise GesturecastError(f"the model's skeleton lacks {', '.join(missing)} (evaluation measures the hands)")
+    return [model.skeleton.index(h) for h in HANDS]

@@ -1,0 +1,51 @@
+"""Diversity: how far apart several style samples of one exemplar move the body on the same speech."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from gesturecast.model.evaluation.decoding import generate_batch, root_positions
+from gesturecast.model.evaluation.metrics import pairwise_spread
+from gesturecast.model.evaluation.split import EvalTake
+from gesturecast.model.inference.pretrained import PretrainedModel
+
+
+def diversity(
+    model: PretrainedModel,
+    takes: Sequence[EvalTake],
+    distributions: Sequence[tuple[torch.Tensor, torch.Tensor]],
+    variations: int,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Spread between `variations` style samples (temperature 1, seeds seed..seed+V-1) of each take's own exemplar
+    on its speech: mean pairwise joint distance (cm) per take, averaged."""
+    embeddings = torch.stack(
+        [
+            model.model.style_encoder.sample(mu, logvar, seed + v, 1.0)
+            for mu, logvar in distributions
+            for v in range(variations)
+        ]
+    )
+    audio = [t.audio for t in takes for _ in range(variations)]
+    features = generate_batch(model, audio, embeddings)
+    spreads = [
+        pairwise_spread(np.stack([root_positions(model, f) for f in features[i * variations : (i + 1) * variations]]))
+        for i in range(len(takes))
+    ]
+    sigma = torch.stack([torch.exp(0.5 * lv) for _, lv in distributions]).mean().item()
+    mu_spread = (
+        torch.stack([mu for mu, _ in distributions]).std(dim=0).mean().item() if len(distributions) > 1 else math.nan
+    )
+    return {
+        "takes": len(takes),
+        "variations": variations,
+        "pairwise_cm": float(np.mean(spreads)),
+        "per_take_cm": [float(s) for s in spreads],
+        "posterior_sigma_mean": sigma,
+        "exemplar_mu_spread_mean": mu_spread,
+    }
