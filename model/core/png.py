@@ -1,8 +1,9 @@
-"""A tiny dependency-free PNG writer for evaluation plots: an RGB canvas with lines, markers and a 3×5 pixel
-font, panels that map data coordinates to pixels (scatter and line plots), and zlib + struct encoding."""
+"""The project's one raster: a dependency-free RGB canvas with lines, markers and a 3×5 pixel font, panels that
+map data coordinates to pixels, axis ticks, and PNG encoding (zlib + struct); the evaluation and monitor plot here."""
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from dataclasses import dataclass
@@ -89,10 +90,21 @@ class Canvas:
         t = np.linspace(0.0, 1.0, steps + 1)
         self._put(x0 + t * (x1 - x0), y0 + t * (y1 - y0), colour)
 
-    def polyline(self, x: np.ndarray, y: np.ndarray, colour: Colour = BLACK) -> None:
-        """Connected line segments through the points (x[i], y[i])."""
-        for a, b, c, d in zip(x[:-1], y[:-1], x[1:], y[1:]):
-            self.line(a, b, c, d, colour)
+    def polyline(self, x: np.ndarray, y: np.ndarray, colour: Colour = BLACK, thickness: int = 1) -> None:
+        """Connected line segments through the points (x[i], y[i]), each drawn as `line` draws it, in one pass
+        over all points; `thickness` > 1 repeats the line on the rows below."""
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if len(x) < 2:
+            return
+        dx, dy = np.diff(x), np.diff(y)
+        steps = np.maximum(np.abs(dx), np.abs(dy)).astype(int) + 1
+        ends = np.cumsum(steps + 1)
+        segment = np.repeat(np.arange(len(dx)), steps + 1)
+        t = (np.arange(ends[-1]) - np.repeat(ends - steps - 1, steps + 1)) * (1.0 / steps)[segment]
+        t[ends - 1] = 1.0
+        px, py = x[:-1][segment] + t * dx[segment], y[:-1][segment] + t * dy[segment]
+        for row in range(thickness):
+            self._put(px, py + row, colour)
 
     def markers(self, x: np.ndarray, y: np.ndarray, colour: Colour, radius: int = 2, hollow: bool = False) -> None:
         """A filled (or hollow) square of side 2·radius+1 centred on every point."""
@@ -132,6 +144,15 @@ def nice_limits(values: np.ndarray, pad: float = 0.05) -> tuple[float, float]:
         return lo - 0.5, hi + 0.5
     margin = (hi - lo) * pad
     return lo - margin, hi + margin
+
+
+def nice_step(span: float, most: int = 10) -> float:
+    """The smallest of 1, 2, 5 × 10^k giving at most `most` ticks over `span`."""
+    if not span > 0:
+        return 1.0
+    raw = span / most
+    power = 10.0 ** math.floor(math.log10(raw))
+    return next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
 
 
 def _tick_label(value: float) -> str:

@@ -12,11 +12,25 @@ import struct
 
 import numpy as np
 
-from gesturecast.stream.wire.frame import Frame, StreamInfo, is_finger_bone
-from gesturecast.stream.wire.osc_codec import BUNDLE_HEAD, BUNDLE_OVERHEAD, ELEMENT_OVERHEAD, encode_bundle, encode_message
+from gesturecast.stream.wire.addresses import VMC_PORT
+from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.stream.wire.humanoid_bones import is_finger_bone
+from gesturecast.stream.wire.osc_codec import (
+    BUNDLE_HEAD,
+    BUNDLE_OVERHEAD,
+    ELEMENT_OVERHEAD,
+    encode_bundle,
+    encode_message,
+)
 from gesturecast.stream.wire.osc_publisher import MAX_DATAGRAM, SendStats, UdpSender
+from gesturecast.stream.wire.unity import (
+    POSITION_SIGNS,
+    QUATERNION_SIGNS,
+    TO_XYZW,
+    to_unity_positions,
+    to_unity_quaternions,
+)
 
-VMC_PORT = 39539
 ROOT_ADDRESS = "/VMC/Ext/Root/Pos"
 BONE_ADDRESS = "/VMC/Ext/Bone/Pos"
 OK_ADDRESS = "/VMC/Ext/OK"
@@ -24,27 +38,12 @@ TIME_ADDRESS = "/VMC/Ext/T"
 LOADED = 1  # /VMC/Ext/OK argument: the avatar is loaded
 
 
-_MIRROR_X = np.array([-1.0, 1.0, 1.0])
-_XYZW = [1, 2, 3, 0]
-_QUATERNION_SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
-
-
-def unity_positions(positions: np.ndarray) -> np.ndarray:
-    """Right-handed Y-up positions (..., 3) to Unity's left-handed Y-up: mirror the X axis, (-x, y, z)."""
-    return np.asarray(positions) * _MIRROR_X
-
-
-def unity_quaternions(quaternions_wxyz: np.ndarray) -> np.ndarray:
-    """Right-handed w,x,y,z quaternions (..., 4) to Unity x,y,z,w under the X mirror: (x, -y, -z, w)."""
-    return np.asarray(quaternions_wxyz)[..., _XYZW] * _QUATERNION_SIGNS
-
-
 POSE_BYTES = 7 * 4  # position xyz + quaternion xyzw, float32 each
 
 
 def pose_rows(position: np.ndarray, rotation_wxyz: np.ndarray) -> np.ndarray:
     """Rows of the 7 floats VMC sends per bone (Unity position xyz, quaternion xyzw), big-endian float32."""
-    return np.concatenate((unity_positions(position), unity_quaternions(rotation_wxyz)), axis=-1).astype(">f4")
+    return np.concatenate((to_unity_positions(position), to_unity_quaternions(rotation_wxyz)), axis=-1).astype(">f4")
 
 
 def message_prefix(address: str, name: str) -> bytes:
@@ -81,11 +80,11 @@ def _conversion_plan(order: np.ndarray, bones: int, with_root: bool) -> tuple[np
     """`pose_rows` of a frame's root and humanoid bones (in `order`) as one gather and one product: indices into
     [root_position, root_rotation, humanoid_positions, humanoid_rotations] (flattened, joined) and signs, 7 per row."""
     positions = 7 + 3 * order[:, None] + np.arange(3)
-    rotations = 7 + 3 * bones + 4 * order[:, None] + np.array(_XYZW)
+    rotations = 7 + 3 * bones + 4 * order[:, None] + np.array(TO_XYZW)
     rows = np.concatenate([positions, rotations], axis=1)
     if with_root:
-        rows = np.concatenate([np.concatenate([np.arange(3), 3 + np.array(_XYZW)])[None], rows])
-    return rows.reshape(-1), np.tile(np.concatenate([_MIRROR_X, _QUATERNION_SIGNS]), len(rows))
+        rows = np.concatenate([np.concatenate([np.arange(3), 3 + np.array(TO_XYZW)])[None], rows])
+    return rows.reshape(-1), np.tile(np.concatenate([POSITION_SIGNS, QUATERNION_SIGNS]), len(rows))
 
 
 class _BundleTemplate:

@@ -1,4 +1,4 @@
-"""Retargeting to normalized humanoid bones: identity T-poses, known poses, merged chains, the real ZEGGS take."""
+"""Retargeting to normalized humanoid bones: identity T-poses, known poses, merged chains, real mocap and ZEGGS."""
 
 from __future__ import annotations
 
@@ -12,17 +12,18 @@ from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_identity, quat_inv, quat_mul
-from gesturecast.model.geometry.skeleton import END_PATTERNS, FINGER_PATTERNS, Skeleton, drop_joints_matching, forward_kinematics
-from gesturecast.stream.wire.frame import HUMAN_BODY_BONES
-from gesturecast.stream.live.retarget import (
-    HUMANOID_TREE,
-    Retargeter,
-    load_skeleton_map,
-    parse_skeleton_map,
-    shipped_skeleton_maps,
+from gesturecast.model.geometry.skeleton import (
+    END_PATTERNS,
+    FINGER_PATTERNS,
+    Motion,
+    Skeleton,
+    drop_joints_matching,
+    forward_kinematics,
 )
+from gesturecast.stream.live.retarget import Retargeter
+from gesturecast.stream.live.skeleton_maps import load_skeleton_map, parse_skeleton_map, shipped_skeleton_maps
+from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES, HUMANOID_TREE
 
-ZEGGS_TAKE = "zeggs/067_Speech_2_x_1_0.bvh"
 X, Y, Z = np.eye(3)
 
 
@@ -73,14 +74,53 @@ def _apose_local() -> tuple[Skeleton, np.ndarray]:
     return skeleton, pose
 
 
+def _zeggs_named(clip: Motion) -> Motion:
+    """A Mixamo clip in the ZEGGS joint names and spine layout the shipped zeggs map reads: `mixamorig:` dropped,
+    and Spine3 and Neck1 (identity rotations) inserted halfway along Spine2->Neck and Neck->Head."""
+    s = clip.skeleton
+    names = [n.removeprefix("mixamorig:") for n in s.names]
+    split = {"Spine2": ("Spine3", "Neck"), "Neck": ("Neck1", "Head")}  # joint: (inserted child, the bone it halves)
+    rows: list[tuple[str, int, np.ndarray, tuple[str, ...], int | None]] = []  # name, parent, offset, channels, source
+    at: dict[int, int] = {}
+    for j, name in enumerate(names):
+        parent, offset = (-1 if s.parents[j] < 0 else at[s.parents[j]]), s.offsets[j].copy()
+        if parent >= 0 and names[s.parents[j]] in split:  # hang it from the inserted joint, which took half a bone
+            parent += 1
+            offset -= 0.5 * s.offsets[names.index(split[names[s.parents[j]]][1])]
+        at[j] = len(rows)
+        rows.append((name, parent, offset, s.channels[j], j))
+        if name in split:
+            half = 0.5 * s.offsets[names.index(split[name][1])]
+            rows.append((split[name][0], at[j], half, ("Zrotation", "Yrotation", "Xrotation"), None))
+    skeleton = Skeleton(tuple(r[0] for r in rows), tuple(r[1] for r in rows), np.array([r[2] for r in rows]),
+                        tuple(r[3] for r in rows), tuple((at[j], end) for j, end in s.end_sites), s.units, s.up_axis)
+    frames = clip.num_frames
+    rotations = np.stack([quat_identity((frames,)) if r[4] is None else clip.rotations[:, r[4]] for r in rows], axis=1)
+    positions = np.broadcast_to(skeleton.offsets, (frames, len(rows), 3)).copy()
+    positions[:, 0] = clip.positions[:, 0]
+    return Motion(skeleton, rotations, positions, clip.fps)
+
+
 @pytest.fixture(scope="module")
-def zeggs(data_dir: Path):
-    return read_bvh(data_dir / ZEGGS_TAKE)
+def zeggs(zeggs_dir: Path) -> Motion:
+    """The real ZEGGS take, for the checks of the shipped zeggs map against the data it was made on."""
+    return read_bvh(zeggs_dir / "067_Speech_2_x_1_0.bvh")
 
 
 @pytest.fixture(scope="module")
 def zeggs_retargeter(zeggs) -> Retargeter:
     return Retargeter(zeggs.skeleton, load_skeleton_map("zeggs"))
+
+
+@pytest.fixture(scope="module")
+def named(data_dir: Path) -> Motion:
+    """The real Mixamo clip (69 frames, 30 finger joints) in ZEGGS joint names: see _zeggs_named."""
+    return _zeggs_named(read_bvh(data_dir / "bvh/test_freebvh.bvh"))
+
+
+@pytest.fixture(scope="module")
+def named_retargeter(named) -> Retargeter:
+    return Retargeter(named.skeleton, load_skeleton_map("zeggs"))
 
 
 @pytest.fixture(scope="module")
@@ -135,8 +175,8 @@ def test_zeggs_rest_is_a_tpose_and_reads_as_identity(zeggs, zeggs_retargeter: Re
     _identity_except(derived, derived.retarget(derived.tpose_rotations, skeleton.offsets[0])[0], {})
 
 
-def test_zeggs_known_poses(zeggs, zeggs_retargeter: Retargeter) -> None:
-    skeleton, r = zeggs.skeleton, zeggs_retargeter
+def test_known_poses_through_the_zeggs_map(named, named_retargeter: Retargeter) -> None:
+    skeleton, r = named.skeleton, named_retargeter
     root = skeleton.offsets[0]
 
     def pose(**joints: np.ndarray) -> np.ndarray:
@@ -157,32 +197,32 @@ def test_zeggs_known_poses(zeggs, zeggs_retargeter: Retargeter) -> None:
     _identity_except(r, pose(Hips=_rot(Y, 90.0)), {"Hips": _rot(Y, 90.0)})
 
 
-def test_merged_chain_takes_the_last_joints_rotation(zeggs) -> None:
+def test_merged_chain_takes_the_last_joints_rotation(named) -> None:
     text = _shipped_text("zeggs").replace('Spine = ["Spine", "Spine1"]\nChest = "Spine2"',
                                           'Spine = "Spine"\nChest = ["Spine1", "Spine2"]')
-    r = Retargeter(zeggs.skeleton, parse_skeleton_map(text, "chest-merge.toml"))
-    local = quat_identity((zeggs.skeleton.num_joints,))
+    r = Retargeter(named.skeleton, parse_skeleton_map(text, "chest-merge.toml"))
+    local = quat_identity((named.skeleton.num_joints,))
     for name in ("Spine1", "Spine2"):
-        local[zeggs.skeleton.index(name)] = _rot(X, 10.0)
-    _identity_except(r, r.retarget(local, zeggs.skeleton.offsets[0])[0], {"Chest": _rot(X, 20.0)})
+        local[named.skeleton.index(name)] = _rot(X, 10.0)
+    _identity_except(r, r.retarget(local, named.skeleton.offsets[0])[0], {"Chest": _rot(X, 20.0)})
     # the merged Chest spans Spine1 -> Spine3: UpperChest sits at Spine2's plus Spine3's rest offsets
-    offsets = zeggs.skeleton.offsets
+    offsets = named.skeleton.offsets
     upper = r.bone_names.index("UpperChest")
-    np.testing.assert_allclose(r.rest_positions[upper], 0.01 * (offsets[zeggs.skeleton.index("Spine2")] +
-                                                               offsets[zeggs.skeleton.index("Spine3")]), atol=1e-12)
+    np.testing.assert_allclose(r.rest_positions[upper], 0.01 * (offsets[named.skeleton.index("Spine2")] +
+                                                               offsets[named.skeleton.index("Spine3")]), atol=1e-12)
 
 
-def test_matches_world_delta_definition_over_the_real_take(zeggs, zeggs_retargeter: Retargeter) -> None:
-    r, skeleton = zeggs_retargeter, zeggs.skeleton
-    rotations, hips = r.retarget(zeggs.rotations, zeggs.positions[:, 0])
-    world, _ = forward_kinematics(zeggs.rotations, zeggs.positions, skeleton.parents)
+def test_matches_world_delta_definition_over_real_mocap(named, named_retargeter: Retargeter) -> None:
+    r, skeleton = named_retargeter, named.skeleton
+    rotations, hips = r.retarget(named.rotations, named.positions[:, 0])
+    world, _ = forward_kinematics(named.rotations, named.positions, skeleton.parents)
     chains = dict(r.skeleton_map.bones + r.skeleton_map.optional_bones)
     last = [skeleton.index(chains[b][-1]) for b in r.bone_names]
     delta = world[:, last]  # the rest is a T-pose with identity world rotations: D(b) = W(j)
     parent_delta = np.where(np.array(r.bone_parents)[:, None] < 0, quat_identity((1,)), delta[:, list(r.bone_parents)])
     expected = quat_mul(quat_inv(parent_delta), delta)
     assert _angle_deg(rotations, expected).max() < 1e-5
-    np.testing.assert_allclose(hips, 0.01 * zeggs.positions[:, 0], atol=1e-12)
+    np.testing.assert_allclose(hips, 0.01 * named.positions[:, 0], atol=1e-12)
 
 
 def test_humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter: Retargeter) -> None:
@@ -218,15 +258,15 @@ def test_humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter: R
     assert error.max() < 1e-6
 
 
-def test_optional_finger_bones_are_skipped_for_a_fingerless_skeleton(zeggs, zeggs_retargeter: Retargeter) -> None:
-    clip = drop_joints_matching(zeggs, FINGER_PATTERNS + END_PATTERNS)
+def test_optional_finger_bones_are_skipped_for_a_fingerless_skeleton(named, named_retargeter: Retargeter) -> None:
+    clip = drop_joints_matching(named, FINGER_PATTERNS + END_PATTERNS)
     body = Retargeter(clip.skeleton, load_skeleton_map("zeggs"))
     assert body.num_bones == 22 and not any("Index" in b for b in body.bone_names)
-    full, _ = zeggs_retargeter.retarget(zeggs.rotations[:50], zeggs.positions[:50, 0])
+    full, _ = named_retargeter.retarget(named.rotations[:50], named.positions[:50, 0])
     mine, _ = body.retarget(clip.rotations[:50], clip.positions[:50, 0])
-    keep = [zeggs_retargeter.bone_names.index(b) for b in body.bone_names]
+    keep = [named_retargeter.bone_names.index(b) for b in body.bone_names]
     assert _angle_deg(mine, full[:, keep]).max() < 1e-6
-    np.testing.assert_allclose(body.rest_positions, zeggs_retargeter.rest_positions[keep], atol=1e-12)
+    np.testing.assert_allclose(body.rest_positions, named_retargeter.rest_positions[keep], atol=1e-12)
 
 
 def test_derived_tpose_of_an_apose_skeleton() -> None:
@@ -334,11 +374,11 @@ def test_batch_equals_frames_and_writes_into_given_arrays(humanoid_retargeter: R
         r.retarget(pose[..., :-1, :], root)
 
 
-def test_unknown_source_joint_names_the_map_and_joint(zeggs, tmp_path: Path) -> None:
+def test_unknown_source_joint_names_the_map_and_joint(named, tmp_path: Path) -> None:
     path = tmp_path / "mine.toml"
     path.write_text(_shipped_text("zeggs").replace('"LeftForeArm"', '"LeftForearm"'), encoding="utf-8")
     with pytest.raises(GesturecastError, match=r"mine\.toml.*LeftForearm"):
-        Retargeter(zeggs.skeleton, load_skeleton_map(path))
+        Retargeter(named.skeleton, load_skeleton_map(path))
 
 
 @pytest.mark.parametrize("change, message", [
@@ -358,14 +398,14 @@ def test_bad_maps_are_reported_with_the_file(change: tuple[str, str], message: s
         parse_skeleton_map(text.replace(change[0], change[1], 1), "bad.toml")
 
 
-def test_chain_not_down_the_hierarchy_is_reported(zeggs) -> None:
+def test_chain_not_down_the_hierarchy_is_reported(named) -> None:
     text = _shipped_text("zeggs").replace('["Spine", "Spine1"]', '["Spine1", "Spine"]')
     with pytest.raises(InputFileError, match="Spine.*Spine1.*not above"):
-        Retargeter(zeggs.skeleton, parse_skeleton_map(text, "order.toml"))
+        Retargeter(named.skeleton, parse_skeleton_map(text, "order.toml"))
     text = _shipped_text("zeggs").replace('LeftHand = "LeftHand"', 'LeftHand = "RightHand"') \
         .replace('RightHand = "RightHand"', 'RightHand = "LeftHand"')
     with pytest.raises(InputFileError, match="not below"):
-        Retargeter(zeggs.skeleton, parse_skeleton_map(text, "swap.toml"))
+        Retargeter(named.skeleton, parse_skeleton_map(text, "swap.toml"))
 
 
 def test_unknown_map_name_lists_the_shipped_ones() -> None:

@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pythonosc.osc_packet import OscPacket
-from helpers.osc import UdpCollector, decode_with_node, node_args, publish_paced, synthetic_frames, synthetic_info
 
-from gesturecast.stream.wire.frame import HUMAN_BODY_BONES, StreamInfo, is_finger_bone
+from gesturecast.stream.wire.frame import StreamInfo
+from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES, is_finger_bone
 from gesturecast.stream.wire.osc_publisher import MAX_DATAGRAM
-from gesturecast.stream.wire.vmc_publisher import VmcPublisher, pose_rows, unity_positions, unity_quaternions
+from gesturecast.stream.wire.unity import to_unity_positions, to_unity_quaternions
+from gesturecast.stream.wire.vmc_publisher import VmcPublisher, pose_rows
+from helpers.osc import UdpCollector, decode_with_node, node_args, publish_paced, synthetic_frames, synthetic_info
 
 FRAMES = 300
 
@@ -31,10 +33,10 @@ def test_quarter_turn_about_y_becomes_unity_minus_90_yaw() -> None:
     # Unity mirrors X (left-handed), so that same physical motion turns Unity's +Z to Unity -X: in Unity a
     # positive yaw turns +Z to +X, so the expected rotation is Quaternion.Euler(0, -90, 0) = (0, -sin 45, 0, cos 45).
     source = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
-    converted = unity_quaternions(source)
+    converted = to_unity_quaternions(source)
     np.testing.assert_allclose(converted, unity_euler_y(-90.0), atol=1e-12)
     np.testing.assert_allclose(rotate(converted, np.array([0.0, 0.0, 1.0])), [-1.0, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(unity_positions(np.array([1.0, 0.0, 0.0])), [-1.0, 0.0, 0.0])
+    np.testing.assert_allclose(to_unity_positions(np.array([1.0, 0.0, 0.0])), [-1.0, 0.0, 0.0])
 
 
 def test_conversion_commutes_with_rotating_any_vector() -> None:
@@ -45,8 +47,8 @@ def test_conversion_commutes_with_rotating_any_vector() -> None:
         vector = rng.normal(size=3)
         w, x, y, z = quaternion
         rotated_in_source = rotate(np.array([x, y, z, w]), vector)
-        rotated_in_unity = rotate(unity_quaternions(quaternion), unity_positions(vector))
-        np.testing.assert_allclose(rotated_in_unity, unity_positions(rotated_in_source), atol=1e-12)
+        rotated_in_unity = rotate(to_unity_quaternions(quaternion), to_unity_positions(vector))
+        np.testing.assert_allclose(rotated_in_unity, to_unity_positions(rotated_in_source), atol=1e-12)
 
 
 def full_humanoid_info() -> StreamInfo:
@@ -142,7 +144,7 @@ def test_bone_positions_are_rest_offsets_and_root_can_be_left_out() -> None:
     assert addresses == {"/VMC/Ext/Bone/Pos", "/VMC/Ext/OK", "/VMC/Ext/T"}
     bones = [message for message in messages if message.address == "/VMC/Ext/Bone/Pos"]
     assert len(bones) == 10 * 24
-    rest = unity_positions(np.array([0.0, 0.12, 0.01])).astype(np.float32)  # what synthetic_frames sets
+    rest = to_unity_positions(np.array([0.0, 0.12, 0.01])).astype(np.float32)  # what synthetic_frames sets
     for message in bones:
         np.testing.assert_array_equal(message.params[1:4], rest)
         assert abs(np.linalg.norm(message.params[4:]) - 1.0) < 1e-6
