@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the embedded default model (model/assets/default.pt) from scratch (the demo speech: scripts/make_demo_speech.py).
-# Measured on the 2-core build machine (2026-12-14): the four data commands 98 s; training 8400 steps in 76.4 minutes
-# on 2 threads (1.8 steps/s, nothing else running). The models shipped before it (the same config on 76 minutes of
-# corpus; 180 minutes in nine phases before that) are in the git history of this script; docs/evaluation.md compares them.
+# How long it takes, and how the result scores: docs/evaluation.md ("Results: the default model"). The scripts of the
+# models shipped before it are in the git history of this file; docs/evaluation.md compares them.
 set -euo pipefail
 work=${1:-/tmp/gesturecast-default}
 scripts=$(dirname "$0")

@@ -1,4 +1,4 @@
-"""Real-data sanity figures for a model trained on the ZEGGS take (issue 3): joint-position error of
+"""Real-data sanity figures for a model trained on the real ZEGGS take: joint-position error of
 generation from the take's own speech and style against the take's motion, and how the generated
 hand-speed histogram compares to the take's.
 

@@ -11,7 +11,7 @@
 // rotations zero, facing +Z), so a source joint's world rotation is its rotation away from the T-pose. Each
 // bound avatar bone gets that same world rotation applied to its own T-pose rotation, captured when the
 // component starts (the avatar must be in T-pose then; VRM models and most humanoid rigs are). Right-handed
-// source values become Unity's left-handed ones by mirroring X (DESIGN section 6): position (-x, y, z),
+// source values become Unity's left-handed ones by mirroring X (docs/osc-address-space.md): position (-x, y, z),
 // quaternion (w, x, y, z) -> Quaternion(x, -y, -z, w).
 
 using System;

@@ -1,4 +1,4 @@
-// A headless Chromium page driven over stdin/stdout for tests/test_viewer.py: one JSON command per input
+// A headless Chromium page driven over stdin/stdout for tests/clients/test_viewer.py: one JSON command per input
 // line, one JSON reply per output line ({"ok": true, "value": ...} or {"ok": false, "error": "..."}).
 // Uses the system's Chromium through playwright-core (no browser download).
 //

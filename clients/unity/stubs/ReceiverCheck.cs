@@ -1,5 +1,6 @@
 // A check program, not part of the Unity package: runs GesturecastOscReceiver against the stubs (no Unity,
-// no sockets) and exits 0 when it behaves. tests/test_monitor.py compiles it with mcs and runs it with mono.
+// no sockets) and exits 0 when it behaves. tests/stream/tools/test_monitor.py compiles it with mcs and runs it
+// with mono.
 // The avatar is a four-bone chain whose bones have arbitrary T-pose axes; the stream is the raw OSC address
 // space (docs/osc-address-space.md) with each frame split into chunks, as gesturecast sends it.
 
