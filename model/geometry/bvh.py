@@ -3,25 +3,33 @@
 Conventions: a joint's position channels replace its OFFSET as its local translation (joints without
 them use the OFFSET); rotation channels multiply left to right in the order listed (R = R1 R2 R3);
 angles are degrees; `Frame Time` gives fps (snapped to an integer when within 1e-4 relative).
+
+Limits that keep a hostile file from exhausting the stack or memory, each refused with one line: only
+regular files are opened (a FIFO or device is never read), at most MAX_JOINTS joints nested at most
+MAX_DEPTH deep, a frame rate of MIN_FPS..MAX_FPS, and a `Frames:` count the file's size could hold.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import stat
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.geometry.rotations import euler_to_quat, quat_identity, quat_to_euler
-from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.geometry.skeleton import POSITION_CHANNELS, Motion, Skeleton
 
 _ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 _CANONICAL = {c.lower(): c for c in POSITION_CHANNELS + _ROTATION_CHANNELS}
+MAX_JOINTS = 1024
+MAX_DEPTH = 128
+MIN_FPS, MAX_FPS = 1.0, 1000.0
 
 
 @dataclass
@@ -87,9 +95,19 @@ class _Tokens:
         return " ".join(parts)
 
 
+def _is_count(text: str) -> bool:
+    """Whether `text` is a plain whole number of at most 18 ASCII digits (int() of it is cheap and exact)."""
+    return text.isascii() and text.isdigit() and len(text) <= 18
+
+
 def _read_lines(path: Path) -> list[str]:
-    """The file's text lines (any newline convention); binary files are rejected."""
+    """The file's text lines (any newline convention); binary files and anything but a regular file
+    (a FIFO would block forever, a device never end) are rejected before opening."""
     try:
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket"
+            raise InputFileError(path, f"cannot read: it is {kind}, not a regular file")
         raw = path.read_bytes()
     except OSError as exc:
         raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
@@ -102,8 +120,10 @@ def _parse_channels(tokens: _Tokens, joint: str) -> tuple[str, ...]:
     """A CHANNELS statement: count then names; 0 or 3 position and 0 or 3 rotation channels."""
     head = tokens.expect("CHANNELS")
     count_token = tokens.next("channel count")
-    if not count_token.text.isdigit():
+    if not _is_count(count_token.text):
         raise InputFileError(tokens.path, f"channel count '{count_token.text}' is not an integer", count_token.line)
+    if int(count_token.text) > 6:
+        raise InputFileError(tokens.path, f"channel count {count_token.text} is over 6", count_token.line)
     names = []
     for _ in range(int(count_token.text)):
         token = tokens.next("channel name")
@@ -135,12 +155,17 @@ def _parse_end_site(tokens: _Tokens, parent: int, out: _Hierarchy) -> None:
     out.end_sites.append((parent, offset))
 
 
-def _parse_joint(tokens: _Tokens, parent: int, out: _Hierarchy) -> None:
-    """ROOT/JOINT name { OFFSET CHANNELS (JOINT | End Site)* } — the keyword is already consumed."""
+def _parse_joint(tokens: _Tokens, parent: int, out: _Hierarchy, depth: int = 1) -> None:
+    """ROOT/JOINT name { OFFSET CHANNELS (JOINT | End Site)* } — the keyword is already consumed;
+    `depth` counts the joints on the path from the root, this one included."""
     keyword = tokens.items[tokens.pos - 1]
     name = tokens.rest_of_line(keyword.line)
     if not name:
         raise InputFileError(tokens.path, f"{keyword.text} without a joint name", keyword.line)
+    if depth > MAX_DEPTH:
+        raise InputFileError(tokens.path, f"joints nested more than {MAX_DEPTH} deep", keyword.line)
+    if len(out.names) >= MAX_JOINTS:
+        raise InputFileError(tokens.path, f"more than {MAX_JOINTS} joints", keyword.line)
     if name in out.names:
         raise InputFileError(tokens.path, f"duplicate joint name '{name}'", keyword.line)
     tokens.expect("{")
@@ -156,7 +181,7 @@ def _parse_joint(tokens: _Tokens, parent: int, out: _Hierarchy) -> None:
         if word == "}":
             return
         if word == "JOINT":
-            _parse_joint(tokens, index, out)
+            _parse_joint(tokens, index, out, depth + 1)
         elif word == "END":
             _parse_end_site(tokens, index, out)
         else:
@@ -205,8 +230,12 @@ def _parse_frames(path: Path, lines: list[str], start: int, num_channels: int) -
     """Frames/Frame Time header and the data lines (trusted over the Frames count) -> (T, C) values, fps."""
     frames_line = _first_nonempty(lines, start)
     declared_text = _header_value(path, lines, frames_line, "Frames:")
-    if not declared_text.isdigit():
-        raise InputFileError(path, f"Frames: '{declared_text}' is not a whole number", line=frames_line + 1)
+    if not _is_count(declared_text):
+        raise InputFileError(path, f"Frames: '{declared_text[:40]}' is not a whole number", line=frames_line + 1)
+    room = os.stat(path).st_size // (2 * max(num_channels, 1))  # each value takes a digit and a separator
+    if int(declared_text) > room:
+        raise InputFileError(path, f"Frames: {declared_text} is more than a file of this size can hold "
+                                   f"(at most {room}; corrupt header?)", line=frames_line + 1)
     time_line = _first_nonempty(lines, frames_line + 1)
     time_text = _header_value(path, lines, time_line, "Frame Time:")
     try:
@@ -214,7 +243,10 @@ def _parse_frames(path: Path, lines: list[str], start: int, num_channels: int) -
     except ValueError:
         raise InputFileError(path, f"Frame Time: '{time_text}' is not a number", line=time_line + 1) from None
     if not (math.isfinite(frame_time) and frame_time > 0):
-        raise InputFileError(path, f"Frame Time must be positive, got {time_text}", line=time_line + 1)
+        raise InputFileError(path, f"Frame Time must be positive, got {time_text[:40]}", line=time_line + 1)
+    if not 1.0 / MAX_FPS <= frame_time <= 1.0 / MIN_FPS:
+        raise InputFileError(path, f"Frame Time {time_text[:40]} s is outside {1 / MAX_FPS:g}..{1 / MIN_FPS:g} s "
+                                   f"({MIN_FPS:g} to {MAX_FPS:g} fps)", line=time_line + 1)
     rows = [(number, line.split()) for number, line in enumerate(lines[time_line + 1:], start=time_line + 2)]
     rows = [(number, values) for number, values in rows if values]
     if not rows:

@@ -5,7 +5,8 @@ Per take: motion resampled to 30 fps and stripped of fingers/End joints; audio l
 to −20 LUFS, then turned into the same causal features live streaming computes; silences longer than
 0.5 s cut using word timings, or an energy voice-activity detector when there is no transcript;
 segments whose mean hand speed in root space is below 10 cm/s dropped. Optional mirroring doubles
-the data. Everything is written to a temporary folder that is renamed into place at the end."""
+the data. Everything is written to a temporary folder that is renamed into place at the end. A take that
+cannot be used is skipped with a one-line reason on stderr; the others are prepared."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import math
 import os
 import re
 import shutil
+import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -20,20 +22,21 @@ from pathlib import Path
 
 import numpy as np
 
-from gesturecast.model.features.audio_io import load_audio
-from gesturecast.model.geometry.bvh import read_bvh
-from gesturecast.model.nets.config import DataConfig
-from gesturecast.model.training.dataset import write_manifest
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.json_file import read_json
-from gesturecast.model.features.loudness import normalize_loudness
-from gesturecast.model.training.losses import WorldScales
-from gesturecast.model.geometry.mirror import mirror_motion
-from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, features_to_world, motion_to_features
 from gesturecast.model.core.progress import Progress
-from gesturecast.model.geometry.skeleton import Skeleton, drop_joints_matching, resample
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.loudness import normalize_loudness
+from gesturecast.model.features.motion_decoding import features_to_world
+from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, motion_to_features
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.features.transcripts import read_words, speech_segments_from_energy, speech_segments_from_words
+from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.model.geometry.mirror import mirror_motion
+from gesturecast.model.geometry.skeleton import Skeleton, drop_joints_matching, resample
+from gesturecast.model.nets.config import DataConfig
+from gesturecast.model.training.dataset import write_manifest
+from gesturecast.model.training.losses import WorldScales
 
 FORMATS = ("zeggs", "genea", "folder")
 MAX_LENGTH_MISMATCH_S = 1.0
@@ -154,6 +157,8 @@ def prepare_take(take: TakeSource, data: DataConfig, options: PrepareOptions) ->
     """Features and kept segments of one take (two results when mirroring). Raises on a bad pair."""
     full = read_bvh(take.bvh)
     motion = drop_joints_matching(resample(full, data.fps), data.drop)
+    if motion.num_frames < 2:
+        raise InputFileError(take.bvh, f"{motion.num_frames} frame(s) at {data.fps:g} fps: a take needs at least 2")
     if not take.wav.is_file():
         raise InputFileError(take.wav, "audio file missing for this take")
     audio = normalize_loudness(load_audio(take.wav), 16000)
@@ -189,15 +194,21 @@ def prepare_take(take: TakeSource, data: DataConfig, options: PrepareOptions) ->
 
 
 def _work(args: tuple[TakeSource, DataConfig, PrepareOptions]) -> tuple[str, list[TakeResult] | str]:
-    """Process-pool entry: the take's results, or the one-line reason it was skipped."""
+    """Process-pool entry: the take's results, or the one-line reason it was skipped (an unexpected error too:
+    one take must not end the whole run)."""
     from gesturecast.model.core.threads import set_threads
 
     set_threads(1)
     take, data, options = args
     try:
         return take.name, prepare_take(take, data, options)
-    except (GesturecastError, OSError) as exc:
+    except (InputFileError, OSError) as exc:
         return take.name, str(exc)
+    except GesturecastError as exc:
+        return take.name, f"{take.bvh}: {exc}"
+    except Exception as exc:  # any other failure is reported as the take's reason, with its type
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        return take.name, f"{take.bvh}: cannot prepare this take ({type(exc).__name__}: {detail})"
 
 
 @dataclass
@@ -236,16 +247,20 @@ def prepare_dataset(fmt: str, src: str | Path, out: str | Path, data: DataConfig
         for name, outcome in pool.map(_work, jobs):
             if isinstance(outcome, str):
                 summary.skipped.append((name, outcome))
+                print(f"skipped {name}: {outcome}", file=sys.stderr, flush=True)
             else:
                 results.extend(outcome)
             progress.update(1, name)
     progress.close()
+    empty = len({r.name for r in results if not r.segments})
     results = [r for r in results if r.segments]
     if not results:
-        raise GesturecastError(f"no usable take in {src}" + "".join(f"\n  {n}: {w}" for n, w in summary.skipped))
+        raise GesturecastError(f"no usable take in {src}: {len(summary.skipped)} skipped (reasons above), "
+                               f"{empty} without a kept speech segment")
     skeletons = {str(r.skeleton) for r in results}
     if len(skeletons) > 1:
-        raise GesturecastError(f"takes in {src} have different skeletons after dropping joints; prepare them separately")
+        raise GesturecastError(f"takes in {src} have different skeletons after dropping joints; "
+                               "prepare them separately")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     tmp.chmod(0o755)
@@ -287,7 +302,8 @@ def _write(root: Path, results: list[TakeResult], data: DataConfig, options: Pre
         "normalizers": {"audio": Normalizer.from_data(np.concatenate(kept_audio)).to_dict(),
                         "motion": Normalizer.from_data(motion).to_dict()},
         "world_scales": {"position": scales.position, "velocity": scales.velocity},
-        "options": {"max_silence": options.max_silence if math.isfinite(options.max_silence) else None, "min_hand_speed": options.min_hand_speed,
+        "options": {"max_silence": options.max_silence if math.isfinite(options.max_silence) else None,
+                    "min_hand_speed": options.min_hand_speed,
                     "hand_joints": list(options.hand_joints), "mirror": options.mirror, "drop": list(data.drop),
                     "root_joint": data.root_joint},
         "takes": entries, "skipped": [{"name": n, "reason": w} for n, w in summary.skipped],

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gesturecast.model.core.atomic import atomic_write, check_writable
+from gesturecast.model.core.atomic import atomic_write, check_writable, is_stream
 from gesturecast.model.geometry.bvh import bvh_header, channel_data, format_rows
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.geometry.skeleton import Motion, Skeleton, restore_joints
@@ -28,7 +28,7 @@ class BvhRecorder:
         self.skeleton, self.full_skeleton, self.fps, self.precision = skeleton, full_skeleton, fps, precision
         try:
             handle, self._rows_path = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".rows",
-                                                       dir=self.path.parent)
+                                                       dir=None if is_stream(self.path) else self.path.parent)
         except OSError as exc:
             raise GesturecastError(f"{self.path}: cannot record: {exc.strerror}") from None
         self._rows = os.fdopen(handle, "w", encoding="utf-8", newline="\n")
