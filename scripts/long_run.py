@@ -24,7 +24,7 @@ from websockets.asyncio.client import connect
 
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.stream.wire.frame import Frame
-from gesturecast.stream.live.generator import ANCHOR_RADIUS_M
+from gesturecast.stream.live.streaming_generator import ANCHOR_RADIUS_M
 from gesturecast.stream.live.session import SessionOptions, build_engine
 from gesturecast.stream.wire.ws_server import WebSocketServer
 

@@ -14,7 +14,7 @@ import torch
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.training.dataset import PreparedData
-from gesturecast.model.training.generate import generate_features
+from gesturecast.model.inference.generate import generate_features
 from gesturecast.model.features.loudness import normalize_loudness
 from gesturecast.model.evaluation.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
 from gesturecast.model.inference.pretrained import PretrainedModel

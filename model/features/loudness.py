@@ -45,7 +45,7 @@ from pyloudnorm.iirfilter import IIRfilter
 
 from gesturecast.model.core.errors import GesturecastError
 
-#: Loudness the gain rules aim for (DESIGN §4: −20 LUFS).
+#: Loudness the gain rules aim for (the paper's −20 LUFS: docs/design.md, "The model").
 TARGET_LUFS = -20.0
 #: Gain block length: the gain changes once per block (ramped linearly inside it).
 BLOCK_S = 0.1

@@ -1,4 +1,6 @@
-"""Pose features of the paper (DESIGN §4): root-relative local joint transforms, velocities, root motion.
+"""Pose features of the paper: root-relative local joint transforms, velocities, root motion.
+
+The layout is the paper's (docs/design.md, "The model").
 
 Per frame, in this order: local translations (3J), local rotations as 6-D (6J), local translational
 velocities (3J), local rotational velocities as scaled angle-axis (3J), root translational velocity (3)
@@ -9,14 +11,14 @@ faces. Facing = the hips' local `forward_axis` projected on the ground; "+z" by 
 take the hips' local +Z has a mean cosine of 0.97 (min 0.90) with the shoulder-line forward direction.
 Velocities are finite differences times fps; frame 0 repeats frame 1's.
 
-Decoding (features -> local/world transforms) is written once for numpy and torch (differentiable,
-any leading batch dims), for generation and for the training losses.
+Decoding (features -> local/world transforms, offline and streaming) is in motion_decoding.py.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,15 +27,12 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.geometry.rotations import (
     quat_apply,
     quat_from_axis_angle,
-    quat_from_matrix,
-    quat_identity,
     quat_inv,
     quat_log,
     quat_mul,
     quat_to_sixd,
-    sixd_to_matrix,
 )
-from gesturecast.model.geometry.skeleton import Motion, Skeleton, forward_kinematics
+from gesturecast.model.geometry.skeleton import Motion, Skeleton
 
 DEFAULT_ROOT_JOINT = "Spine2"
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -169,8 +168,8 @@ def _angular_rate(q: np.ndarray, fps: float, local: bool) -> np.ndarray:
     return np.concatenate([step[:1], step], axis=0)
 
 
-def _root_mask(parents: Sequence[int]) -> np.ndarray:
-    """(J, 1) float mask of the skeleton's root joints."""
+def root_mask(parents: Sequence[int]) -> np.ndarray:
+    """(J, 1) float mask of the skeleton's root joints (the joints the root frame re-expresses)."""
     return np.array([[1.0] if p < 0 else [0.0] for p in parents])
 
 
@@ -182,7 +181,7 @@ def motion_to_features(
     root_name = pick_root_joint(skeleton, root_joint)
     root_rot, root_pos = root_trajectory(motion, root_name, forward_axis)
     inverse = quat_inv(root_rot)[:, None]
-    mask = _root_mask(skeleton.parents)
+    mask = root_mask(skeleton.parents)
     rotations = mask * quat_mul(inverse, motion.rotations) + (1.0 - mask) * motion.rotations
     relative = quat_apply(inverse, motion.positions - root_pos[:, None])
     positions = mask * relative + (1.0 - mask) * motion.positions
@@ -199,95 +198,6 @@ def motion_to_features(
     ]
     layout = FeatureLayout(skeleton.num_joints, root_name, forward_axis, skeleton.up_axis)
     return np.concatenate(parts, axis=1), layout
-
-
-def _like(reference: Any, *values: Any) -> list[Any]:
-    """Values as arrays of `reference`'s kind, dtype and device."""
-    xp = namespace(reference)
-    converted = list(xp.asarrays(reference, *values)[1:])
-    if xp.name == "torch":
-        return [v.to(reference) for v in converted]
-    return [v.astype(reference.dtype, copy=False) for v in converted]
-
-
-def features_to_local(features: Any, layout: FeatureLayout, skeleton: Skeleton) -> tuple[Any, Any]:
-    """Root-relative local rotations (..., J, 4) and translations (..., J, 3) from features (..., D).
-
-    Joints without position channels take their rest offset (bones keep their length).
-    """
-    matrices, positions = features_to_local_matrices(features, layout, skeleton)
-    return quat_from_matrix(matrices), positions
-
-
-def features_to_local_matrices(features: Any, layout: FeatureLayout, skeleton: Skeleton) -> tuple[Any, Any]:
-    """features_to_local with the rotations as matrices (..., J, 3, 3), for matrix forward kinematics."""
-    if features.shape[-1] != layout.dim or skeleton.num_joints != layout.num_joints:
-        raise GesturecastError(
-            f"features have {features.shape[-1]} values for {skeleton.num_joints} joints; layout expects {layout.dim}"
-        )
-    offsets, animated = _like(features, skeleton.offsets, skeleton.position_mask)
-    positions = layout.joints(features, layout.positions)
-    positions = animated * positions + (1.0 - animated) * offsets
-    return sixd_to_matrix(layout.joints(features, layout.rotations)), positions
-
-
-def integrate_root(
-    features: Any, layout: FeatureLayout, fps: float, initial_root: tuple[Any, Any] | None = None
-) -> tuple[Any, Any]:
-    """Root rotation (..., T, 4) and position (..., T, 3) integrated from features (..., T, D).
-
-    Frame 0 is `initial_root` = (rotation (..., 4), position (..., 3)), identity at the origin by default;
-    frame t turns by its yaw rate / fps, then moves by its velocity / fps in its own frame.
-    """
-    xp = namespace(features)
-    (up,) = _like(features, axis_vector(layout.up_axis))
-    velocity = features[..., layout.root_velocity]
-    yaw_rate = xp.sum(features[..., layout.root_angular_velocity] * up, axis=-1)
-    start = xp.zeros_like(yaw_rate[..., :1])
-    yaw = xp.concat([start, xp.cumsum(yaw_rate[..., 1:] / fps, axis=-1)], -1)
-    if initial_root is None:
-        rot0, pos0 = quat_identity((1,), features), xp.zeros_like(velocity[..., :1, :])
-    else:
-        rot0, pos0 = _like(features, initial_root[0], initial_root[1])
-        rot0, pos0 = rot0[..., None, :], pos0[..., None, :]
-    rotation = quat_mul(rot0, quat_from_axis_angle(up, yaw))
-    step = quat_apply(rotation[..., 1:, :], velocity[..., 1:, :]) / fps
-    moved = xp.concat([xp.zeros_like(step[..., :1, :]), xp.cumsum(step, axis=-2)], -2)
-    return rotation, pos0 + moved
-
-
-def _place_roots(
-    rotations: Any, positions: Any, root_rot: Any, root_pos: Any, parents: Sequence[int]
-) -> tuple[Any, Any]:
-    """Re-express the skeleton's root joints from the root frame in the world (blend by mask, no in-place)."""
-    (mask,) = _like(rotations, _root_mask(parents))
-    placed_rot = quat_mul(root_rot[..., None, :], rotations)
-    placed_pos = root_pos[..., None, :] + quat_apply(root_rot[..., None, :], positions)
-    return mask * placed_rot + (1.0 - mask) * rotations, mask * placed_pos + (1.0 - mask) * positions
-
-
-def features_to_world(features: Any, layout: FeatureLayout, skeleton: Skeleton, fps: float,
-                      initial_root: tuple[Any, Any] | None = None, root_space: bool = False) -> tuple[Any, Any]:
-    """World joint rotations (..., T, J, 4) and positions (..., T, J, 3) from features (..., T, D) by FK.
-
-    With `root_space` the root is not integrated: results are in each frame's root frame (drift-free,
-    for losses and hand-speed statistics). numpy or torch; differentiable in torch.
-    """
-    rotations, positions = features_to_local(features, layout, skeleton)
-    if not root_space:
-        root_rot, root_pos = integrate_root(features, layout, fps, initial_root)
-        rotations, positions = _place_roots(rotations, positions, root_rot, root_pos, skeleton.parents)
-    return forward_kinematics(rotations, positions, skeleton.parents)
-
-
-def features_to_motion(features: np.ndarray, layout: FeatureLayout, skeleton: Skeleton, fps: float,
-                       initial_root: tuple[np.ndarray, np.ndarray] | None = None) -> Motion:
-    """A Motion (T frames) from features (T, D), integrating the root from its velocities."""
-    features = np.asarray(features, dtype=np.float64)
-    rotations, positions = features_to_local(features, layout, skeleton)
-    root_rot, root_pos = integrate_root(features, layout, fps, initial_root)
-    rotations, positions = _place_roots(rotations, positions, root_rot, root_pos, skeleton.parents)
-    return Motion(skeleton, rotations, positions, fps)
 
 
 def rest_pose(frames: np.ndarray, layout: FeatureLayout, quantile: float = 0.1) -> np.ndarray:

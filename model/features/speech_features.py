@@ -1,11 +1,11 @@
 """Causal speech features (80 log-mel bands + log energy) at 30 fps, identical offline and streaming.
 
-Framing (DESIGN §5). Mel frame j (80 fps) is the Hann-windowed STFT of samples
-[hop·j − n_fft, hop·j) with zeros before the signal's start, stamped at its window's end j·hop/sr.
+Framing (docs/design.md, "Streaming contract"). Mel frame j (80 fps) is the Hann-windowed STFT of
+samples [hop·j − n_fft, hop·j) with zeros before the signal's start, stamped at its window's end j·hop/sr.
 Frame j = 0 is the all-zero window before the first sample. Offline this is librosa's
-`center=False` STFT of the signal prefixed with n_fft zeros (the brief's mel frame t is j = t + 1:
-a 600-sample prefix gives frames j ≥ 1). Frame j needs samples < hop·j, so it is complete as soon
-as they arrive: no look-ahead.
+`center=False` STFT of the signal prefixed with n_fft zeros (numbering instead the frames t of the
+signal prefixed with n_fft − hop = 600 zeros, mel frame t is j = t + 1: that prefix gives frames
+j ≥ 1). Frame j needs samples < hop·j, so it is complete as soon as they arrive: no look-ahead.
 
 Values. Power spectrum |STFT|² (one-sided, n_fft/2+1 bins, no normalisation); mel power through
 librosa's Slaney-normalised filterbank; features = ln(mel power + LOG_EPS) for the n_mels bands
@@ -15,7 +15,7 @@ ln(1e-10) ≈ −23.03.
 
 30 fps. Pose frame k is stamped at k/fps and takes the features at that time, with mel frame j
 stamped at j·hop/sr: the fractional mel index is u = k·sr/(hop·fps) (= 8k/3 at the defaults,
-the brief's u = 8k/3 − 1 in its t numbering), linearly interpolated between frames ⌊u⌋ and ⌈u⌉
+u = 8k/3 − 1 in that t numbering), linearly interpolated between frames ⌊u⌋ and ⌈u⌉
 on the log features (weights 0, 2/3, 1/3 repeating every 3 pose frames). Pose frame k therefore
 needs hop·⌈u⌉ samples: at most one hop beyond k/fps. Index and weights are exact integer
 arithmetic, shared by both paths.
@@ -39,7 +39,7 @@ LOG_EPS = 1e-10
 
 @dataclass(frozen=True)
 class SpeechFeatureConfig:
-    """Parameters of the speech features (defaults are the paper's: DESIGN §4)."""
+    """Parameters of the speech features (defaults are the paper's: docs/design.md, "The model")."""
 
     sr: int = 16000
     n_fft: int = 800

@@ -1,2 +1,2 @@
-"""Running a trained model: the pretrained-model loader and every step backend (numpy fp32, torch int8,
-ONNX export and runtime)."""
+"""Running a trained model: the pretrained-model loader, offline generation, and every step backend (numpy fp32,
+torch int8, ONNX export and runtime) with the interface and factory they share."""

@@ -1,6 +1,6 @@
 """int8 inference: dynamic quantisation of the gesture generator's GRU cells and output Linear.
 
-A paper-size generator step is bound by reading ≈42 MB of fp32 weights per frame (DESIGN §7); int8
+A paper-size generator step is bound by reading ≈42 MB of fp32 weights per frame (docs/design.md, "Performance"); int8
 weights are a quarter of that. Dynamic quantisation (torch.ao.quantization.quantize_dynamic) stores
 each weight matrix as int8 with one scale per tensor and quantises the activations on the fly, and
 torch has dynamic kernels for nn.GRUCell, so the cells keep their exact structure and API. The FiLM

@@ -2,15 +2,15 @@
 torch, and the whole frame step (speech encoder + generator) in numpy on the same weights.
 
 At batch 1 a generator step is a handful of matrix-vector products over ≈42 MB of weights (paper
-size, DESIGN §7). torch's GRUCell and Linear multiply by W^T of a row-major (out, in) weight; stored
-as a contiguous (in, out) matrix instead, the same product runs ≈30 % faster on these CPUs
-(`gesturecast bench` measures both). The math is GRUCell's, gate for gate, so results agree with the
-original to float32 rounding (checked by tests/test_packed.py).
+size, docs/design.md, "Performance"). torch's GRUCell and Linear multiply by W^T of a row-major (out, in)
+weight; stored as a contiguous (in, out) matrix instead, the same product runs faster (`gesturecast bench`
+measures both; docs/performance.md has the figures). The math is GRUCell's, gate for gate, so results agree with the
+original to float32 rounding (checked by tests/model/inference/test_numpy_step.py).
 
 `NumpyStepModel` runs the frame step of `GestureModel.step` in numpy, sharing the packed weights: on
-these AMD CPUs numpy's OpenBLAS multiplies a vector by a (in, out) matrix in about half the time
-torch's MKL takes, and numpy's element-wise calls cost a third of torch's dispatch, so the default
-model's step at batch 1 takes ≈0.15 ms instead of ≈0.35 (`gesturecast bench`, variant "numpy"). Its
+the AMD CPUs measured, numpy's OpenBLAS multiplies a vector by a (in, out) matrix faster than torch's MKL,
+and numpy's element-wise calls cost less than torch's per-op dispatch, so the default model's step at
+batch 1 is faster than torch's (`gesturecast bench`, variant "numpy"; docs/performance.md). Its
 state is the torch model's GestureState (tensors sharing memory with the arrays it updates), so
 everything that batches, holds or drops state rows works on it unchanged.
 """
@@ -78,8 +78,8 @@ def _array(tensor: Tensor) -> np.ndarray:
 
 
 # numpy's OpenBLAS multiplies a few rows by a large matrix through its general product, which first copies the
-# whole matrix (1024x3072, 2 rows: 1.41 ms, against 0.35 ms as two matrix-vector products on these EPYC cores; from
-# 2^19 weights and up to 8 rows the row products win, below 2^19 the general product does).
+# whole matrix, so two rows cost several times two matrix-vector products (docs/performance.md has the timings):
+# from 2^19 weights and up to 8 rows the row products win, below 2^19 the general product does.
 ROWWISE_MIN_WEIGHTS = 1 << 19
 ROWWISE_MAX_ROWS = 8
 

@@ -39,7 +39,8 @@ def _rows(x: torch.Tensor, batch: int, dim: int, what: str) -> np.ndarray:
 
 
 class OnnxStepBackend:
-    """An onnxruntime session of the step graph on `threads` intra-op threads (one is best: DESIGN §7)."""
+    """An onnxruntime session of the step graph on `threads` intra-op threads (one is best: docs/design.md,
+    "Performance")."""
 
     def __init__(self, model: bytes | str | Path, threads: int = 1) -> None:
         try:

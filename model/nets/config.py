@@ -1,27 +1,29 @@
 """Model, loss, training and data settings: frozen dataclasses read from TOML and stored in checkpoints.
 
 Every key a TOML file may hold is a field here and is read by some part of the project; an unknown
-key is an error, so a misspelt setting never silently falls back to its default.
+key is an error, so a misspelt setting never silently falls back to its default. A file may start from
+another (`extends = "small"`) and set only what it changes; its name is its own, never inherited.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
-import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
-from typing import Any, Mapping, get_type_hints
+from typing import Any, get_type_hints
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised only on Python 3.10
-    import tomli as tomllib
+from gesturecast.model.core.toml_file import parse_toml, read_toml_text
 
 CONFIG_PACKAGE = "gesturecast.configs"
+#: Top-level key naming the config a file changes: a shipped config's name, or a path relative to the file's folder.
+EXTENDS_KEY = "extends"
+
+
 def _require(ok: bool, problem: str) -> None:
     """Raise a GesturecastError with `problem` unless `ok` (value checks in __post_init__)."""
     if not ok:
@@ -231,18 +233,58 @@ def _key_line(text: str, dotted: str) -> int | None:
     return None
 
 
-def _decode_line(error: tomllib.TOMLDecodeError) -> int | None:
-    """The line a TOML syntax error points at (parsed from the message: older Pythons lack `lineno`)."""
-    found = re.search(r"at line (\d+)", str(error))
-    return int(found.group(1)) if found else None
+def _merged(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """`base` with `changes` applied: tables merge key by key, recursively; any other value replaces the base's."""
+    merged = dict(base)
+    for key, value in changes.items():
+        inherited = merged.get(key)
+        both_tables = isinstance(value, Mapping) and isinstance(inherited, Mapping)
+        merged[key] = _merged(inherited, value) if both_tables else value
+    return merged
 
 
-def parse_config(text: str, path: str | Path) -> ModelConfig:
-    """Parse TOML `text` (read from `path`, named in errors) into a ModelConfig."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise InputFileError(path, f"invalid TOML: {error}", line=_decode_line(error)) from None
+def _is_name(text: str) -> bool:
+    """Whether `text` is a bare config name (as opposed to a path)."""
+    return re.fullmatch(r"[A-Za-z0-9_-]+", text) is not None
+
+
+def _shipped_text(name: str) -> tuple[str, str] | None:
+    """Where a shipped config lives and its text, or None when no config of that name ships."""
+    resource = files(CONFIG_PACKAGE) / f"{name}.toml"
+    return (str(resource), resource.read_text(encoding="utf-8")) if resource.is_file() else None
+
+
+def _base(value: Any, where: str | Path, text: str, chain: tuple[str, ...]) -> ModelConfig:
+    """The config that `extends = value` in the file `where` (whose text is `text`) names, loaded with its own bases;
+    `chain` holds the real paths of the files above it, so a cycle is reported instead of recursing for ever."""
+    line = _key_line(text, EXTENDS_KEY)
+    if not isinstance(value, str) or not value:
+        raise InputFileError(where, f"'{EXTENDS_KEY}' must be the name or path of a config, got {value!r}", line)
+    if _is_name(value):
+        shipped = _shipped_text(value)
+        if shipped is None:
+            raise InputFileError(where, f"'{EXTENDS_KEY}' names no config '{value}' "
+                                        f"(shipped: {', '.join(shipped_configs())})", line)
+        base_where, base_text = shipped
+    else:
+        base_path = Path(where).parent / value
+        if not base_path.is_file():
+            raise InputFileError(where, f"'{EXTENDS_KEY}': no such file {base_path}", line)
+        base_where, base_text = str(base_path), read_toml_text(base_path)
+    identity = os.path.realpath(base_where)
+    if identity in chain:
+        cycle = " -> ".join(Path(step).name for step in chain + (identity,))
+        raise InputFileError(where, f"'{EXTENDS_KEY}' makes a cycle: {cycle}", line)
+    return _parse(base_text, base_where, chain + (identity,))
+
+
+def _parse(text: str, path: str | Path, chain: tuple[str, ...]) -> ModelConfig:
+    """`parse_config` below the files of `chain` (see `_base`)."""
+    data = parse_toml(text, path)
+    if EXTENDS_KEY in data:
+        inherited = _base(data.pop(EXTENDS_KEY), path, text, chain).to_dict()
+        del inherited["name"]
+        data = _merged(inherited, data)
     data.setdefault("name", Path(path).stem)
     try:
         return ModelConfig.from_dict(data)
@@ -250,6 +292,11 @@ def parse_config(text: str, path: str | Path) -> ModelConfig:
         key = re.search(r"'([\w.]+)'", str(error))
         line = _key_line(text, key.group(1)) if key else None
         raise InputFileError(path, str(error), line=line) from None
+
+
+def parse_config(text: str, path: str | Path) -> ModelConfig:
+    """Parse TOML `text` (read from `path`, named in errors; a relative `extends` is found from its folder)."""
+    return _parse(text, path, (os.path.realpath(path),))
 
 
 def shipped_configs() -> list[str]:
@@ -261,17 +308,9 @@ def shipped_configs() -> list[str]:
 def load_config(path_or_name: str | Path) -> ModelConfig:
     """Load a model config from a TOML path, or a bare name ("paper", "small", "default") shipped in the package."""
     text = str(path_or_name)
-    is_name = isinstance(path_or_name, str) and re.fullmatch(r"[A-Za-z0-9_-]+", text) is not None
-    if is_name and not Path(text).is_file():
-        resource = files(CONFIG_PACKAGE) / f"{text}.toml"
-        if not resource.is_file():
+    if isinstance(path_or_name, str) and _is_name(text) and not Path(text).is_file():
+        shipped = _shipped_text(text)
+        if shipped is None:
             raise GesturecastError(f"no config named '{text}' (shipped: {', '.join(shipped_configs())})")
-        return parse_config(resource.read_text(encoding="utf-8"), str(resource))
-    path = Path(path_or_name)
-    try:
-        content = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise InputFileError(path, f"cannot read: {error}") from None
-    return parse_config(content, path)
+        return parse_config(shipped[1], shipped[0])
+    return parse_config(read_toml_text(path_or_name), Path(path_or_name))

@@ -76,7 +76,8 @@ class SpeechState(StreamState):
 
 
 class SpeechEncoder(StreamingModule[SpeechState]):
-    """Causal Conv1d(k1) -> ELU -> dropout -> Conv1d(k2) -> ELU -> dropout -> frame-wise Linear (DESIGN §4)."""
+    """Causal Conv1d(k1) -> ELU -> dropout -> Conv1d(k2) -> ELU -> dropout -> frame-wise Linear (the paper's
+    encoder made causal: docs/design.md, "The model")."""
 
     def __init__(self, cfg: SpeechEncoderConfig) -> None:
         super().__init__()

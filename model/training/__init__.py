@@ -1,2 +1,1 @@
-"""Learning from data: the prepared-data format, data preparation, the losses, the training loop and
-offline generation."""
+"""Learning from data: the prepared-data format, data preparation, the losses and the training loop."""

@@ -18,7 +18,8 @@ from torch import Tensor
 
 from gesturecast.model.nets.config import LossConfig
 from gesturecast.model.geometry.mirror import mirror_pairs
-from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, axis_vector, features_to_world, integrate_root
+from gesturecast.model.features.motion_decoding import features_to_world, integrate_root
+from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, axis_vector
 from gesturecast.model.geometry.rotations import quat_apply, sixd_to_matrix
 from gesturecast.model.geometry.skeleton import Skeleton
 

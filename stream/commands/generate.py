@@ -23,7 +23,7 @@ def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.training.generate import generate_files
+    from gesturecast.model.inference.generate import generate_files
     from gesturecast.model.inference.pretrained import PretrainedModel
     from gesturecast.model.core.threads import set_threads
 

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT
+
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns 0 when frames arrived, 1 when none did (a plot that cannot be written raises)."""
-    import signal
     import sys
-    import threading
 
     from gesturecast.model.core.errors import GesturecastError
+    from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.tools.monitor import Monitor, MonitorOptions
 
     transport, address = next((name, getattr(args, name)) for name in ("osc", "vmc", "ws")
@@ -20,9 +21,7 @@ def run(args: argparse.Namespace) -> int:
     options = MonitorOptions(transport=transport, address=address, duration=args.duration, idle=args.idle,
                              plot=args.plot, joints=joints, fps=args.fps)
     monitor = Monitor(options)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     print(f"monitor: {monitor.assembler.transport} on {monitor.receiver.address} (Ctrl-C to stop)", flush=True)
     summary = monitor.run(sys.stdout, stop)
     print(summary.text(), flush=True)
@@ -35,8 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
     p = sub.add_parser(
         "monitor", help="receive a live stream and report frame rate, delay, gaps and sizes",
-        description="Listens for raw OSC or VMC datagrams (binds 127.0.0.1 unless HOST is given; a bare --osc is "
-                    "port 9000, --vmc 39539) or connects to a WebSocket stream (default ws://127.0.0.1:8765/, "
+        description=f"Listens for raw OSC or VMC datagrams (binds {DEFAULT_HOST} unless HOST is given; a bare --osc is "
+                    f"port {OSC_PORT}, --vmc {VMC_PORT}) or connects to a WebSocket stream (default "
+                    f"ws://{DEFAULT_HOST}:{WS_PORT}/, "
                     "retrying until it is up). Prints a line a second and a summary on exit. 'delay' is how much "
                     "later than the least-delayed frame each frame arrived, from the stream time every frame "
                     "carries; 'jitter' is the mean change of that delay between consecutive frames.")

@@ -1,4 +1,4 @@
-"""What every publisher receives: the fixed stream description, one pose frame, and address parsing."""
+"""What every publisher receives: the fixed stream description and one pose frame."""
 
 from __future__ import annotations
 
@@ -8,32 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
-
-# Unity's HumanBodyBones enum, in enum order (0..54, LastBone excluded), exact spelling.
-HUMAN_BODY_BONES: tuple[str, ...] = (
-    "Hips", "LeftUpperLeg", "RightUpperLeg", "LeftLowerLeg", "RightLowerLeg", "LeftFoot", "RightFoot",
-    "Spine", "Chest", "Neck", "Head", "LeftShoulder", "RightShoulder", "LeftUpperArm", "RightUpperArm",
-    "LeftLowerArm", "RightLowerArm", "LeftHand", "RightHand", "LeftToes", "RightToes", "LeftEye", "RightEye",
-    "Jaw",
-    "LeftThumbProximal", "LeftThumbIntermediate", "LeftThumbDistal",
-    "LeftIndexProximal", "LeftIndexIntermediate", "LeftIndexDistal",
-    "LeftMiddleProximal", "LeftMiddleIntermediate", "LeftMiddleDistal",
-    "LeftRingProximal", "LeftRingIntermediate", "LeftRingDistal",
-    "LeftLittleProximal", "LeftLittleIntermediate", "LeftLittleDistal",
-    "RightThumbProximal", "RightThumbIntermediate", "RightThumbDistal",
-    "RightIndexProximal", "RightIndexIntermediate", "RightIndexDistal",
-    "RightMiddleProximal", "RightMiddleIntermediate", "RightMiddleDistal",
-    "RightRingProximal", "RightRingIntermediate", "RightRingDistal",
-    "RightLittleProximal", "RightLittleIntermediate", "RightLittleDistal",
-    "UpperChest",
-)
-
-_FINGER_WORDS = ("Thumb", "Index", "Middle", "Ring", "Little")
-
-
-def is_finger_bone(name: str) -> bool:
-    """True for the 30 finger bones of HUMAN_BODY_BONES (VMC sends them in their own bundle)."""
-    return any(word in name for word in _FINGER_WORDS)
+from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,39 +85,3 @@ def allocate_frame(info: StreamInfo) -> Frame:
         humanoid_rotations=np.tile(identity, (bones, 1)),
         humanoid_positions=np.zeros((bones, 3)),
     )
-
-
-def parse_hostport(text: str, default_host: str, default_port: int) -> tuple[str, int]:
-    """Parse "HOST:PORT", "HOST", ":PORT", "PORT" or "[IPv6]:PORT" into (host, port), filling in the defaults."""
-    value = text.strip()
-    host, port_text = default_host, ""
-    if value.startswith("["):
-        end = value.find("]")
-        rest = value[end + 1 :] if end > 0 else "?"
-        if rest and not rest.startswith(":"):
-            raise GesturecastError(f"{text!r}: expected [IPv6-ADDRESS]:PORT")
-        host, port_text = value[1:end], rest[1:]
-    elif value.isdigit():
-        port_text = value
-    elif value.count(":") == 1:
-        host_part, port_text = value.split(":")
-        host = host_part or default_host
-    elif ":" in value:
-        host = value  # a bare IPv6 address
-    elif value:
-        host = value
-    if not host:
-        raise GesturecastError(f"{text!r}: empty host name")
-    if not port_text:
-        return host, default_port
-    return host, _parse_port(text, port_text)
-
-
-def _parse_port(text: str, port_text: str) -> int:
-    """Return the port number in `port_text`, or raise a GesturecastError naming the whole `text`."""
-    if not port_text.isdigit():
-        raise GesturecastError(f"{text!r}: port {port_text!r} is not a number")
-    port = int(port_text)
-    if not 0 < port < 65536:
-        raise GesturecastError(f"{text!r}: port {port} is outside 1..65535")
-    return port

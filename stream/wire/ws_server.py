@@ -37,6 +37,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.stream.wire.addresses import DEFAULT_HOST, WS_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.ws_protocol import (
     Control,
@@ -47,7 +48,6 @@ from gesturecast.stream.wire.ws_protocol import (
     style_message,
 )
 
-DEFAULT_PORT = 8765
 BUFFER_LIMIT = 64 * 1024  # bytes waiting in a client's transport above which its frames are skipped
 KERNEL_SEND_BUFFER = 64 * 1024  # SO_SNDBUF per client: without it Linux autotunes up to 4 MB of stale frames
 MAX_MESSAGE = 64 * 1024  # larger client messages close that connection (websockets' max_size)
@@ -135,7 +135,7 @@ def check_exposure(host: str, token: str | None) -> None:
     if token is None and not is_loopback_host(host):
         raise GesturecastError(f"listening on {host or 'all interfaces'} exposes the stream to the network: "
                                "give --token SECRET (clients send it as ?token=SECRET or 'Authorization: Bearer "
-                               "SECRET'), or listen on 127.0.0.1")
+                               f"SECRET'), or listen on {DEFAULT_HOST}")
 
 
 def presented_token(request: Request) -> str | None:
@@ -223,8 +223,8 @@ class WebSocketServer:
 
     def __init__(
         self,
-        host: str = "127.0.0.1",
-        port: int = DEFAULT_PORT,
+        host: str = DEFAULT_HOST,
+        port: int = WS_PORT,
         *,
         info: StreamInfo,
         static_dir: Path | None = None,

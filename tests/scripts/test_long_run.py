@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.data import write_real_speech
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 sys.path.insert(0, str(SCRIPTS))  # the scripts are not a package; spawned reader processes inherit sys.path
@@ -25,13 +26,13 @@ def test_fifty_readers_and_five_stuck_clients_each_reader_gets_99_percent() -> N
     assert report.stuck_max_buffered <= 64 * 1024 + report.frame_bytes + 64  # and cost at most one buffer each
 
 
-def test_two_minutes_of_looped_audio_through_every_publisher(trained_run: Path, data_dir: Path,
-                                                            tmp_path: Path) -> None:
+def test_two_minutes_of_looped_audio_through_every_publisher(trained_run: Path, tmp_path: Path) -> None:
     import torch
 
     torch.set_num_threads(1)
     record = tmp_path / "long.bvh"
-    report = long_run.run_long(str(trained_run / "model.pt"), str(data_dir / "zeggs/067_Speech_2_x_1_0.wav"),
+    wav = write_real_speech(tmp_path / "speech.wav", 68.8, lead=2.5)  # looped: it ends mid-sentence
+    report = long_run.run_long(str(trained_run / "model.pt"), str(wav),
                                seconds=120.0, root="anchored", record=str(record))
     print(report.text())
     assert report.nan_frames == 0

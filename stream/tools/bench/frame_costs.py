@@ -14,7 +14,9 @@ from gesturecast.model.inference.backends import StepBackend
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.networks import GestureModel
-from gesturecast.stream.live.generator import StreamingGenerator
+from gesturecast.stream.live.batched import BatchedGenerator
+from gesturecast.stream.live.engine import fill_many
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.tools.bench.inputs import frame_chunks, synthetic_speech
 from gesturecast.stream.tools.bench.rig import FrameRig
 from gesturecast.stream.tools.bench.settings import BenchSettings
@@ -76,12 +78,16 @@ def component_costs(
 def whole_frame_costs(
     generator: StreamingGenerator, chunks: list[np.ndarray], warmup: int, rig: FrameRig
 ) -> dict[str, float]:
-    """p50/p99 of the real path per frame: StreamingGenerator.push(one frame of audio) -> fill -> publish."""
+    """p50/p99 of the real path per frame, as `gesturecast stream` runs it: the generator as a batch of one
+    (BatchedGenerator.push_many(one frame of audio), step) -> fill_many -> publish."""
+    batch = BatchedGenerator(generator.model, generator.backend)
+    batch.add("stream", generator)
     timings = []
     for chunk in chunks:
         start = time.perf_counter()
-        for pose in generator.push(chunk):
-            rig.publish(pose)
+        batch.push_many({"stream": chunk})
+        while batch.ready():
+            rig.send(fill_many([rig.engine], list(batch.step().values()))[0])
         timings.append(time.perf_counter() - start)
         rig.sink.drain()
     return percentiles(timings[warmup:])

@@ -14,7 +14,7 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.inference.backends import make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.stream.live.generator import StreamingGenerator
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.tools.bench.inputs import synthetic_speech
 from gesturecast.stream.tools.bench.machine import rss_mb
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import Engine
-from gesturecast.stream.live.generator import Pose, StreamingGenerator
+from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 from gesturecast.stream.live.retarget import Retargeter
 from gesturecast.stream.live.session import pick_skeleton_map, stream_info
 from gesturecast.stream.live.sources import NoAudio

@@ -9,6 +9,7 @@ import pyloudnorm
 import pytest
 import scipy.signal
 from helpers.chunks import next_chunks
+from helpers.data import real_speech
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.loudness import (
@@ -26,9 +27,9 @@ SR = 16000
 
 
 @pytest.fixture(scope="module")
-def zeggs_20s(data_dir: Path) -> np.ndarray:
-    """The first 20 s of the ZEGGS take (2.4 s of digital silence, then speech with pauses)."""
-    return load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")[: 20 * SR].astype(np.float64)
+def speech_20s() -> np.ndarray:
+    """20 s of real speech: 2.4 s of digital silence, then the ARCTIC sentences in turn with pauses."""
+    return real_speech(20.0, lead=2.4).astype(np.float64)
 
 
 def _at_lufs(x: np.ndarray, lufs: float) -> np.ndarray:
@@ -54,10 +55,10 @@ def _chunked(gain: CausalGain, x: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     return np.concatenate(out)
 
 
-def test_process_many_equals_separate_gains_with_empty_and_equal_chunks(zeggs_20s: np.ndarray) -> None:
+def test_process_many_equals_separate_gains_with_empty_and_equal_chunks(speech_20s: np.ndarray) -> None:
     """Four streams, two of them fed chunks of one length (one filter call over their rows), one fed nothing
     every other call (lfilter leaves an uninitialised state for empty input, which must not be used)."""
-    clips = [zeggs_20s, zeggs_20s[::-1].copy(), zeggs_20s * 0.1, zeggs_20s[SR:]]
+    clips = [speech_20s, speech_20s[::-1].copy(), speech_20s * 0.1, speech_20s[SR:]]
     sizes = [[533], [533], [0, 1600], [160, 4096]]
     together, alone = [CausalGain(SR) for _ in clips], [CausalGain(SR) for _ in clips]
     got: list[list[np.ndarray]] = [[] for _ in clips]
@@ -83,9 +84,9 @@ def test_k_weighting_matches_pyloudnorm() -> None:
     assert ours == pytest.approx(pyloudnorm.Meter(SR).integrated_loudness(noise[SR:]), abs=0.05)
 
 
-@pytest.mark.parametrize("name", ["speech/arctic_a0007.wav", "speech/arctic_a0009.wav", "zeggs/067_Speech_2_x_1_0.wav"])
+@pytest.mark.parametrize("name", ["arctic_a0007", "arctic_a0009", "both with pauses"])
 def test_normalize_loudness_reaches_minus_20(data_dir: Path, name: str) -> None:
-    x = load_audio(data_dir / name)
+    x = load_audio(data_dir / "speech" / f"{name}.wav") if name.startswith("arctic") else real_speech(60.0, lead=2.4)
     for scale in (0.05, 1.0):
         y = normalize_loudness(x * scale, SR)
         assert y.dtype == np.float32
@@ -102,8 +103,8 @@ def test_normalize_loudness_silence_and_peak_limit() -> None:
     assert integrated_loudness(y, SR) < -20.0
 
 
-def test_causal_gain_is_chunking_invariant(zeggs_20s: np.ndarray) -> None:
-    x = zeggs_20s[: 8 * SR]
+def test_causal_gain_is_chunking_invariant(speech_20s: np.ndarray) -> None:
+    x = speech_20s[: 8 * SR]
     whole = apply_causal_gain(x, SR)
     rng = np.random.default_rng(3)
     for sizes in ([1] * 50 + [1600, 3, 4096], rng.integers(1, 5000, size=97), [160], [533]):
@@ -111,17 +112,17 @@ def test_causal_gain_is_chunking_invariant(zeggs_20s: np.ndarray) -> None:
     assert not np.allclose(whole, x)  # the gain did something, so equality above is not trivial
 
 
-def test_quiet_and_loud_speech_meet_after_3_s(zeggs_20s: np.ndarray) -> None:
-    onset = int(np.argmax(np.abs(zeggs_20s) > 1e-3))
-    quiet = apply_causal_gain(_at_lufs(zeggs_20s, -40.0), SR)[onset + 3 * SR :]
-    loud = apply_causal_gain(_at_lufs(zeggs_20s, -12.0), SR)[onset + 3 * SR :]
+def test_quiet_and_loud_speech_meet_after_3_s(speech_20s: np.ndarray) -> None:
+    onset = int(np.argmax(np.abs(speech_20s) > 1e-3))
+    quiet = apply_causal_gain(_at_lufs(speech_20s, -40.0), SR)[onset + 3 * SR :]
+    loud = apply_causal_gain(_at_lufs(speech_20s, -12.0), SR)[onset + 3 * SR :]
     lq, ll = integrated_loudness(quiet, SR), integrated_loudness(loud, SR)
     assert abs(lq - ll) < 2.0, (lq, ll)
     assert abs(lq + 20.0) < 2.5 and abs(ll + 20.0) < 2.5, (lq, ll)
 
 
-def test_causal_gain_is_causal(zeggs_20s: np.ndarray) -> None:
-    x = zeggs_20s[: 8 * SR]
+def test_causal_gain_is_causal(speech_20s: np.ndarray) -> None:
+    x = speech_20s[: 8 * SR]
     cut = 5 * SR + 777  # inside a gain block
     y = x.copy()
     y[cut:] *= 4.0
@@ -139,9 +140,9 @@ def test_speechlike_input_settles_at_bounded_target(lufs: float, expected_db: fl
 
 
 @pytest.mark.parametrize("lufs", [-45.0, -30.0])
-def test_steady_noise_is_not_gained_up_and_speech_after_it_is(zeggs_20s: np.ndarray, lufs: float) -> None:
-    onset = int(np.argmax(np.abs(zeggs_20s) > 1e-3))
-    speech = _at_lufs(zeggs_20s[onset:], lufs + 15.0)
+def test_steady_noise_is_not_gained_up_and_speech_after_it_is(speech_20s: np.ndarray, lufs: float) -> None:
+    onset = int(np.argmax(np.abs(speech_20s) > 1e-3))
+    speech = _at_lufs(speech_20s[onset:], lufs + 15.0)
     fan = _at_lufs(np.random.default_rng(6).standard_normal(10 * SR + len(speech)), lufs)  # above the speech gate
     gain = CausalGain(SR)
     gain.process(fan[: 10 * SR])

@@ -14,6 +14,7 @@ import pytest
 import soundfile as sf
 import soxr
 from helpers.chunks import next_chunks
+from helpers.data import real_speech
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.core.errors import GesturecastError
@@ -34,7 +35,6 @@ TOL = {"rtol": 1e-5, "atol": 1e-5}
 CFG = SpeechFeatureConfig()
 NO_GAIN = SpeechFeatureConfig(causal_gain=False)
 SHORT = ["speech/arctic_a0007.wav", "speech/arctic_a0009.wav"]
-LONG = "zeggs/067_Speech_2_x_1_0.wav"
 
 
 def _stream(x: np.ndarray, sizes: list[int] | np.ndarray, cfg: SpeechFeatureConfig = CFG) -> np.ndarray:
@@ -50,9 +50,10 @@ def _stream(x: np.ndarray, sizes: list[int] | np.ndarray, cfg: SpeechFeatureConf
 
 
 @pytest.fixture(scope="module")
-def long_audio(data_dir: Path) -> np.ndarray:
-    """The 68.8 s ZEGGS take."""
-    return load_audio(data_dir / LONG)
+def long_audio() -> np.ndarray:
+    """68.8 s of real speech (2065 frames at 30 fps): the ARCTIC sentences in turn with pauses, after 2.5 s of
+    digital silence, as a take starts."""
+    return real_speech(2065 / 30, lead=2.5)
 
 
 @pytest.mark.parametrize("chunk", [1, 160, 533, 4096])
@@ -67,7 +68,7 @@ def test_streaming_equals_offline_short(data_dir: Path, name: str, chunk: int) -
 @pytest.mark.parametrize("chunk", [160, 533, 4096])
 def test_streaming_equals_offline_long(long_audio: np.ndarray, chunk: int) -> None:
     offline = speech_features(long_audio, CFG)
-    assert offline.shape == (2065, 81)  # 68.83 s at 30 fps, as the BVH of the same take
+    assert offline.shape == (2065, 81)  # 68.83 s at 30 fps
     np.testing.assert_allclose(_stream(long_audio, [chunk]), offline, **TOL)
 
 
@@ -130,7 +131,7 @@ def test_empty_pushes_and_first_frame() -> None:
 def test_framing_equals_librosa_on_zero_prefixed_signal(data_dir: Path) -> None:
     x = load_audio(data_dir / SHORT[1]).astype(np.float64)
     ours = mel_frames(x, NO_GAIN)
-    prefixed = np.concatenate([np.zeros(600), x])  # the brief's frame t is our frame j = t + 1
+    prefixed = np.concatenate([np.zeros(600), x])  # frame t of a 600-zero prefix is our frame j = t + 1
     mel = librosa.feature.melspectrogram(
         y=prefixed, sr=16000, n_fft=800, hop_length=200, window="hann", center=False, power=2.0, n_mels=80
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import soundfile as sf
+from helpers.data import read_phone_label, room_tone
 
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.features.transcripts import (
@@ -12,8 +13,8 @@ from gesturecast.model.features.transcripts import (
 )
 
 
-def test_zeggs_textgrid(data_dir):
-    words = read_textgrid(data_dir / "zeggs/001_Neutral_0_x_1_0.TextGrid")
+def test_zeggs_textgrid(zeggs_dir):
+    words = read_textgrid(zeggs_dir / "001_Neutral_0_x_1_0.TextGrid")
     assert words[0] == Word(5.98, 6.06, "i")
     assert words[1].text == "think"
     assert all(w.text for w in words)
@@ -42,8 +43,12 @@ def test_energy_vad_finds_tone_bursts():
 
 
 def test_energy_vad_on_real_speech_agrees_with_transcript(data_dir):
-    x, sr = sf.read(data_dir / "zeggs/001_Neutral_0_x_1_0.wav")
-    words = read_textgrid(data_dir / "zeggs/001_Neutral_0_x_1_0.TextGrid")
+    """ARCTIC a0009 six times with 0.8 s of its own room tone between: its HTS phone alignment times the speech."""
+    sentence, sr = sf.read(data_dir / "speech/arctic_a0009.wav")
+    phones = read_phone_label(data_dir / "speech/arctic_a0009_phone.lab")
+    period = (len(sentence) + len(room_tone(0.8))) / sr
+    x = np.concatenate([np.concatenate([sentence, room_tone(0.8)]) for _ in range(6)])
+    words = [Word(p.start + k * period, p.end + k * period, p.text) for k in range(6) for p in phones]
     by_words = speech_segments_from_words(words, len(x) / sr)
     by_energy = speech_segments_from_energy(x, sr)
     grid = np.arange(0, len(x) / sr, 0.01)

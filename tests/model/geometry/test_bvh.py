@@ -11,10 +11,9 @@ from scipy.spatial.transform import Rotation
 from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.geometry.rotations import quat_to_matrix
-from gesturecast.model.geometry.skeleton import Skeleton
+from gesturecast.model.geometry.skeleton import Motion, Skeleton
 
 REAL_FILES = {
-    "zeggs/067_Speech_2_x_1_0.bvh": (75, 2065),
     "bvh/test_mocapbank.bvh": (19, 455),
     "bvh/test_freebvh.bvh": (55, 69),
 }
@@ -92,11 +91,8 @@ def _independent_fk(path: Path, skeleton: Skeleton) -> np.ndarray:
     return np.stack([m[:, :3, 3] for m in world], axis=1)
 
 
-@pytest.mark.parametrize("name", sorted(REAL_FILES))
-def test_real_file_round_trip(data_dir: Path, tmp_path: Path, name: str) -> None:
-    joints, frames = REAL_FILES[name]
-    motion = read_bvh(data_dir / name)
-    assert motion.skeleton.num_joints == joints and motion.num_frames == frames and motion.fps == 30.0
+def _assert_round_trip(motion: Motion, tmp_path: Path) -> None:
+    """Writing `motion` and reading it back gives the same skeleton and poses, and leaves one file."""
     out = tmp_path / "copy.bvh"
     write_bvh(out, motion)
     again = read_bvh(out)
@@ -113,13 +109,26 @@ def test_real_file_round_trip(data_dir: Path, tmp_path: Path, name: str) -> None
 
 
 @pytest.mark.parametrize("name", sorted(REAL_FILES))
+def test_real_file_round_trip(data_dir: Path, tmp_path: Path, name: str) -> None:
+    joints, frames = REAL_FILES[name]
+    motion = read_bvh(data_dir / name)
+    assert motion.skeleton.num_joints == joints and motion.num_frames == frames and motion.fps == 30.0
+    _assert_round_trip(motion, tmp_path)
+
+
+@pytest.mark.parametrize("name", sorted(REAL_FILES))
 def test_fk_matches_independent_matrix_fk(data_dir: Path, name: str) -> None:
     motion = read_bvh(data_dir / name)
     np.testing.assert_allclose(motion.world()[1], _independent_fk(data_dir / name, motion.skeleton), atol=1e-3)
 
 
-def test_zeggs_facts(data_dir: Path) -> None:
-    motion = read_bvh(data_dir / "zeggs/067_Speech_2_x_1_0.bvh")
+def test_zeggs_facts(zeggs_dir: Path, tmp_path: Path) -> None:
+    """The format a user trains on: 75 joints incl. fingers and ...End joints, 2065 frames at 30 fps."""
+    path = zeggs_dir / "067_Speech_2_x_1_0.bvh"
+    motion = read_bvh(path)
+    assert motion.skeleton.num_joints == 75 and motion.num_frames == 2065 and motion.fps == 30.0
+    _assert_round_trip(motion, tmp_path)
+    np.testing.assert_allclose(motion.world()[1], _independent_fk(path, motion.skeleton), atol=1e-3)
     skeleton = motion.skeleton
     assert skeleton.names[0] == "Hips" and skeleton.channels[0][:3] == ("Xposition", "Yposition", "Zposition")
     assert all(cs[-3:] == ("Zrotation", "Yrotation", "Xrotation") for cs in skeleton.channels)

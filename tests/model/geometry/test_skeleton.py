@@ -29,8 +29,9 @@ from gesturecast.model.geometry.skeleton import (
 
 
 @pytest.fixture(scope="module")
-def zeggs(data_dir: Path) -> Motion:
-    return read_bvh(data_dir / "zeggs/067_Speech_2_x_1_0.bvh")
+def mixamo(data_dir: Path) -> Motion:
+    """A real Mixamo clip: 55 joints incl. 30 finger joints, eyes and a HeadTop_End leaf, 69 frames."""
+    return read_bvh(data_dir / "bvh/test_freebvh.bvh")
 
 
 def _random_motion(frames: int = 7, fps: float = 60.0, seed: int = 0) -> Motion:
@@ -111,17 +112,18 @@ def test_skeleton_errors() -> None:
         Skeleton.from_dict({"names": ["a"]})
 
 
-def test_select_joints_dropping_leaves_is_exact(zeggs: Motion) -> None:
-    subset = drop_joints_matching(zeggs, FINGER_PATTERNS + END_PATTERNS)
-    dropped = set(zeggs.skeleton.names) - set(subset.skeleton.names)
-    assert len(dropped) == 75 - subset.skeleton.num_joints and not any(n.endswith("End") for n in subset.skeleton.names)
-    assert "RightHandThumb1" in dropped and "RightHand" in subset.skeleton.names
-    original = zeggs.skeleton
+def test_select_joints_dropping_leaves_is_exact(mixamo: Motion) -> None:
+    subset = drop_joints_matching(mixamo, FINGER_PATTERNS + END_PATTERNS)
+    dropped = set(mixamo.skeleton.names) - set(subset.skeleton.names)
+    assert len(dropped) == 55 - subset.skeleton.num_joints and not any(n.endswith("End") for n in subset.skeleton.names)
+    assert "mixamorig:RightHandThumb1" in dropped and "mixamorig:RightHand" in subset.skeleton.names
+    original = mixamo.skeleton
     assert subset.skeleton.channels == tuple(original.channels[original.index(n)] for n in subset.skeleton.names)
-    for want, got in zip(_world_of(zeggs, subset.skeleton.names), _world_of(subset, subset.skeleton.names)):
+    for want, got in zip(_world_of(mixamo, subset.skeleton.names), _world_of(subset, subset.skeleton.names)):
         np.testing.assert_allclose(got, want, atol=1e-9)
     leaves = {subset.skeleton.names[j] for j, _ in subset.skeleton.end_sites}
-    assert {"Head", "RightHand", "LeftHand", "RightToeBase", "LeftToeBase"} <= leaves
+    ends = ("LeftEye", "RightEye", "RightHand", "LeftHand", "RightToeBase", "LeftToeBase")
+    assert {f"mixamorig:{n}" for n in ends} <= leaves
 
 
 def test_select_joints_dropping_middle_and_root_is_exact() -> None:
@@ -135,16 +137,16 @@ def test_select_joints_dropping_middle_and_root_is_exact() -> None:
     np.testing.assert_allclose(subset.skeleton.offsets[1], motion.skeleton.offsets[[2, 3]].sum(0))
 
 
-def test_restore_joints_after_dropping_leaves_is_exact(zeggs: Motion) -> None:
-    short = Motion(zeggs.skeleton, zeggs.rotations[:50], zeggs.positions[:50], zeggs.fps)
+def test_restore_joints_after_dropping_leaves_is_exact(mixamo: Motion) -> None:
+    short = Motion(mixamo.skeleton, mixamo.rotations[:50], mixamo.positions[:50], mixamo.fps)
     subset = drop_joints_matching(short, FINGER_PATTERNS + END_PATTERNS)
-    full = restore_joints(subset, zeggs.skeleton)
-    assert full.skeleton is zeggs.skeleton
+    full = restore_joints(subset, mixamo.skeleton)
+    assert full.skeleton is mixamo.skeleton
     for want, got in zip(_world_of(short, subset.skeleton.names), _world_of(full, subset.skeleton.names)):
         np.testing.assert_allclose(got, want, atol=1e-9)
-    thumb = zeggs.skeleton.index("LeftHandThumb2")
+    thumb = mixamo.skeleton.index("mixamorig:LeftHandThumb2")
     np.testing.assert_allclose(np.abs(full.rotations[:, thumb, 0]), 1.0)
-    np.testing.assert_allclose(full.positions[:, thumb], np.broadcast_to(zeggs.skeleton.offsets[thumb], (50, 3)))
+    np.testing.assert_allclose(full.positions[:, thumb], np.broadcast_to(mixamo.skeleton.offsets[thumb], (50, 3)))
 
 
 def test_restore_joints_after_dropping_a_rest_middle_joint() -> None:
@@ -156,11 +158,12 @@ def test_restore_joints_after_dropping_a_rest_middle_joint() -> None:
     np.testing.assert_allclose(quat_to_matrix(full.rotations), quat_to_matrix(motion.rotations), atol=1e-9)
 
 
-def test_joint_patterns(zeggs: Motion) -> None:
-    assert joints_matching(zeggs.skeleton, ["re:Left(Arm|ForeArm)"]) == ("LeftArm", "LeftForeArm")
-    assert len(joints_matching(zeggs.skeleton, FINGER_PATTERNS)) == 40
+def test_joint_patterns(mixamo: Motion) -> None:
+    arm = ("mixamorig:LeftArm", "mixamorig:LeftForeArm")
+    assert joints_matching(mixamo.skeleton, ["re:mixamorig:Left(Arm|ForeArm)"]) == arm
+    assert len(joints_matching(mixamo.skeleton, FINGER_PATTERNS)) == 30
     with pytest.raises(GesturecastError, match="invalid joint pattern"):
-        joints_matching(zeggs.skeleton, ["re:("])
+        joints_matching(mixamo.skeleton, ["re:("])
 
 
 def test_resample_integer_ratio_is_exact_subsampling() -> None:

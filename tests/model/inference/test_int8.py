@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from gesturecast.model.features.audio_io import load_audio
+from helpers.data import real_speech
+
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.training.generate import generate_features
-from gesturecast.model.features.motion_features import features_to_world
+from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.features.motion_decoding import features_to_world
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.inference.int8 import is_quantized, quantize_model
 from gesturecast.stream.cli import main
-from gesturecast.stream.live.generator import StreamingGenerator, make_step_backend
+from gesturecast.model.inference.backends import make_step_backend
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
 
 #: Documented bound (docs/performance.md): root-space joint-position MAE of int8 vs fp32, cm.
 INT8_MAE_CM = 0.5
@@ -30,11 +32,9 @@ def model(trained_run) -> PretrainedModel:
 
 
 @pytest.fixture(scope="module")
-def speech(data_dir) -> np.ndarray:
-    """60 s of the real ZEGGS take's speech."""
-    audio = load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")
-    assert audio.shape[0] >= 60 * 16000
-    return audio[: 60 * 16000]
+def speech() -> np.ndarray:
+    """60 s of real speech (the ARCTIC sentences in turn with pauses, after 2.5 s of silence)."""
+    return real_speech(60.0, lead=2.5)
 
 
 def test_only_the_generator_cells_and_output_are_quantized(model):

@@ -11,13 +11,14 @@ import torch
 from threadpoolctl import threadpool_info
 from torch import nn
 
-from gesturecast.model.features.audio_io import load_audio
+from helpers.data import real_speech
+
 from gesturecast.model.nets.config import load_config
-from gesturecast.model.features.motion_features import features_to_world
+from gesturecast.model.features.motion_decoding import features_to_world
 from gesturecast.model.nets.networks import GestureModel
 from gesturecast.model.inference.numpy_step import (ROWWISE_MAX_ROWS, ROWWISE_MIN_WEIGHTS, NumpyStepModel, PackedGRUCell,
                                       PackedLinear, pack_model, product)
-from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.inference.pretrained import PretrainedModel, default_model_path
 from gesturecast.model.inference.int8 import is_quantized, quantize_model
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.core.threads import set_threads
@@ -145,11 +146,11 @@ def test_set_threads_limits_numpy_blas_too() -> None:
         set_threads(before)
 
 
-def test_numpy_step_stays_within_float_rounding_of_torch_over_60s_of_real_speech(trained_run, data_dir) -> None:
-    """A trained model stepped closed loop for 60 s by both backends: joint positions (cm, root integrated) agree
-    to float32 rounding, so the numpy default streams what the torch model streams."""
-    model = PretrainedModel.load(trained_run / "model.pt")
-    audio = load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")[: 60 * 16000]
+def test_numpy_step_stays_within_float_rounding_of_torch_over_60s_of_real_speech() -> None:
+    """The shipped default model stepped closed loop for 60 s by both backends: joint positions (cm, root
+    integrated) agree to float32 rounding, so the numpy default streams what the torch model streams."""
+    model = PretrainedModel.load(default_model_path())
+    audio = real_speech(60.0, lead=2.5)
     feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
     assert feats.shape[0] >= 1800
     embedding = model.style_embedding(next(iter(model.styles)))

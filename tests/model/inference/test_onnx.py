@@ -12,17 +12,20 @@ pytest.importorskip("onnx", reason="onnx is not installed (the dev extras instal
 pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the dev extras install it: pip install -e \".[dev]\")")
 
 import onnx  # noqa: E402
+from helpers.data import real_speech  # noqa: E402
 
-from gesturecast.model.features.audio_io import load_audio  # noqa: E402
 from gesturecast.model.geometry.bvh import read_bvh  # noqa: E402
 from gesturecast.model.core.errors import GesturecastError, InputFileError  # noqa: E402
-from gesturecast.model.features.motion_features import features_to_world  # noqa: E402
+from gesturecast.model.features.motion_decoding import features_to_world  # noqa: E402
 from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
 from gesturecast.model.inference.pretrained import PretrainedModel  # noqa: E402
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features  # noqa: E402
-from gesturecast.stream.tools.bench import BATCHES, COMPONENTS, VARIANTS, target_checks  # noqa: E402
+from gesturecast.stream.tools.bench.batching import BATCHES  # noqa: E402
+from gesturecast.stream.tools.bench.frame_costs import COMPONENTS  # noqa: E402
+from gesturecast.stream.tools.bench.run import VARIANTS  # noqa: E402
+from gesturecast.stream.tools.bench.targets import target_checks  # noqa: E402
 from gesturecast.stream.cli import main  # noqa: E402
-from gesturecast.stream.live.generator import make_step_backend  # noqa: E402
+from gesturecast.model.inference.backends import make_step_backend  # noqa: E402
 from gesturecast.model.inference.onnx_runtime import OnnxStepBackend  # noqa: E402
 
 #: ONNX vs torch step, normalised pose features, over 300 frames.
@@ -45,8 +48,9 @@ def exported(model, trained_run, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def speech(data_dir) -> np.ndarray:
-    return load_audio(data_dir / "zeggs" / "067_Speech_2_x_1_0.wav")[: 60 * 16000]
+def speech() -> np.ndarray:
+    """60 s of real speech (the ARCTIC sentences in turn with pauses, after 2.5 s of silence)."""
+    return real_speech(60.0, lead=2.5)
 
 
 def test_export_has_documented_names_dynamic_batch_and_metadata(exported, model):

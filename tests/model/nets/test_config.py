@@ -1,4 +1,5 @@
-"""Model configs: shipped TOML files, strict keys and types, errors that name the file, dict round trip."""
+"""Model configs: shipped TOML files and their bases (extends), strict keys and types, errors that name the file and
+line, dict round trip."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from gesturecast.model.nets.config import ModelConfig, load_config, shipped_configs
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.nets.config import ModelConfig, load_config, shipped_configs
 
 
 def test_paper_config_holds_the_paper_sizes() -> None:
@@ -101,3 +102,70 @@ def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
         load_config(tmp_path / "absent.toml")
     with pytest.raises(GesturecastError, match="no config named 'huge'.*paper"):
         load_config("huge")
+
+
+def test_default_config_equals_the_one_stored_in_the_shipped_model() -> None:
+    # default.toml only says what it changes from small.toml: resolved, it must be the config the model was trained with
+    from importlib.resources import files
+
+    from gesturecast.model.nets.checkpoint import load_checkpoint
+
+    stored = load_checkpoint(Path(str(files("gesturecast.model") / "assets" / "default.pt")))["config"]
+    assert load_config("default").to_dict() == stored
+    assert ModelConfig.from_dict(stored) == load_config("default")
+
+
+def test_extends_applies_only_the_changes_and_keeps_its_own_name(tmp_path: Path) -> None:
+    path = tmp_path / "wide.toml"
+    path.write_text('extends = "small"\n[generator]\ngru_size = 512\n[data]\ndrop = ["*End"]\n', encoding="utf-8")
+    cfg, small = load_config(path), load_config("small")
+    assert cfg.name == "wide" and cfg.generator.gru_size == 512 and cfg.data.drop == ("*End",)
+    assert cfg.generator.layers == small.generator.layers and cfg.style_encoder == small.style_encoder
+    assert cfg.train == small.train and cfg.data.root_joint == small.data.root_joint
+
+
+def test_extends_a_file_beside_it_recursively(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text('extends = "default"\n[train]\nbatch = 4\n', encoding="utf-8")
+    (tmp_path / "sub").mkdir()
+    child = tmp_path / "sub" / "child.toml"
+    child.write_text('extends = "../base.toml"\nname = "kid"\n[train]\nsteps = 7\n', encoding="utf-8")
+    cfg, default = load_config(child), load_config("default")
+    assert (cfg.name, cfg.train.batch, cfg.train.steps) == ("kid", 4, 7)
+    assert cfg.train.lr_decay == default.train.lr_decay and cfg.loss == default.loss
+
+
+def test_extends_cycle_and_unknown_base_name_the_file_and_line(tmp_path: Path) -> None:
+    first, second = tmp_path / "first.toml", tmp_path / "second.toml"
+    first.write_text('name = "a"\nextends = "second.toml"\n', encoding="utf-8")
+    second.write_text('extends = "first.toml"\n', encoding="utf-8")
+    with pytest.raises(InputFileError) as caught:
+        load_config(first)
+    assert str(caught.value) == f"{second}:1: 'extends' makes a cycle: first.toml -> second.toml -> first.toml"
+    itself = tmp_path / "itself.toml"
+    itself.write_text('extends = "itself.toml"\n', encoding="utf-8")
+    with pytest.raises(InputFileError, match="makes a cycle: itself.toml -> itself.toml"):
+        load_config(itself)
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text('name = "u"\nextends = "huge"\n[train]\nlr = 1\n', encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"unknown\.toml:2: 'extends' names no config 'huge' \(shipped: .*small"):
+        load_config(unknown)
+    missing = tmp_path / "missing.toml"
+    missing.write_text('extends = "nowhere/base.toml"\n', encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"missing\.toml:1: 'extends': no such file .*nowhere"):
+        load_config(missing)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("extends = 3\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"bad\.toml:1: 'extends' must be the name or path of a config"):
+        load_config(bad)
+
+
+def test_a_config_that_extends_is_still_strict(tmp_path: Path) -> None:
+    path = tmp_path / "typo.toml"
+    path.write_text('extends = "small"\n[train]\nbatchsize = 8\n', encoding="utf-8")
+    with pytest.raises(InputFileError) as caught:
+        load_config(path)
+    assert str(caught.value) == f"{path}:3: unknown key 'train.batchsize'"
+    nested = tmp_path / "nested.toml"
+    nested.write_text('[train]\nextends = "small"\n', encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"nested\.toml:2: unknown key 'train.extends'"):
+        load_config(nested)

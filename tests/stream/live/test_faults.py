@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import soundfile as sf
 import torch
+from helpers.data import write_real_speech
 from helpers.fake_microphone import FakeDevice, speech_clip
 
 from gesturecast.model.features.audio_io import resample
@@ -25,7 +25,7 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.engine import Engine
 from gesturecast.stream.wire.frame import Frame
-from gesturecast.stream.live.generator import StreamingGenerator
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.session import SessionOptions, build_engine, stream_info
 from gesturecast.stream.live.sources import MicSource, WavSource
@@ -69,12 +69,9 @@ def model(trained_run: Path) -> PretrainedModel:
 
 
 @pytest.fixture(scope="module")
-def speech_wav(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Ten seconds of the real ZEGGS take."""
-    audio, rate = sf.read(data_dir / "zeggs/067_Speech_2_x_1_0.wav")
-    path = tmp_path_factory.mktemp("faults") / "ten.wav"
-    sf.write(path, audio[: 10 * rate], rate)
-    return path
+def speech_wav(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Ten seconds of real speech (2.5 s of silence, then the ARCTIC sentences with pauses)."""
+    return write_real_speech(tmp_path_factory.mktemp("faults") / "ten.wav", 10.0, lead=2.5)
 
 
 # ---------------------------------------------------------------- microphone

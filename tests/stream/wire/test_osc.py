@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import json
-import shutil
 import socket
-import subprocess
-import threading
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.prerequisites import missing
 from pythonosc.osc_bundle_builder import IMMEDIATELY as IMMEDIATELY_PYTHON_OSC
 from pythonosc.osc_bundle_builder import OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 from pythonosc.osc_packet import OscPacket
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.stream.wire.frame import HUMAN_BODY_BONES, Frame, StreamInfo, allocate_frame, parse_hostport
 from gesturecast.stream.wire.osc_codec import (
     OscBundle,
     OscDecodeError,
@@ -31,12 +23,22 @@ from gesturecast.stream.wire.osc_codec import (
     encode_message,
     iter_messages,
 )
-from gesturecast.stream.wire.osc_publisher import (MAX_DATAGRAM, OscPublisher, frame_datagrams, items_per_chunk,
-                                             skeleton_chunks, skeleton_datagrams)
-from gesturecast.stream.wire.vmc_publisher import VmcPublisher
-
-from helpers.osc import UdpCollector, decode_with_node, node_args, publish_paced, random_quaternions, synthetic_frames, synthetic_info
-
+from gesturecast.stream.wire.osc_publisher import (
+    MAX_DATAGRAM,
+    OscPublisher,
+    frame_datagrams,
+    items_per_chunk,
+    skeleton_chunks,
+    skeleton_datagrams,
+)
+from helpers.osc import (
+    UdpCollector,
+    decode_with_node,
+    node_args,
+    publish_paced,
+    synthetic_frames,
+    synthetic_info,
+)
 
 # ---------------------------------------------------------------- the codec
 
@@ -232,29 +234,3 @@ def test_unresolvable_host_is_a_user_error() -> None:
     with pytest.raises(GesturecastError, match="cannot resolve"):
         OscPublisher("no-such-host.invalid", 9000)
 
-
-# ---------------------------------------------------------------- addresses
-
-
-@pytest.mark.parametrize(
-    "text, expected",
-    [
-        ("", ("127.0.0.1", 9000)),
-        ("9001", ("127.0.0.1", 9001)),
-        (":9001", ("127.0.0.1", 9001)),
-        ("studio.local", ("studio.local", 9000)),
-        ("192.168.1.20:39540", ("192.168.1.20", 39540)),
-        ("[::1]:8000", ("::1", 8000)),
-        ("[::1]", ("::1", 9000)),
-        ("::1", ("::1", 9000)),
-    ],
-)
-def test_parse_hostport(text: str, expected: tuple[str, int]) -> None:
-    assert parse_hostport(text, "127.0.0.1", 9000) == expected
-
-
-@pytest.mark.parametrize("text, reason", [("host:http", "not a number"), ("host:0", "outside"),
-                                          ("host:70000", "outside"), ("[::1", "IPv6"), ("[::1]x", "IPv6")])
-def test_parse_hostport_errors(text: str, reason: str) -> None:
-    with pytest.raises(GesturecastError, match=reason):
-        parse_hostport(text, "127.0.0.1", 9000)

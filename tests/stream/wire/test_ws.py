@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.osc import synthetic_frames, synthetic_info
 from websockets.asyncio.client import ClientConnection, connect
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.stream.wire.frame import StreamInfo
 from gesturecast.stream.wire.ws_protocol import (
     MAX_CONTROL_BYTES,
     BlendControl,
@@ -36,6 +35,8 @@ from gesturecast.stream.wire.ws_protocol import (
     parse_control,
 )
 from gesturecast.stream.wire.ws_server import ClientStats, WebSocketServer
+from helpers.osc import synthetic_frames, synthetic_info
+from helpers.ws import publish_paced
 
 FPS = 30.0
 
@@ -62,16 +63,6 @@ async def open_client(server: WebSocketServer) -> tuple[ClientConnection, dict]:
     """Connect and read the hello."""
     client = await connect(url(server), compression=None, open_timeout=10)
     return client, json.loads(await client.recv())
-
-
-def publish_paced(server: WebSocketServer, frames: Iterator[Frame], fps: float = FPS) -> int:
-    """Publish at `fps` to absolute deadlines, stamping each frame with perf_counter() to measure delay."""
-    start, count = time.perf_counter(), 0
-    for count, frame in enumerate(frames, 1):
-        time.sleep(max(0.0, start + (count - 1) / fps - time.perf_counter()))
-        frame.time = time.perf_counter()
-        server.publish(frame)
-    return count
 
 
 async def read_frames(client: ClientConnection, count: int, delays: list[float] | None = None) -> list[bytes]:

@@ -10,11 +10,11 @@ import torch
 
 from gesturecast.model.core.atomic import check_writable
 from gesturecast.model.features.audio_io import load_audio
-from gesturecast.model.geometry.bvh import write_bvh
-from gesturecast.model.features.motion_features import features_to_motion
-from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.geometry.skeleton import Motion, restore_joints
+from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
+from gesturecast.model.geometry.bvh import write_bvh
+from gesturecast.model.geometry.skeleton import Motion, restore_joints
+from gesturecast.model.inference.pretrained import PretrainedModel
 
 
 def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor) -> np.ndarray:

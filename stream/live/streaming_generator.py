@@ -1,39 +1,41 @@
-"""The streaming generator: 16 kHz audio in, one decoded pose per 30 fps frame out (DESIGN §5).
+"""The streaming generator: 16 kHz audio in, one decoded pose per 30 fps frame out.
 
-Per frame: causal speech features -> normalise -> GestureModel.step (batch 1, FiLM cached) ->
-denormalise -> local joint transforms + incrementally integrated root -> root mode -> FK. The math is
-the offline path's (`gesturecast.model.training.generate.generate_features` + `features_to_motion`), so a WAV
-streamed in chunks of any size gives the offline poses; state is fixed-size (nothing grows per frame).
+It keeps the streaming contract of docs/design.md ("Streaming contract"). Per frame: causal speech
+features -> normalise -> GestureModel.step (batch 1, FiLM cached) -> denormalise ->
+local joint transforms + incrementally integrated root -> root mode -> FK. The math is the offline path's
+(`gesturecast.model.inference.generate.generate_features` + `features_to_motion`, whose streaming twins are in
+model/features/motion_decoding.py), so a WAV streamed in chunks of any size gives the offline poses; state is
+fixed-size (nothing grows per frame). The step backends are model/inference/backends.py's.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Protocol, Sequence
 
 import numpy as np
 import torch
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.features.motion_features import FeatureLayout, axis_vector, features_to_local_matrices
-from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_from_matrix, quat_identity, quat_to_matrix
-from gesturecast.model.geometry.skeleton import forward_kinematics_matrices
-from gesturecast.model.features.speech_features import (SpeechFeatureConfig, StreamingSpeechFeatures, pose_frame_index_scalar,
-                                                  push_many)
 from gesturecast.model.core.threads import set_threads
+from gesturecast.model.features.motion_decoding import RootIntegrator, pose_transforms
+from gesturecast.model.features.speech_features import (
+    SpeechFeatureConfig,
+    StreamingSpeechFeatures,
+    pose_frame_index_scalar,
+    push_many,
+)
+from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
+from gesturecast.model.geometry.units import metres_per_unit
+from gesturecast.model.inference.backends import StepBackend, make_step_backend
+from gesturecast.model.inference.pretrained import PretrainedModel
 
 ROOT_MODES = ("free", "anchored", "locked")
-#: Step backends and precisions of `make_step_backend`.
-BACKENDS = ("numpy", "torch", "onnx")
-PRECISIONS = ("fp32", "int8")
 #: Time constant (s) with which "anchored" pulls the root's translation back to the origin.
 ANCHOR_TAU_S = 2.0
 #: Farthest "anchored" lets the root get from the origin, in metres (converted to skeleton units).
 ANCHOR_RADIUS_M = 0.5
-#: Skeleton units per metre; skeletons in other units are treated as centimetres (ZEGGS, GENEA, BEAT).
-UNITS_PER_METRE = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
 #: Floor of the reported audio level (digital silence).
 SILENCE_DBFS = -120.0
 
@@ -63,108 +65,12 @@ class Pose:
         return quat_from_matrix(self.world_matrices)
 
 
-class StepBackend(Protocol):
-    """What the generator steps once per frame: the numpy step, a GestureModel (fp32 or its int8 copy) or an
-    onnxruntime session."""
-
-    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any: ...
-
-    def restyle(self, state: Any, style_embedding: torch.Tensor) -> Any: ...
-
-    def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]: ...
-
-
-def default_backend(precision: str = "fp32") -> str:
-    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest for one stream on
-    these CPUs and as fast as torch in batches: model/inference/numpy_step.py), torch for int8 (its dynamic quantisation)."""
-    return "torch" if precision == "int8" else "numpy"
-
-
-def make_step_backend(model: PretrainedModel, backend: str | None = None, precision: str = "fp32",
-                      threads: int = 1) -> StepBackend:
-    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
-    (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
-    backend = default_backend(precision) if backend is None else backend
-    if backend not in BACKENDS:
-        raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
-    if precision not in PRECISIONS:
-        raise GesturecastError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}")
-    if precision == "int8" and backend != "torch":
-        raise GesturecastError(f"the {backend} backend runs fp32: int8 runs on the torch backend (--backend torch)")
-    if backend == "onnx":
-        from gesturecast.model.inference.onnx_runtime import OnnxStepBackend
-
-        return OnnxStepBackend.from_model(model, threads)
-    if precision == "int8":
-        from gesturecast.model.inference.int8 import quantize_model
-
-        return quantize_model(model.model)
-    if backend == "numpy":
-        return model.numpy_model
-    return model.inference_model
-
-
-class RootIntegrator:
-    """Incremental twin of `integrate_root`: frame 0 at identity/origin; frame t turns by its yaw rate / fps,
-    then moves by its velocity / fps in its own frame (running sums in the offline cumsum's order)."""
-
-    def __init__(self, layout: FeatureLayout, fps: float) -> None:
-        self._up = axis_vector(layout.up_axis)
-        self._velocity, self._rate = layout.root_velocity, layout.root_angular_velocity
-        self._fps = fps
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to before frame 0."""
-        self._frames = 0
-        self._yaw = 0.0
-        self._position = np.zeros(3)
-
-    def step(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Root rotation (4,) and position (3,) of the next frame, given its raw features (D,)."""
-        rotations, positions = RootIntegrator.step_streams([self], features[None])
-        return rotations[0], positions[0]
-
-    @staticmethod
-    def step_streams(integrators: Sequence[RootIntegrator], features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`step` of several integrators (of one layout) at once, row r of features (B, D) for integrator r:
-        rotations (B, 4) and positions (B, 3), in one batch of array operations."""
-        first = integrators[0]
-        started = np.array([r._frames > 0 for r in integrators])
-        turn = np.sum(features[:, first._rate] * first._up, axis=-1) / first._fps
-        yaw = np.array([r._yaw for r in integrators]) + np.where(started, turn, 0.0)
-        rotations = quat_from_axis_angle(first._up, yaw)
-        moved = quat_apply(rotations, features[:, first._velocity]) / first._fps
-        positions = np.stack([r._position for r in integrators]) + np.where(started[:, None], moved, 0.0)
-        for r, y, p in zip(integrators, yaw, positions):
-            r._yaw, r._position, r._frames = float(y), p.copy(), r._frames + 1
-        return rotations, positions
-
-
 def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: float) -> np.ndarray:
     """Anchored root: add the free root's displacement this frame, shrink towards the origin by `decay`,
     and clip to `radius` (so the avatar wanders a little, smoothly, but never far)."""
     moved = (offset + delta) * decay
     norm = float(np.linalg.norm(moved))
     return moved * (radius / norm) if norm > radius else moved
-
-
-def pose_transforms(model: PretrainedModel, features: np.ndarray, root_rotations: np.ndarray,
-                    root_positions: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Raw features (B, D) of B frames and their roots (B, 4), (B, 3) -> local rotations (B, J, 4) and
-    positions (B, J, 3), BVH-style (the skeleton's roots placed in the world), world rotation matrices
-    (B, J, 3, 3) and positions (B, J, 3), and joint 0 in the root frame (B, 4), (B, 3), by matrix FK:
-    one batch of array operations for any B."""
-    skeleton = model.skeleton
-    roots = list(skeleton.children(-1))
-    matrices, positions = features_to_local_matrices(features, model.layout, skeleton)
-    base_matrix, base_position = matrices[:, 0].copy(), positions[:, 0].copy()
-    root_matrices = quat_to_matrix(root_rotations)[:, None]
-    matrices[:, roots] = root_matrices @ matrices[:, roots]
-    positions[:, roots] = root_positions[:, None] + (root_matrices @ positions[:, roots, :, None])[..., 0]
-    world_matrices, world_positions = forward_kinematics_matrices(matrices, positions, skeleton.parents)
-    rotations = quat_from_matrix(np.concatenate([matrices, base_matrix[:, None]], axis=1))
-    return rotations[:, :-1], positions, world_matrices, world_positions, rotations[:, -1], base_position
 
 
 def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
@@ -186,7 +92,7 @@ def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[i
         for row, generator in enumerate(streams):
             root_rotations[row], root_positions[row] = generator.apply_root_mode(root_rotations[row],
                                                                                  root_positions[row])
-        transforms = pose_transforms(model, features, root_rotations, root_positions)
+        transforms = pose_transforms(features, model.layout, model.skeleton, root_rotations, root_positions)
         _read_only(features, root_rotations, root_positions, *transforms)  # and so every row view handed out
         for row, k in enumerate(active):
             poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
@@ -236,8 +142,9 @@ class StreamingGenerator:
     """One live stream of poses from audio with a style; `push` audio as it arrives, get poses back.
 
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
-    intra-op and numpy's BLAS threads for the process (one is best for latency: DESIGN §7). `backend` steps
-    the networks (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given inputs.
+    intra-op and numpy's BLAS threads for the process (one is best for latency: docs/design.md, "Performance").
+    `backend` steps the networks (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given
+    inputs.
     """
 
     def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,
@@ -260,7 +167,7 @@ class StreamingGenerator:
         self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
         self._root = RootIntegrator(model.layout, model.fps)
         self._decay = math.exp(-1.0 / (model.fps * ANCHOR_TAU_S))
-        self.anchor_radius = ANCHOR_RADIUS_M * UNITS_PER_METRE.get(model.skeleton.units, 100.0)
+        self.anchor_radius = ANCHOR_RADIUS_M / metres_per_unit(model.skeleton.units)
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self.reset()
@@ -396,7 +303,7 @@ class StreamingGenerator:
         """What a stream paused before its first frame holds: the initial (rest) pose at the origin."""
         features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
         rotation, position = quat_identity((1,)), np.zeros((1, 3))
-        transforms = pose_transforms(self.model, features[None], rotation, position)
+        transforms = pose_transforms(features[None], self.model.layout, self.model.skeleton, rotation, position)
         _read_only(features, rotation, position, *transforms)
         return self.finish_pose(-1, features, rotation[0], position[0], *(t[0] for t in transforms), SILENCE_DBFS)
 

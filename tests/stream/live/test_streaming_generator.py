@@ -1,5 +1,5 @@
 """The streaming generator: offline parity for any chunking, causality, determinism, style crossfades,
-root modes, pausing and reset, on a tiny model trained for two steps on the real ZEGGS take."""
+root modes, pausing and reset, on a tiny model trained for two steps on a synthesised take."""
 
 from __future__ import annotations
 
@@ -9,27 +9,25 @@ from typing import Iterator
 import numpy as np
 import pytest
 import torch
+from helpers.corpus import TAKE
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.training.generate import generate_features
-from gesturecast.model.features.motion_features import FeatureLayout, features_to_motion, integrate_root
-from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
+from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.geometry.rotations import quat_apply, quat_inv, quat_mul
 from gesturecast.model.features.speech_features import samples_needed
 from gesturecast.model.training.train import train, with_overrides
-from gesturecast.stream.live.generator import (
+from gesturecast.stream.live.streaming_generator import (
     SILENCE_DBFS,
     Pose,
-    RootIntegrator,
     StreamingGenerator,
     anchor_step,
     audio_levels,
 )
 
-TAKE = "067_Speech_2_x_1_0"
 SR = 16000
 
 
@@ -40,16 +38,10 @@ def _one_thread() -> None:
 
 
 @pytest.fixture(scope="module")
-def tiny_model(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> PretrainedModel:
-    """The small config trained for two steps on the ZEGGS take (weights are nearly random, which is fine here)."""
-    root = tmp_path_factory.mktemp("tiny_model")
-    src = root / "src"
-    src.mkdir()
-    for ext in ("bvh", "wav"):
-        (src / f"{TAKE}.{ext}").symlink_to(data_dir / "zeggs" / f"{TAKE}.{ext}")
+def tiny_model(prepared_take: Path, tmp_path_factory: pytest.TempPathFactory) -> PretrainedModel:
+    """The small config trained for two steps on the synthesised take (weights nearly random, which is fine here)."""
     cfg = with_overrides(load_config("small"), batch=2, log_every=1, checkpoint_every=2)
-    prepare_dataset("folder", src, root / "prepared", cfg.data, PrepareOptions(workers=1))
-    return PretrainedModel.load(train(cfg, root / "prepared", root / "run", max_steps=2))
+    return PretrainedModel.load(train(cfg, prepared_take, tmp_path_factory.mktemp("tiny_model") / "run", max_steps=2))
 
 
 @pytest.fixture(scope="module")
@@ -72,22 +64,6 @@ def _stream(generator: StreamingGenerator, audio: np.ndarray, chunk: int) -> lis
 
 def _features(poses: list[Pose]) -> np.ndarray:
     return np.stack([p.features for p in poses])
-
-
-def test_root_integrator_equals_integrate_root() -> None:
-    layout = FeatureLayout(num_joints=2)
-    rng = np.random.default_rng(3)
-    features = rng.normal(size=(200, layout.dim))
-    features[:, layout.root_angular_velocity] *= 3.0
-    features[:, layout.root_velocity] += [20.0, 0.0, 10.0]
-    rotation, position = integrate_root(features, layout, 30.0)
-    integrator = RootIntegrator(layout, 30.0)
-    steps = [integrator.step(f) for f in features]
-    np.testing.assert_allclose(np.stack([r for r, _ in steps]), rotation, atol=1e-12)
-    np.testing.assert_allclose(np.stack([p for _, p in steps]), position, atol=1e-9)
-    assert np.abs(position[-1]).max() > 1.0  # the comparison covers real motion
-    integrator.reset()
-    np.testing.assert_array_equal(integrator.step(features[5])[1], np.zeros(3))
 
 
 def test_anchor_step_is_bounded_and_returns_home() -> None:
@@ -143,8 +119,8 @@ def test_causal_end_to_end(tiny_model: PretrainedModel, speech: np.ndarray) -> N
 
 
 def test_deterministic_for_a_seed_and_vary_differs(tiny_model: PretrainedModel, speech: np.ndarray,
-                                                    data_dir: Path) -> None:
-    style, clip = str(data_dir / "zeggs" / f"{TAKE}.bvh"), speech[: SR * 2]
+                                                    synth_take: Path) -> None:
+    style, clip = str(synth_take / f"{TAKE}.bvh"), speech[: SR * 2]
 
     def run(seed: int) -> np.ndarray:
         generator = StreamingGenerator(tiny_model, style)

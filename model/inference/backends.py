@@ -1,0 +1,58 @@
+"""Step backends: what steps the networks once per frame (numpy fp32, torch fp32 or int8, onnxruntime fp32), the
+interface they share and the factory that picks one for a model. Light to import (the CLI reads its vocabulary)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+from gesturecast.model.core.errors import GesturecastError
+
+if TYPE_CHECKING:
+    import torch
+
+    from gesturecast.model.inference.pretrained import PretrainedModel
+
+#: Step backends and precisions of `make_step_backend`.
+BACKENDS = ("numpy", "torch", "onnx")
+PRECISIONS = ("fp32", "int8")
+
+
+class StepBackend(Protocol):
+    """What a streaming generator steps once per frame: the numpy step, a GestureModel (fp32 or its int8 copy) or an
+    onnxruntime session."""
+
+    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any: ...
+
+    def restyle(self, state: Any, style_embedding: torch.Tensor) -> Any: ...
+
+    def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]: ...
+
+
+def default_backend(precision: str = "fp32") -> str:
+    """The step backend a precision runs on unless one is asked for: numpy for fp32 (the fastest for one stream on
+    these CPUs and as fast as torch in batches: numpy_step.py), torch for int8 (its dynamic quantisation)."""
+    return "torch" if precision == "int8" else "numpy"
+
+
+def make_step_backend(model: PretrainedModel, backend: str | None = None, precision: str = "fp32",
+                      threads: int = 1) -> StepBackend:
+    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
+    (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
+    backend = default_backend(precision) if backend is None else backend
+    if backend not in BACKENDS:
+        raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if precision not in PRECISIONS:
+        raise GesturecastError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}")
+    if precision == "int8" and backend != "torch":
+        raise GesturecastError(f"the {backend} backend runs fp32: int8 runs on the torch backend (--backend torch)")
+    if backend == "onnx":
+        from gesturecast.model.inference.onnx_runtime import OnnxStepBackend
+
+        return OnnxStepBackend.from_model(model, threads)
+    if precision == "int8":
+        from gesturecast.model.inference.int8 import quantize_model
+
+        return quantize_model(model.model)
+    if backend == "numpy":
+        return model.numpy_model
+    return model.inference_model
