@@ -7,13 +7,13 @@ modules are imported inside the handlers so `gesturecast --help` stays fast and 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from collections.abc import Callable
 from importlib import import_module
 from importlib.metadata import version
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.stream.commands._signals import ignore_signals
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -57,8 +57,7 @@ def run_and_exit() -> None:
     Ctrl-C must not kill a process whose work is done: Python resets its own handlers at exit; `main` itself
     leaves no signal ignored, since in-process callers' later child processes would inherit that)."""
     code = main()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, signal.SIG_IGN)
+    ignore_signals()
     sys.exit(code)
 
 

@@ -1,44 +1,33 @@
 """Many avatars in one process (`gesturecast stream --avatars FILE.toml`): the avatars file and its runner.
 
-Each [[avatar]] has its own source, style, root mode and publishers (its own ports); all avatars of one
-model are stepped by one BatchedGenerator call per frame. The file is polled every second: avatars
-added to it join, removed ones leave, changed ones restart; a file that no longer parses is reported
-and the running set kept. Pacing: a batch steps when every avatar has its next frame's audio; an
-avatar whose audio is late by more than one frame period is held so the others go on (see batched.py).
+Each [[avatar]] has its own source, style, root mode and publishers (its own ports); they all run in one
+FrameLoop (loop.py), where the avatars of one model are stepped by one BatchedGenerator call per frame. The
+file is polled every second: avatars added to it join, removed ones leave, changed ones restart; a file that
+no longer parses is reported and the running set kept.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import sys
 import threading
 import time
-import tomllib
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
-from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.core.toml_file import read_toml
 from gesturecast.stream.live.batched import BatchedGenerator
-from gesturecast.stream.live.engine import Engine, RunSummary, fill_many
-from gesturecast.stream.wire.frame import Frame, parse_hostport
-from gesturecast.stream.live.generator import ROOT_MODES, Pose, StreamingGenerator, make_step_backend
-from gesturecast.stream.live.retarget import Retargeter
-from gesturecast.stream.live.session import (DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, SessionOptions,
-                                        build_engine)
-from gesturecast.stream.live.sources import AudioBlock
+from gesturecast.stream.live.engine import RunSummary
+from gesturecast.stream.live.loop import FrameLoop
+from gesturecast.stream.live.session import SessionOptions, SharedModel, build_engine
+from gesturecast.stream.live.streaming_generator import ROOT_MODES
+from gesturecast.stream.wire.addresses import DEFAULT_HOST, DEFAULT_PORTS, TOKEN_VARIABLE, parse_hostport
 
 #: How often the avatars file is checked for changes (s).
 WATCH_PERIOD_S = 1.0
-#: How long the loop sleeps when no source had audio and nothing was stepped (s).
-IDLE_SLEEP_S = 0.002
-TOKEN_VARIABLE = "GESTURECAST_TOKEN"
-_DEFAULT_PORTS = {"osc": OSC_PORT, "vmc": VMC_PORT, "ws": WS_PORT}
-_SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map")
 
 
 @dataclass(frozen=True)
@@ -82,7 +71,7 @@ def _resolve(value: str | None, folder: Path, suffixes: tuple[str, ...] = ()) ->
     """A path relative to the avatars file's folder made absolute (only values ending in `suffixes`, if given)."""
     if value is None or (suffixes and not value.lower().endswith(suffixes)):
         return value
-    path = Path(value).expanduser()
+    path = Path(os.path.expanduser(value))  # "~nobody/x" stays as written (Path.expanduser would raise)
     return str(path if path.is_absolute() else folder / path)
 
 
@@ -109,10 +98,10 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
                              line)
     if entry.get("temperature", 0.0) < 0:
         raise InputFileError(path, f"{where}: temperature must be >= 0", line)
-    for key in _DEFAULT_PORTS:
+    for key in DEFAULT_PORTS:
         if key in entry:
             try:
-                parse_hostport(entry[key], DEFAULT_HOST, _DEFAULT_PORTS[key])
+                parse_hostport(entry[key], DEFAULT_HOST, DEFAULT_PORTS[key])
             except GesturecastError as exc:
                 raise InputFileError(path, f"{where}: {key}: {exc}", line) from None
     folder = path.parent
@@ -128,23 +117,14 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
 def _destinations(spec: AvatarSpec) -> list[tuple[str, tuple[str, int]]]:
     """The (protocol, (host, port)) pairs an avatar publishes to."""
     return [(key, parse_hostport(getattr(spec, key), DEFAULT_HOST, port))
-            for key, port in _DEFAULT_PORTS.items() if getattr(spec, key) is not None]
+            for key, port in DEFAULT_PORTS.items() if getattr(spec, key) is not None]
 
 
 def parse_avatars(path: str | Path, default_model: str | None = None) -> list[AvatarSpec]:
     """Read an avatars file: optional top-level `model`, then [[avatar]] tables with unique names and
     destinations. Every mistake is one InputFileError naming the file (and the line where known)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(path, f"cannot read the avatars file: {getattr(exc, 'strerror', None) or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        found = re.search(r"\(at line (\d+)", str(exc))
-        raise InputFileError(path, f"not valid TOML: {str(exc).split(' (at line')[0]}",
-                             int(found.group(1)) if found else None) from None
+    data, text = read_toml(path)
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         raise InputFileError(path, f"unknown key {unknown[0]!r} (top level: model, [[avatar]])")
@@ -166,23 +146,13 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
     return specs
 
 
-@dataclass
-class _Avatar:
-    """A running avatar: its spec, its engine (source, publishers, recorder, controls), its batch and
-    the arrival times of its frames that are queued but not stepped yet."""
-
-    spec: AvatarSpec
-    engine: Engine
-    batch: BatchedGenerator
-    arrivals: deque[float] = field(default_factory=deque)
-
-
 class AvatarRunner:
-    """Runs the avatars of a file until stopped; avatars join and leave as the file changes.
+    """The avatars of a file in one frame loop: reads the file and turns its changes into joins and leaves.
 
     `model` is the checkpoint used by avatars that name none; `fast` replays WAVs as fast as possible;
     `duration`: each avatar leaves after that many seconds of its audio. The run ends when stopped or
-    when every avatar's source has ended (an empty file keeps it waiting for joins).
+    when every avatar's source has ended (an empty file keeps it waiting for joins). Joins, leaves, file
+    mistakes and recording failures are reported on `status`.
     """
 
     def __init__(self, path: str | Path, *, model: str = "default", fast: bool = False,
@@ -191,15 +161,12 @@ class AvatarRunner:
         if backend == "onnx":
             raise GesturecastError("--avatars steps the numpy or torch backend in batches; --backend onnx is for one "
                                    "avatar")
-        self.path, self.default_model, self.fast, self.duration = Path(path), model, fast, duration
+        self.path, self.default_model, self.fast = Path(path), model, fast
         self.backend, self.precision, self.watch, self.status = backend, precision, watch, status
-        self._models: dict[str, PretrainedModel] = {}
-        self._batches: dict[str, BatchedGenerator] = {}
-        self._retargeters: dict[tuple[str, str | None], Retargeter] = {}
-        self._avatars: dict[str, _Avatar] = {}
-        self.summaries: dict[str, RunSummary] = {}
+        self.loop = FrameLoop(duration)
+        self._models: dict[str, SharedModel] = {}
+        self._specs: dict[str, AvatarSpec] = {}
         self.lines: list[str] = []
-        self._ended_any = False
         self._stamp = self._file_stamp()
         self._next_watch = time.monotonic() + WATCH_PERIOD_S
         specs = parse_avatars(self.path, model)
@@ -215,79 +182,60 @@ class AvatarRunner:
     @property
     def names(self) -> tuple[str, ...]:
         """The running avatars."""
-        return tuple(self._avatars)
+        return self.loop.names
+
+    @property
+    def summaries(self) -> dict[str, RunSummary]:
+        """The summary of every avatar that has left."""
+        return self.loop.summaries
 
     def batch_of(self, name: str) -> BatchedGenerator:
         """The batched generator stepping avatar `name`."""
-        return self._avatars[name].batch
+        return self.loop.batch_of(name)
 
-    def _model(self, spec: AvatarSpec) -> tuple[str, PretrainedModel, BatchedGenerator]:
-        """The shared model and batch of an avatar's checkpoint (loaded once per checkpoint)."""
+    def _shared(self, spec: AvatarSpec) -> SharedModel:
+        """The model, step backend and retargeters of an avatar's checkpoint (loaded once per checkpoint)."""
         key = spec.model or self.default_model
         if key not in self._models:
-            model = PretrainedModel.load(key)
-            self._models[key] = model
-            self._batches[key] = BatchedGenerator(model, make_step_backend(model, self.backend, self.precision))
-        return key, self._models[key], self._batches[key]
+            self._models[key] = SharedModel.load(key, self.backend, self.precision)
+        return self._models[key]
 
     def join(self, spec: AvatarSpec) -> None:
-        """Open an avatar's source and publishers and add it to its model's batch with a fresh state row."""
-        if spec.name in self._avatars:
+        """Open an avatar's source and publishers and add it to the loop (a fresh row of its model's batch)."""
+        if spec.name in self.loop.names:
             raise GesturecastError(f"avatar {spec.name!r} is already running")
-        key, model, batch = self._model(spec)
-        style = spec.style or next(iter(model.styles), None)
+        shared = self._shared(spec)
+        style = spec.style or next(iter(shared.model.styles), None)
         if style is None:
-            raise GesturecastError(f"{model.path} has no named styles: give avatar {spec.name!r} a style = \"CLIP.bvh\"")
-        generator = StreamingGenerator(model, style, seed=spec.seed, temperature=spec.temperature,
-                                       root_mode=spec.root)
-        options = SessionOptions(model=str(model.path), style=style, wav=spec.wav, mic=spec.mic, device=spec.device,
-                                 fast=self.fast, loop=spec.loop, osc=spec.osc, vmc=spec.vmc, ws=spec.ws,
-                                 record=spec.record, root=spec.root, seed=spec.seed, skeleton_map=spec.skeleton_map,
-                                 vmc_root=spec.vmc_root,
+            raise GesturecastError(f"{shared.model.path} has no named styles: give avatar {spec.name!r} a "
+                                   "style = \"CLIP.bvh\"")
+        options = SessionOptions(model=str(shared.model.path), style=style, wav=spec.wav, mic=spec.mic,
+                                 device=spec.device, fast=self.fast, loop=spec.loop, osc=spec.osc, vmc=spec.vmc,
+                                 ws=spec.ws, record=spec.record, root=spec.root, seed=spec.seed,
+                                 temperature=spec.temperature, skeleton_map=spec.skeleton_map,
+                                 vmc_root=spec.vmc_root, backend=self.backend, precision=self.precision,
                                  token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None)
-        engine, lines = build_engine(options, model=model)
-        engine.generator = generator  # the engine's controls now act on the lane the batch steps
-        engine.status = None
-        if engine.retargeter is not None:  # one per model and map, so fill_many retargets them in one call
-            engine.retargeter = self._retargeters.setdefault((key, spec.skeleton_map), engine.retargeter)
-        batch.add(spec.name, generator)
-        self._avatars[spec.name] = _Avatar(spec, engine, batch)
-        self.lines.extend(f"{spec.name}: {line}" for line in lines)
+        engine, endpoints = build_engine(options, shared, status=self.status, progress=False)
+        self.loop.join(spec.name, engine)
+        self._specs[spec.name] = spec
+        self.lines.extend(f"{spec.name}: {line}" for line in endpoints.lines())
 
     def leave(self, name: str) -> RunSummary:
         """Remove a running avatar: free its batch row, close its source, publishers and recorder."""
-        avatar = self._avatars.pop(name)
-        avatar.batch.remove(name)
-        summary = avatar.engine.summary
-        summary.latency_p50_ms, summary.latency_p99_ms = avatar.engine.latency.percentiles()
-        summary.wall_seconds = time.monotonic() - summary.first_frame_at if summary.frames else 0.0
-        summary.controls_dropped = avatar.engine.inbox.dropped
-        avatar.engine.close()
-        self.summaries[name] = summary
-        return summary
+        return self.loop.leave(name)
 
     def close(self) -> None:
         """Let every avatar leave."""
-        for name in list(self._avatars):
-            self.leave(name)
+        self.loop.close()
 
     def run(self, stop: threading.Event | None = None) -> dict[str, RunSummary]:
-        """The frame loop: read every source, step each batch when ready, publish; returns each avatar's summary."""
-        stop = stop or threading.Event()
-        try:
-            while not stop.is_set():
-                if self.watch and time.monotonic() >= self._next_watch:
-                    self.reload_if_changed()
-                busy = self._read_sources()
-                busy = self._step_batches() or busy
-                self._retire_ended()
-                if not self._avatars and self._ended_any:
-                    break
-                if not busy:
-                    time.sleep(IDLE_SLEEP_S)
-        finally:
-            self.close()
-        return self.summaries
+        """The frame loop, the file checked every WATCH_PERIOD_S between passes; returns each avatar's summary."""
+        return self.loop.run(stop, between=self._watch if self.watch else None)
+
+    def _watch(self) -> None:
+        """Check the file if WATCH_PERIOD_S has passed since the last check."""
+        if time.monotonic() >= self._next_watch:
+            self.reload_if_changed()
 
     def reload_if_changed(self) -> None:
         """If the file changed: join new avatars, let removed ones leave, restart changed ones. A file with
@@ -302,11 +250,11 @@ class AvatarRunner:
         except GesturecastError as exc:
             self._say(f"{exc}; keeping the running avatars")
             return
-        for name in [n for n, a in self._avatars.items() if specs.get(n) != a.spec]:
+        for name in [n for n in self.loop.names if specs.get(n) != self._specs[n]]:
             self.leave(name)
             self._say(f"avatar {name!r} left")
         for name, spec in specs.items():
-            if name not in self._avatars:
+            if name not in self.loop.names:
                 try:
                     self.join(spec)
                     self._say(f"avatar {name!r} joined")
@@ -321,61 +269,6 @@ class AvatarRunner:
             return None
         return info.st_mtime_ns, info.st_size
 
-    def _read_sources(self) -> bool:
-        """One non-blocking read per avatar; features are extracted (together for the avatars of one model) and
-        queued. True if any audio came."""
-        heard: dict[BatchedGenerator, dict[str, AudioBlock]] = {}
-        for name, avatar in self._avatars.items():
-            block = avatar.engine.source.read(timeout=0)
-            if block is not None:
-                avatar.engine.apply_controls()
-                heard.setdefault(avatar.batch, {})[name] = block
-        for batch, blocks in heard.items():
-            counts = batch.push_many({name: block.samples for name, block in blocks.items()})
-            for name, block in blocks.items():
-                self._avatars[name].arrivals.extend([block.arrival_time] * counts[name])
-        return bool(heard)
-
-    def _step_batches(self) -> bool:
-        """Step every batch that is ready, or whose oldest queued frame waited a frame period (holding
-        the avatars without audio); publish the poses. True if anything was stepped."""
-        stepped = False
-        for batch in self._batches.values():
-            while batch.names:
-                if not batch.ready():
-                    oldest = min((self._avatars[n].arrivals[0] for n in batch.names if self._avatars[n].arrivals),
-                                 default=None)
-                    if oldest is None or time.monotonic() - oldest < 1.0 / batch.model.fps:
-                        break
-                poses = batch.step(hold_missing=True)
-                avatars = [self._avatars[name] for name in poses]
-                frames = fill_many([avatar.engine for avatar in avatars], list(poses.values()))
-                for avatar, pose, frame in zip(avatars, poses.values(), frames):
-                    self._publish(avatar, pose, frame)
-                stepped = True
-        return stepped
-
-    def _publish(self, avatar: _Avatar, pose: Pose, frame: Frame) -> None:
-        """Hand one pose, filled into its frame, to the avatar's publishers and recorder and count it."""
-        engine, summary = avatar.engine, avatar.engine.summary
-        for publisher in engine.publishers:
-            publisher.publish(frame)
-        engine.latency.add((time.monotonic() - avatar.arrivals.popleft()) * 1000.0)
-        if engine.recorder is not None:
-            engine.recorder.add(pose.local_rotations, pose.local_positions)
-        if summary.frames == 0:
-            summary.first_frame_at = time.monotonic()
-        summary.frames += 1
-        summary.audio_seconds = pose.time
-
-    def _retire_ended(self) -> None:
-        """Avatars whose source ended (all its frames published) or that reached `duration` leave."""
-        for name, avatar in list(self._avatars.items()):
-            done = avatar.engine.source.ended and not avatar.batch.pending(name)
-            if done or (self.duration is not None and avatar.engine.summary.audio_seconds >= self.duration):
-                self.leave(name)
-                self._ended_any = True
-
     def _say(self, line: str) -> None:
         """A status line (joins, leaves, file mistakes)."""
         if self.status is not None:
@@ -386,22 +279,3 @@ class AvatarRunner:
 def summary_text(summaries: dict[str, RunSummary]) -> str:
     """One block per avatar, as printed when the run ends."""
     return "\n".join(f"{name}: {summary.text()}" for name, summary in summaries.items())
-
-
-def run_from_args(args: argparse.Namespace) -> int:
-    """`gesturecast stream --avatars FILE.toml`: run the avatars file until it ends or Ctrl-C."""
-    import signal
-
-    given = [flag for flag in _SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
-    if given:
-        raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
-    runner = AvatarRunner(args.avatars, model=args.model, fast=args.fast, duration=args.duration,
-                          backend=args.backend, precision=args.precision)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    for line in runner.lines:
-        print(line, flush=True)
-    summaries = runner.run(stop)
-    print(summary_text(summaries), flush=True)
-    return 0

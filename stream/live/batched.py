@@ -1,4 +1,5 @@
-"""B live streams of one model stepped in ONE network call per frame (issue 7: many avatars per process).
+"""B live streams of one model stepped in ONE network call per frame (many avatars in one process:
+`gesturecast stream --avatars`, docs/avatars.md).
 
 Each stream keeps its own StreamingGenerator as a *lane*: audio features, style crossfade and root modes
 stay per stream (`listen`, `advance_style`); the network step is shared, on one state of batch B whose
@@ -10,7 +11,8 @@ zeros, and an all-zero ring reads the same at every position, so the joiner is a
 position with nothing to copy. Leaving drops the row (later rows move up). Holding: a lane that has no
 audio for this frame yet can be held while the others step: its rows are restored afterwards and its
 ring buffers rolled by one slot, so its ring reads as if the shared position had not moved for it.
-Rows never mix, so every stream's poses equal those of running it alone (to float rounding).
+Rows never mix, so every stream's poses equal those of running it alone (to float rounding). A batch of one
+(a single `gesturecast stream`) takes any step backend, onnxruntime's too: only a second row needs a StreamState.
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ import numpy as np
 import torch
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.networks import ConvState
+from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.networks import ConvState
 from gesturecast.model.nets.streaming import StreamState
-from gesturecast.stream.live.generator import (Pose, StepBackend, StreamingGenerator, decode_streams, listen_many,
-                                          make_step_backend)
+from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, decode_streams, listen_many
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
@@ -94,23 +96,18 @@ class _Lane:
 class BatchedGenerator:
     """Many streams of one model, keyed by name; `push` audio per stream, `step` all ready ones at once.
 
-    `backend` is a step backend whose state is a StreamState (numpy fp32 by default, or torch fp32 or int8: see
-    `make_step_backend`), shared by every lane; the lanes' own backends are not used. Deterministic: each stream's
-    poses equal its StreamingGenerator's.
+    `backend` is the step backend shared by every lane (numpy fp32 by default, or torch fp32 or int8: see
+    `make_step_backend`); the lanes' own states are not used. More than one stream needs a backend whose state is
+    a StreamState (not onnxruntime's). Deterministic: each stream's poses equal its StreamingGenerator's.
     """
 
     def __init__(self, model: PretrainedModel, backend: StepBackend | None = None) -> None:
         self.model = model
         self.backend: StepBackend = make_step_backend(model) if backend is None else backend
-        y0 = model.initial_pose()
-        probe = torch.zeros(model.model.style_encoder.head.out_features // 2)
-        one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)
-        if not isinstance(one, StreamState):
-            raise GesturecastError("batched streams need the numpy or torch backend, not onnx")
-        self._dims = batch_dims(one, two)
+        self._dims: Any = None
         self._lanes: dict[str, _Lane] = {}
-        self._state: StreamState | None = None
-        self._embeddings = torch.zeros(0, probe.shape[0])
+        self._state: Any = None
+        self._embeddings = torch.zeros(0, model.model.style_encoder.head.out_features // 2)
         self.step_seconds: deque[float] = deque(maxlen=1024)
 
     @property
@@ -134,7 +131,7 @@ class BatchedGenerator:
             raise GesturecastError(f"stream {name!r} uses another model than this batch")
         embedding = generator.current_embedding
         fresh = self.backend.init_state(1, embedding, self.model.initial_pose())
-        self._state = fresh if self._state is None else concat_rows(self._state, fresh, self._dims)
+        self._state = fresh if self._state is None else concat_rows(self._state, fresh, self._batch_dims())
         self._embeddings = torch.cat([self._embeddings, embedding.reshape(1, -1)])
         self._lanes[name] = _Lane(generator, deque())
 
@@ -191,12 +188,23 @@ class BatchedGenerator:
                 hold_rows(self._state, before, missing, self._dims)
         rows = [row for row, lane in enumerate(lanes) if lane.pending]
         frames = [lanes[row].pending.popleft() for row in rows]
-        decoded = decode_streams([lanes[row].generator for row in rows], [index for index, _, _ in frames], y[rows],
+        outputs = y if len(rows) == len(lanes) else y[rows]  # indexing by a list copies: only when some are held
+        decoded = decode_streams([lanes[row].generator for row in rows], [index for index, _, _ in frames], outputs,
                                  [level for _, _, level in frames])
         names = list(self._lanes)
         poses = {names[row]: pose for row, pose in zip(rows, decoded)}
         self.step_seconds.append(time.perf_counter() - started)
         return poses
+
+    def _batch_dims(self) -> Any:
+        """The batch dimension of every state tensor (found once, when a second stream joins)."""
+        if self._dims is None:
+            y0, probe = self.model.initial_pose(), self._embeddings.new_zeros(self._embeddings.shape[1])
+            one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)
+            if not isinstance(one, StreamState):
+                raise GesturecastError("batched streams need the numpy or torch backend, not onnx")
+            self._dims = batch_dims(one, two)
+        return self._dims
 
     def _silence(self) -> torch.Tensor:
         """A placeholder feature row for a held stream (its result is discarded)."""

@@ -1,8 +1,8 @@
-"""The frame loop of `gesturecast stream`: audio blocks from a source go through the streaming
-generator; each pose is filled into one preallocated Frame (metres, humanoid rotations) and handed to
-every publisher and the recorder; latency is measured from the audio's arrival to the moment the
-frame's datagrams have left. Control messages from clients arrive through a bounded queue and are
-applied between blocks, so nothing outside the loop ever touches the generator."""
+"""One avatar's end of the frame loop (loop.py): its source, generator lane, publishers, recorder and controls.
+Each pose is filled into one preallocated Frame (metres, humanoid rotations), held until its slot on a steady
+1/fps clock when paced, and handed to every publisher and the recorder; latency is measured from the audio's
+arrival to the moment the frame's datagrams have left. Control messages from clients arrive through a bounded
+queue and are applied between blocks, so nothing outside the loop ever touches the generator."""
 
 from __future__ import annotations
 
@@ -10,16 +10,18 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, Sequence, TextIO
+from typing import Literal, Protocol, TextIO
 
 import numpy as np
 
-from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
-from gesturecast.stream.live.generator import UNITS_PER_METRE, Pose, StreamingGenerator
+from gesturecast.model.geometry.units import metres_per_unit
+from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.retarget import Retargeter
 from gesturecast.stream.live.sources import AudioBlock, AudioSource
-from gesturecast.stream.live.recorder import BvhRecorder
+from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
+from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
 from gesturecast.stream.wire.ws_protocol import BlendControl, Control, PauseControl, StyleControl, VariationControl
 
 LATENCY_WINDOW = 1024
@@ -31,6 +33,10 @@ PACE_DELAY_S = 0.030
 #: How fast the estimate of t0 may move later (s per s of audio), so a slow audio clock cannot accumulate lateness.
 PACE_DRIFT = 0.001
 NOTED_CONTROL_ERRORS = 10  # ignored controls described in the summary; later ones are only counted
+#: How often the progress line is rewritten (s).
+STATUS_PERIOD_S = 0.5
+#: The name of an engine that runs alone (`Engine.run`) in its frame loop.
+SOLO = "stream"
 
 
 def _sleep_until(deadline: float) -> None:
@@ -107,6 +113,7 @@ class RunSummary:
     controls_dropped: int = 0
     controls_ignored: int = 0
     notes: list[str] = field(default_factory=list)
+    recording_incomplete: bool = False  # --record lost frames (a full disk): the command exits non-zero
 
     def text(self) -> str:
         """The summary printed when the stream ends."""
@@ -119,19 +126,22 @@ class RunSummary:
 
 
 class Engine:
-    """Runs one avatar: source -> generator -> frame -> publishers (+ recorder)."""
+    """One avatar: source -> generator -> frame -> publishers (+ recorder); stepped by a FrameLoop."""
 
     def __init__(self, source: AudioSource, generator: StreamingGenerator, info: StreamInfo,
                  publishers: list[Publisher], retargeter: Retargeter | None = None,
                  recorder: BvhRecorder | None = None, inbox: ControlInbox | None = None,
-                 status: TextIO | None | Literal["stderr"] = "stderr", pace: bool = False) -> None:
-        """`status`: where the progress line goes ("stderr": sys.stderr as it is when the engine is made).
+                 status: TextIO | None | Literal["stderr"] = "stderr", pace: bool = False,
+                 progress: bool = True) -> None:
+        """`status`: where the progress line and a recording failure go ("stderr": sys.stderr as it is when the
+        engine is made); `progress`: whether the progress line is printed there (one avatar of many: not).
         `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S."""
         self.source, self.generator, self.info = source, generator, info
         self.publishers, self.retargeter, self.recorder = publishers, retargeter, recorder
         self.status = sys.stderr if status == "stderr" else status
+        self.progress = progress
         self.frame = allocate_frame(info)
-        self.scale = 1.0 / UNITS_PER_METRE.get(generator.model.skeleton.units, 100.0)
+        self.scale = metres_per_unit(generator.model.skeleton.units)
         self.latency = LatencyStats()
         self.inbox = inbox or ControlInbox()
         self.summary = RunSummary()
@@ -140,6 +150,7 @@ class Engine:
         self._in_root = np.zeros((len(generator.model.skeleton.names), 4))
         self.pace = pace
         self._origin: float | None = None
+        self._started = self._last_status = time.monotonic()
 
     def apply_controls(self) -> None:
         """Apply the control messages queued since the last call (called by the frame loop between blocks)."""
@@ -163,12 +174,16 @@ class Engine:
         """Copy a pose into the preallocated frame (metres; humanoid bones relative to the root)."""
         frame = self._copy(pose)
         if self.retargeter is not None:
-            # VMC's Root/Pos carries the root; the Hips bone is expressed relative to it.
-            local = self._in_root
-            local[:] = pose.local_rotations
-            local[0] = pose.base_rotation
-            self.retargeter.retarget(local, pose.base_position, out_rotations=frame.humanoid_rotations)
+            self._retarget(pose)
         return frame
+
+    def _retarget(self, pose: Pose) -> None:
+        """The humanoid bones of `fill`, into the frame (VMC's Root/Pos carries the root; the Hips bone is
+        expressed relative to it)."""
+        local = self._in_root
+        local[:] = pose.local_rotations
+        local[0] = pose.base_rotation
+        self.retargeter.retarget(local, pose.base_position, out_rotations=self.frame.humanoid_rotations)
 
     def _copy(self, pose: Pose) -> Frame:
         """The part of `fill` before retargeting: the pose's own arrays into the frame, in metres."""
@@ -182,44 +197,59 @@ class Engine:
         return frame
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:
-        """Stream until the source ends, `duration` seconds of audio have been streamed, or `stop` is set."""
-        stop = stop or threading.Event()
-        started = last_status = time.monotonic()
-        try:
-            while not stop.is_set():
-                block = self.source.read(timeout=0.1)
-                if block is None:
-                    if self.source.ended:
-                        break
-                    continue
-                self.apply_controls()
-                if self.pace:
-                    self._track_origin(block)
-                for pose in self.generator.push(block.samples):
-                    frame = self.fill(pose)
-                    if self.pace:
-                        _sleep_until(self._origin + pose.index / self.generator.fps + PACE_DELAY_S)
-                    for publisher in self.publishers:
-                        publisher.publish(frame)
-                    self.latency.add((time.monotonic() - block.arrival_time) * 1000.0)
-                    if self.recorder is not None:
-                        self._record(pose)
-                    if self.summary.frames == 0:
-                        self.summary.first_frame_at = time.monotonic()
-                    self.summary.frames += 1
-                    self.summary.audio_seconds = pose.time
-                    if duration is not None and pose.time >= duration:
-                        stop.set()
-                        break
-                now = time.monotonic()
-                if self.status is not None and now - last_status >= 0.5:
-                    last_status = now
-                    self._print_status(now - started)
-        finally:
-            self.summary.wall_seconds = time.monotonic() - started
-            self.summary.latency_p50_ms, self.summary.latency_p99_ms = self.latency.percentiles()
-            self.summary.controls_dropped = self.inbox.dropped
-            self.close()
+        """Stream this engine alone (a frame loop of one) until the source ends, `duration` seconds of audio
+        have been streamed, or `stop` is set."""
+        from gesturecast.stream.live.loop import FrameLoop  # the loop drives engines, so it imports this module
+
+        loop = FrameLoop(duration)
+        loop.join(SOLO, self)
+        return loop.run(stop)[SOLO]
+
+    def start(self) -> None:
+        """Note the start of the run (the frame loop calls it when the engine joins)."""
+        self._started = self._last_status = time.monotonic()
+
+    def heard(self, block: AudioBlock) -> None:
+        """A block of audio came (before its samples reach the generator): apply the queued controls, and on a
+        paced engine move the estimate of when its sample 0 was heard."""
+        self.apply_controls()
+        if self.pace:
+            self._track_origin(block)
+
+    def slot(self, index: int) -> float:
+        """When frame `index` may leave on a paced engine (time.monotonic()); -inf when the engine is not paced."""
+        if not self.pace:
+            return float("-inf")
+        return self._origin + index / self.generator.fps + PACE_DELAY_S
+
+    def publish(self, pose: Pose, frame: Frame, arrival: float) -> None:
+        """Hand a pose, filled into `frame`, to every publisher (at its slot when paced) and the recorder, and
+        count it; `arrival` is when the audio that completed it arrived (its latency is measured from there)."""
+        if self.pace:
+            _sleep_until(self.slot(pose.index))
+        for publisher in self.publishers:
+            publisher.publish(frame)
+        self.latency.add((time.monotonic() - arrival) * 1000.0)
+        if self.recorder is not None:
+            self._record(pose)
+        if self.summary.frames == 0:
+            self.summary.first_frame_at = time.monotonic()
+        self.summary.frames += 1
+        self.summary.audio_seconds = pose.time
+
+    def report_progress(self, now: float) -> None:
+        """The progress line on `status`, at most every STATUS_PERIOD_S (not when `progress` is off)."""
+        if self.status is None or not self.progress or now - self._last_status < STATUS_PERIOD_S:
+            return
+        self._last_status = now
+        self._print_status(now - self._started)
+
+    def finish(self) -> RunSummary:
+        """Complete the summary (wall time since `start`, latency, dropped controls) and close everything."""
+        self.summary.wall_seconds = time.monotonic() - self._started
+        self.summary.latency_p50_ms, self.summary.latency_p99_ms = self.latency.percentiles()
+        self.summary.controls_dropped = self.inbox.dropped
+        self.close()
         return self.summary
 
     def _track_origin(self, block: AudioBlock) -> None:
@@ -254,15 +284,16 @@ class Engine:
 
     def close(self) -> None:
         """Close publishers, the recorder and the source (each once, errors noted, never raised)."""
-        if self.status is not None and self.status.isatty():
+        if self.status is not None and self.progress and self.status.isatty():
             self.status.write("\n")
         for publisher in self.publishers:
             publisher.close()
         self.publishers = []
         if self.recorder is not None:
             self.recorder.close()
-            if self.recorder.error:
+            if not self.recorder.complete:
                 self.summary.notes.append(self.recorder.error)
+                self.summary.recording_incomplete = True
             else:
                 self.summary.notes.append(f"recorded {self.recorder.frames} frames to {self.recorder.path}")
             self.recorder = None
@@ -278,6 +309,9 @@ def fill_many(engines: Sequence[Engine], poses: Sequence[Pose]) -> list[Frame]:
         if engine.retargeter is not None:
             groups.setdefault(id(engine.retargeter), []).append(k)
     for rows in groups.values():
+        if len(rows) == 1:  # alone on its retargeter (a single stream): the unbatched call costs less
+            engines[rows[0]]._retarget(poses[rows[0]])
+            continue
         local = np.stack([poses[k].local_rotations for k in rows])
         local[:, 0] = [poses[k].base_rotation for k in rows]
         base = np.stack([poses[k].base_position for k in rows])

@@ -1,24 +1,27 @@
 """Building one live session from user choices: the model, the avatar's skeleton map, the source,
-the publishers and the recorder — validating every address and file before anything is opened."""
+the publishers and the recorder — validating every address and file before anything is opened, and
+closing whatever was opened again when a later part fails."""
 
 from __future__ import annotations
 
 import importlib.util
+from contextlib import ExitStack, closing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, TextIO
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.geometry.units import metres_per_unit
+from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import ControlInbox, Engine, Publisher
-from gesturecast.stream.wire.frame import StreamInfo, parse_hostport
-from gesturecast.stream.live.generator import UNITS_PER_METRE, StreamingGenerator, make_step_backend
-from gesturecast.stream.live.retarget import Retargeter, load_skeleton_map, shipped_skeleton_maps
+from gesturecast.stream.live.retarget import Retargeter
+from gesturecast.stream.live.skeleton_maps import load_skeleton_map, shipped_skeleton_maps
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
+from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, parse_hostport
+from gesturecast.stream.wire.frame import StreamInfo
 
-DEFAULT_HOST = "127.0.0.1"
-OSC_PORT = 9000
-VMC_PORT = 39539
-WS_PORT = 8765
 VIEWER_PACKAGE = "gesturecast.web"
 
 
@@ -52,7 +55,7 @@ class SessionOptions:
     vmc_root: bool = True
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
-    backend: str | None = None  # None: generator.default_backend(precision)
+    backend: str | None = None  # None: backends.default_backend(precision)
     precision: str = "fp32"
     notes: list[str] = field(default_factory=list)
 
@@ -69,10 +72,55 @@ def pick_skeleton_map(model: PretrainedModel, wanted: str | None) -> Retargeter 
     return None
 
 
+class SharedModel:
+    """A loaded model as the sessions of one process share it: its step backend (so its avatars are stepped in
+    one batch) and one retargeter per skeleton map (so their frames are retargeted in one call), each made once."""
+
+    def __init__(self, model: PretrainedModel, backend: StepBackend) -> None:
+        self.model, self.backend = model, backend
+        self._retargeters: dict[str | None, Retargeter | None] = {}
+
+    @classmethod
+    def load(cls, checkpoint: str, backend: str | None = None, precision: str = "fp32") -> SharedModel:
+        """Load a checkpoint ("default": the shipped model) with the step backend asked for (see make_step_backend)."""
+        model = PretrainedModel.load(checkpoint)
+        return cls(model, make_step_backend(model, backend, precision))
+
+    def retargeter(self, wanted: str | None) -> Retargeter | None:
+        """The retargeter of skeleton map `wanted` (None: the first shipped map that fits), made on first use."""
+        if wanted not in self._retargeters:
+            self._retargeters[wanted] = pick_skeleton_map(self.model, wanted)
+        return self._retargeters[wanted]
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where a session publishes: the OSC and VMC destinations, and the WebSocket and viewer URLs it listens on
+    (with the port it bound); `token`: whether WebSocket clients must present one."""
+
+    osc: tuple[str, int] | None = None
+    vmc: tuple[str, int] | None = None
+    ws_url: str | None = None
+    viewer_url: str | None = None
+    token: bool = False
+
+    def lines(self) -> list[str]:
+        """The lines printed when the session starts, one per transport."""
+        lines = []
+        if self.osc:
+            lines.append(f"raw OSC   -> udp://{self.osc[0]}:{self.osc[1]}")
+        if self.vmc:
+            lines.append(f"VMC       -> udp://{self.vmc[0]}:{self.vmc[1]}")
+        if self.ws_url:
+            lines.append(f"WebSocket -> {self.ws_url}" + (f"  (viewer: {self.viewer_url})" if self.viewer_url else "")
+                         + ("  (clients must present the token)" if self.token else ""))
+        return lines
+
+
 def stream_info(model: PretrainedModel, retargeter: Retargeter | None) -> StreamInfo:
     """The stream description every receiver gets (metres)."""
     skeleton = model.skeleton
-    scale = 1.0 / UNITS_PER_METRE.get(skeleton.units, 100.0)
+    scale = metres_per_unit(skeleton.units)
     return StreamInfo(joint_names=skeleton.names, parents=skeleton.parents, rest_offsets=skeleton.offsets * scale,
                       fps=model.fps, styles=tuple(model.styles),
                       humanoid_bones=retargeter.bone_names if retargeter is not None else ())
@@ -88,10 +136,12 @@ def open_source(options: SessionOptions) -> AudioSource:
     return WavSource(options.wav, realtime=not options.fast, loop=options.loop)
 
 
-def build_engine(options: SessionOptions, model: PretrainedModel | None = None) -> tuple[Engine, list[str]]:
-    """Open everything the options ask for; returns the engine and lines describing where it publishes.
-    `model`: an already loaded model to share (many avatars), instead of loading options.model.
-    On any error, whatever was opened is closed again."""
+def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
+                 status: TextIO | None | Literal["stderr"] = "stderr",
+                 progress: bool = True) -> tuple[Engine, Endpoints]:
+    """Open everything the options ask for; returns the engine and the addresses it publishes to.
+    `shared`: an already loaded model with its step backend and retargeters (many avatars), instead of loading
+    options.model; `status`, `progress`: see Engine. On any error, whatever was opened is closed again."""
     addresses = {
         "osc": parse_hostport(options.osc, DEFAULT_HOST, OSC_PORT) if options.osc is not None else None,
         "vmc": parse_hostport(options.vmc, DEFAULT_HOST, VMC_PORT) if options.vmc is not None else None,
@@ -103,54 +153,50 @@ def build_engine(options: SessionOptions, model: PretrainedModel | None = None) 
         check_exposure(addresses["ws"][0], options.token)
     elif options.token is not None:
         raise GesturecastError("--token protects the WebSocket server: give --ws HOST:PORT too")
-    model = PretrainedModel.load(options.model) if model is None else model
+    shared = SharedModel.load(options.model, options.backend, options.precision) if shared is None else shared
+    model = shared.model
     style = options.style or next(iter(model.styles), None)
     if style is None:
         raise GesturecastError(f"{model.path} has no named styles: give --style CLIP.bvh")
     generator = StreamingGenerator(model, style, seed=options.seed, temperature=options.temperature,
-                                   root_mode=options.root,
-                                   backend=make_step_backend(model, options.backend, options.precision))
-    retargeter = pick_skeleton_map(model, options.skeleton_map)
+                                   root_mode=options.root, backend=shared.backend)
+    retargeter = shared.retargeter(options.skeleton_map)
     if addresses["vmc"] is not None and retargeter is None:
         raise GesturecastError(f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
                                "give --skeleton-map FILE.toml for VMC")
     info = stream_info(model, retargeter)
     inbox = ControlInbox()
-    opened: list[object] = []
-    lines: list[str] = []
-    try:
+    with ExitStack() as opened:
         from gesturecast.stream.live.recorder import BvhRecorder
 
         recorder = None
         if options.record:
-            recorder = BvhRecorder(options.record, model.skeleton, model.full_skeleton, model.fps)
-            opened.append(recorder)
+            recorder = opened.enter_context(closing(BvhRecorder(options.record, model.skeleton, model.full_skeleton,
+                                                                model.fps)))
         publishers: list[Publisher] = []
         if addresses["osc"]:
             from gesturecast.stream.wire.osc_publisher import OscPublisher
 
-            publishers.append(OscPublisher(*addresses["osc"], info=info))
-            lines.append(f"raw OSC   -> udp://{addresses['osc'][0]}:{addresses['osc'][1]}")
+            publishers.append(opened.enter_context(closing(OscPublisher(*addresses["osc"], info=info))))
         if addresses["vmc"]:
             from gesturecast.stream.wire.vmc_publisher import VmcPublisher
 
-            publishers.append(VmcPublisher(*addresses["vmc"], info=info, send_positions=options.vmc_root))
-            lines.append(f"VMC       -> udp://{addresses['vmc'][0]}:{addresses['vmc'][1]}")
+            publishers.append(opened.enter_context(closing(
+                VmcPublisher(*addresses["vmc"], info=info, send_positions=options.vmc_root))))
+        ws_url = viewer_url = None
         if addresses["ws"]:
             from gesturecast.stream.wire.ws_server import WebSocketServer
 
-            ws_server = WebSocketServer(*addresses["ws"], info=info, static_dir=options.static_dir,
-                                        on_control=inbox.submit, token=options.token)
-            publishers.append(ws_server)
+            ws_server = opened.enter_context(closing(WebSocketServer(
+                *addresses["ws"], info=info, static_dir=options.static_dir, on_control=inbox.submit,
+                token=options.token)))
             ws_server.start()
-            lines.append(f"WebSocket -> ws://{ws_server.host}:{ws_server.port}/"
-                         + (f"  (viewer: http://{ws_server.host}:{ws_server.port}/)" if options.static_dir else "")
-                         + ("  (clients must present the token)" if options.token else ""))
-        opened.extend(publishers)
-        source = open_source(options)
-    except BaseException:
-        for thing in opened:
-            thing.close()
-        raise
-    pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
-    return Engine(source, generator, info, publishers, retargeter, recorder, inbox, pace=pace), lines
+            publishers.append(ws_server)
+            ws_url = f"ws://{ws_server.host}:{ws_server.port}/"
+            viewer_url = f"http://{ws_server.host}:{ws_server.port}/" if options.static_dir else None
+        source = opened.enter_context(open_source(options))
+        pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
+        engine = Engine(source, generator, info, publishers, retargeter, recorder, inbox, status=status, pace=pace,
+                        progress=progress)
+        opened.pop_all()  # the engine owns them now
+    return engine, Endpoints(addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None)

@@ -15,7 +15,6 @@ import soundfile as sf
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.stream.cli import main
 from gesturecast.stream.wire.osc_codec import decode_packet, iter_messages
-
 from helpers.osc import UdpCollector
 
 
@@ -58,8 +57,9 @@ def test_ten_seconds_over_real_udp(data_dir, trained_run, tmp_path):
     """Raw OSC and VMC from the CLI into real sockets, decoded independently of the publishers."""
     osc, vmc = UdpCollector(), UdpCollector()
     wav = tmp_path / "ten.wav"
-    audio, sr = sf.read(data_dir / "zeggs/067_Speech_2_x_1_0.wav")
-    sf.write(wav, audio[: 10 * sr], sr)
+    sentences = [sf.read(data_dir / "speech" / name) for name in ("arctic_a0007.wav", "arctic_a0009.wav") * 2]
+    sr = sentences[0][1]
+    sf.write(wav, np.concatenate([audio for audio, _ in sentences])[: 10 * sr], sr)
     done = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(wav), "--fast",
                 "--osc", f"127.0.0.1:{osc.port}", "--vmc", f"127.0.0.1:{vmc.port}")
     assert done.returncode == 0, done.stderr
