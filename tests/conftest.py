@@ -1,63 +1,46 @@
-"""Shared fixtures: where the real recordings in ../shared/data live (skip when absent)."""
+"""Shared fixtures: the recordings shipped in tests/data, a synthesised take prepared and trained on at test time,
+and the ZEGGS take for the few tests about its own skeleton and format (they skip when it is absent)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
+from helpers.corpus import prepare_take, synth_corpus, train_small
+from helpers.data import DATA, ZEGGS_ABSENT, find_zeggs
 
-pytest_plugins = ["pytester"]  # tests/test_prerequisites.py runs pytest inside pytest
-
-_REPO = Path(__file__).resolve().parents[1]
-
-
-def _find_data() -> Path | None:
-    env = os.environ.get("GESTURECAST_TEST_DATA")
-    candidates = [Path(env)] if env else []
-    candidates.append(_REPO.parent / "shared" / "data")
-    for path in candidates:
-        if (path / "README.md").is_file():
-            return path
-    return None
+pytest_plugins = ["pytester"]  # tests/helpers/test_prerequisites.py runs pytest inside pytest
 
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    """The folder of real test recordings; tests using it skip when it is absent."""
-    path = _find_data()
+    """tests/data: two CMU ARCTIC sentences (speech/) and two BVH clips on other skeletons (bvh/)."""
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def zeggs_dir() -> Path:
+    """The folder of the ZEGGS take (067_Speech_2_x_1_0 .bvh/.wav, 001_Neutral_0_x_1_0 .wav/.TextGrid); skips
+    when absent, as on a fresh clone."""
+    path = find_zeggs()
     if path is None:
-        pytest.skip("test data absent: set GESTURECAST_TEST_DATA or place ../shared/data beside the checkout")
+        pytest.skip(ZEGGS_ABSENT)
     return path
 
 
 @pytest.fixture(scope="session")
-def prepared_zeggs(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The real ZEGGS take prepared with `prepare --format folder` (energy VAD: it has no transcript)."""
-    from gesturecast.model.nets.config import load_config
-    from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
-
-    src = tmp_path_factory.mktemp("zeggs_src")
-    for suffix in (".bvh", ".wav"):
-        (src / f"067_Speech_2_x_1_0{suffix}").symlink_to(data_dir / "zeggs" / f"067_Speech_2_x_1_0{suffix}")
-    out = tmp_path_factory.mktemp("zeggs_prepared") / "data"
-    prepare_dataset("folder", src, out, load_config("small").data, PrepareOptions(workers=1))
-    return out
-
-
-TRAIN_STEPS = 30
+def synth_take(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A one-take `gesturecast synth` corpus (about 20 s: NAME.bvh, NAME.wav, NAME.json word timings)."""
+    return synth_corpus(tmp_path_factory.mktemp("synth") / "corpus")
 
 
 @pytest.fixture(scope="session")
-def trained_run(prepared_zeggs: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def prepared_take(synth_take: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The synthesised take prepared with `prepare --format folder` (cut at its word timings)."""
+    return prepare_take(synth_take, tmp_path_factory.mktemp("prepared") / "data")
+
+
+@pytest.fixture(scope="session")
+def trained_run(prepared_take: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 30-step run of the small config on the prepared take (checkpoint at 15 and 30, loss logged each step)."""
-    import torch
-
-    from gesturecast.model.nets.config import load_config
-    from gesturecast.model.training.train import train, with_overrides
-
-    torch.set_num_threads(1)
-    cfg = with_overrides(load_config("small"), batch=8, log_every=1, checkpoint_every=15)
-    run = tmp_path_factory.mktemp("run") / "run"
-    train(cfg, prepared_zeggs, run, max_steps=TRAIN_STEPS)
-    return run
+    return train_small(prepared_take, tmp_path_factory.mktemp("run") / "run")

@@ -27,9 +27,9 @@ class _RunsCode:
 
 
 @pytest.fixture()
-def bad_files(tmp_path, data_dir, trained_run, prepared_zeggs):
+def bad_files(tmp_path, data_dir, trained_run, prepared_take):
     files = {
-        "prepared": prepared_zeggs,
+        "prepared": prepared_take,
         "model": trained_run / "model.pt",
         "wav": data_dir / "speech/arctic_a0007.wav",
         "notaudio": tmp_path / "notaudio.wav",

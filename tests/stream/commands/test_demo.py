@@ -12,7 +12,6 @@ import urllib.request
 
 from gesturecast.model.inference.pretrained import PretrainedModel, asset_path
 from gesturecast.stream.wire.osc_codec import decode_packet, iter_messages
-
 from helpers.osc import UdpCollector
 
 SHIPPED_STYLES = {"neutral", "calm", "energetic", "orator", "tired"}
