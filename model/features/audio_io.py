@@ -20,6 +20,10 @@ MODEL_SR = 16000
 MIN_INPUT_SR = 8000
 #: soxr quality preset (HQ: 20-bit precision, ≈10 ms of streaming delay at 16 kHz).
 RESAMPLE_QUALITY = "HQ"
+#: Shortest input accepted: a pose frame needs about 40 ms of audio at 30 fps, so shorter files yield no motion.
+MIN_SECONDS = 0.1
+#: Largest peak accepted (float WAVs may exceed full scale 1.0 a little; beyond this the file is not audio).
+MAX_PEAK = 1000.0
 
 
 def to_mono(x: np.ndarray) -> np.ndarray:
@@ -54,7 +58,7 @@ def load_audio(path: str | Path, sr: int = MODEL_SR) -> np.ndarray:
     """Load an audio file as mono float32 at `sr` Hz (channels averaged, soxr HQ resampling).
 
     Raises InputFileError for a missing, empty, unreadable or truncated file, a file with no
-    samples, a sample rate below 8 kHz, or NaN/infinite samples.
+    samples or under MIN_SECONDS, a sample rate below 8 kHz, NaN/infinite samples or a peak above MAX_PEAK.
     """
     path = Path(path)
     data, rate = _read(path)
@@ -64,6 +68,13 @@ def load_audio(path: str | Path, sr: int = MODEL_SR) -> np.ndarray:
         raise InputFileError(path, f"sample rate {rate} Hz is below the supported minimum of {MIN_INPUT_SR} Hz")
     if not np.isfinite(data).all():
         raise InputFileError(path, "contains NaN or infinite samples")
+    if data.shape[0] < MIN_SECONDS * rate:
+        raise InputFileError(path, f"is {data.shape[0] / rate:.3f} s long: too short to gesture to "
+                                   f"(at least {MIN_SECONDS:g} s)")
+    peak = float(np.abs(data).max())
+    if peak > MAX_PEAK:
+        raise InputFileError(path, f"peak amplitude {peak:.3g} is absurd for audio (full scale is 1.0; "
+                                   f"above {MAX_PEAK:g} is refused)")
     return resample(to_mono(data), rate, sr).astype(np.float32)
 
 

@@ -46,7 +46,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     except pickle.UnpicklingError:
         raise InputFileError(path, "refused: the checkpoint holds pickled objects that could run code "
                                    "(only tensors and plain data are accepted)") from None
-    except (RuntimeError, EOFError, OSError, ValueError, KeyError):
+    except Exception:  # damaged pickle bytes escape torch's unpickler as struct.error, IndexError, TypeError, ...
         raise InputFileError(path, "corrupt or not a gesturecast checkpoint") from None
     if not isinstance(content, dict) or content.get("format") != FORMAT:
         raise InputFileError(path, "not a gesturecast checkpoint")

@@ -14,6 +14,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.interrupts import interrupt_on_signals
 from gesturecast.model.core.json_file import read_json
 from gesturecast.model.core.progress import Progress
 from gesturecast.model.features.audio_io import load_audio
@@ -233,8 +235,14 @@ class Summary:
 
 def prepare_dataset(fmt: str, src: str | Path, out: str | Path, data: DataConfig, options: PrepareOptions,
                     force: bool = False) -> Summary:
-    """Prepare every take of `src` into `out` (written under a temporary name, renamed at the end)."""
-    src, out = Path(src), Path(out)
+    """Prepare every take of `src` into `out` (written under a temporary name, renamed at the end). SIGTERM stops
+    it like Ctrl-C: the worker processes are ended and the temporary folder removed."""
+    with interrupt_on_signals():
+        return _prepare(fmt, Path(src), Path(out), data, options, force)
+
+
+def _prepare(fmt: str, src: Path, out: Path, data: DataConfig, options: PrepareOptions, force: bool) -> Summary:
+    """The body of `prepare_dataset`."""
     if out.exists() and any(out.iterdir()) and not force:
         raise InputFileError(out, "output folder exists and is not empty (use --force to replace it)")
     takes = discover(fmt, src)
@@ -243,14 +251,18 @@ def prepare_dataset(fmt: str, src: str | Path, out: str | Path, data: DataConfig
     progress = Progress(len(takes), "prepare")
     jobs = [(t, data, options) for t in takes]
     workers = max(1, min(options.workers, len(takes)))
-    with ProcessPoolExecutor(workers) if workers > 1 else _Inline() as pool:
-        for name, outcome in pool.map(_work, jobs):
-            if isinstance(outcome, str):
-                summary.skipped.append((name, outcome))
-                print(f"skipped {name}: {outcome}", file=sys.stderr, flush=True)
-            else:
-                results.extend(outcome)
-            progress.update(1, name)
+    with ProcessPoolExecutor(workers, initializer=_worker_signals) if workers > 1 else _Inline() as pool:
+        try:
+            for name, outcome in pool.map(_work, jobs):
+                if isinstance(outcome, str):
+                    summary.skipped.append((name, outcome))
+                    print(f"skipped {name}: {outcome}", file=sys.stderr, flush=True)
+                else:
+                    results.extend(outcome)
+                progress.update(1, name)
+        except BaseException:
+            _end_workers(pool)
+            raise
     progress.close()
     empty = len({r.name for r in results if not r.segments})
     results = [r for r in results if r.segments]
@@ -263,8 +275,8 @@ def prepare_dataset(fmt: str, src: str | Path, out: str | Path, data: DataConfig
                                "prepare them separately")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    tmp.chmod(0o755)
     try:
+        tmp.chmod(0o755)
         _write(tmp, results, data, options, summary)
         if out.exists():
             shutil.rmtree(out)
@@ -308,6 +320,25 @@ def _write(root: Path, results: list[TakeResult], data: DataConfig, options: Pre
                     "root_joint": data.root_joint},
         "takes": entries, "skipped": [{"name": n, "reason": w} for n, w in summary.skipped],
     })
+
+
+def _worker_signals() -> None:
+    """In a pool worker: ignore Ctrl-C (it reaches the whole process group; the parent ends the workers) and
+    die on SIGTERM, not the parent's handler inherited through fork."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _end_workers(pool: ProcessPoolExecutor | _Inline) -> None:
+    """Stop a pool at once (queued takes dropped, running ones killed), so no worker outlives an interrupted run."""
+    if isinstance(pool, _Inline):
+        return
+    processes = list((pool._processes or {}).values())  # no public way to end running workers before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join()
 
 
 class _Inline:

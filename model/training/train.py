@@ -10,24 +10,27 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 import torch.distributed as dist
 
+from gesturecast.model.core.atomic import atomic_write
+from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.interrupts import interrupt_on_signals, signals_deferred
+from gesturecast.model.core.progress import Progress
+from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, rest_pose
+from gesturecast.model.geometry.skeleton import Skeleton
+from gesturecast.model.inference.pretrained import weights_mismatch
 from gesturecast.model.nets.checkpoint import load_checkpoint, save_checkpoint
 from gesturecast.model.nets.config import ModelConfig
-from gesturecast.model.training.dataset import PreparedData, WindowSampler
-from gesturecast.model.core.errors import GesturecastError, InputFileError
-from gesturecast.model.training.losses import GestureLoss, WorldScales
-from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, rest_pose
 from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.inference.pretrained import weights_mismatch
-from gesturecast.model.core.progress import Progress
-from gesturecast.model.geometry.skeleton import Skeleton
+from gesturecast.model.training.dataset import PreparedData, WindowSampler
+from gesturecast.model.training.losses import GestureLoss, WorldScales
 
 LAST = "last.pt"
 FINAL = "model.pt"
@@ -111,15 +114,34 @@ def _distributed() -> tuple[int, int, torch.device]:
     return dist.get_rank(), world, device
 
 
+def resolve_device(name: str) -> torch.device:
+    """The torch device `name` when this build and machine can compute on it, else GesturecastError."""
+    try:
+        device = torch.device(name)
+        torch.empty(1, device=device)
+    except (RuntimeError, AssertionError, ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise GesturecastError(f"--device {name}: not usable here ({reason})") from None
+    return device
+
+
 def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps: int | None = None,
           resume: bool = False, device: str | None = None, init: str | Path | None = None,
           on_log: Callable[[dict[str, float]], None] | None = None) -> Path:
     """Train (or resume) a model; returns the path of the final checkpoint RUN/model.pt. `init` starts
-    from another checkpoint's weights (fine-tuning: same networks, fresh optimiser and schedule)."""
+    from another checkpoint's weights (fine-tuning: same networks, fresh optimiser and schedule).
+    SIGTERM stops it like Ctrl-C (KeyboardInterrupt); a checkpoint being written is finished first."""
+    with interrupt_on_signals():
+        return _train(cfg, data_dir, run_dir, max_steps, resume, device, init, on_log)
+
+
+def _train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps: int | None, resume: bool,
+           device: str | None, init: str | Path | None, on_log: Callable[[dict[str, float]], None] | None) -> Path:
+    """The body of `train`."""
     run = Path(run_dir)
     rank, world, dev = _distributed()
     if device is not None and world == 1:
-        dev = torch.device(device)
+        dev = resolve_device(device)
     tc = cfg.train
     steps = max_steps if max_steps is not None else tc.steps
     setup = TrainingSetup.from_data(PreparedData.load(data_dir))
@@ -140,7 +162,7 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
     step = 0
     if resume:
         step = _restore(run / LAST, cfg, model, optimizer, schedule, sampler)
-    elif rank == 0 and (run / METRICS).exists():
+    elif rank == 0 and (run / LAST).exists():
         raise InputFileError(run, "run folder already holds a training run (use --resume, or another --out)")
     wrapped = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     if rank == 0:
@@ -173,7 +195,8 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
                 if on_log is not None:
                     on_log(record)
             if step % tc.checkpoint_every == 0 or step == steps:
-                _save(run, cfg, model, optimizer, schedule, sampler, setup, step)
+                with signals_deferred():
+                    _save(run, cfg, model, optimizer, schedule, sampler, setup, step)
     if rank == 0:
         progress.close()
     if world > 1:
@@ -188,10 +211,22 @@ def _save(run: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.opt
     torch_rng = torch.get_rng_state()
     content = checkpoint_content(model, cfg, setup, style_embeddings(model, setup))
     torch.set_rng_state(torch_rng)
-    save_checkpoint(run / FINAL, content)
+    _write_checkpoint(run / FINAL, content)
     training = {"step": step, "optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
                 "sampler": sampler.state(), "torch_rng": torch_rng}
-    save_checkpoint(run / LAST, {**content, "training": training})
+    _write_checkpoint(run / LAST, {**content, "training": training})
+
+
+def _write_checkpoint(path: Path, content: dict[str, Any]) -> None:
+    """save_checkpoint, with torch's wrapping of a failed write (a full disk) turned back into the OSError that
+    names the file, and any other failure of the writer into one line."""
+    try:
+        save_checkpoint(path, content)
+    except RuntimeError as exc:
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, OSError):
+            raise OSError(cause.errno, cause.strerror, str(path)) from None
+        raise GesturecastError(f"{path}: could not write the checkpoint: {str(exc).strip().splitlines()[0]}") from None
 
 
 def _load_weights(path: Path, model: GestureModel) -> None:
@@ -212,6 +247,9 @@ def _without_cadence(config: dict[str, Any]) -> dict[str, Any]:
 def _restore(path: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.optim.Optimizer,
              schedule: Any, sampler: WindowSampler) -> int:
     """Load RUN/last.pt into the live objects; returns the step it was written at."""
+    if not path.is_file() and (path.parent / METRICS).is_file():
+        raise InputFileError(path, "checkpoint not found: the run stopped before its first checkpoint "
+                                   "(start it again without --resume)")
     content = load_checkpoint(path)
     if "training" not in content:
         raise InputFileError(path, "holds no training state (resume needs last.pt)")
@@ -227,11 +265,25 @@ def _restore(path: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop metric lines after `step` (a resumed run rewrites them)."""
+    """Drop metric lines after `step` (a resumed run rewrites them). A torn last line (a full disk or a kill
+    mid-write) is dropped too; damage anywhere else is an error naming the line."""
     if not path.exists():
         return
-    lines = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= step]
-    path.write_text("".join(line + "\n" for line in lines))
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    kept = []
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line) if line.strip() else None
+            if record is not None and not isinstance(record.get("step"), int):
+                raise ValueError("no step")
+        except (ValueError, AttributeError):
+            if number == len(lines):
+                break
+            raise InputFileError(path, "not a metrics line (the file is damaged)", line=number) from None
+        if record is not None and record["step"] <= step:
+            kept.append(line)
+    with atomic_write(path) as handle:
+        handle.write("".join(line + "\n" for line in kept))
 
 
 def with_overrides(cfg: ModelConfig, **train_fields: Any) -> ModelConfig:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.stream.commands._options import check_seed
 
 
 def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
@@ -23,13 +24,14 @@ def blend_pairs(items: list[str]) -> list[tuple[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
+    from gesturecast.model.core.threads import set_threads
     from gesturecast.model.inference.generate import generate_files
     from gesturecast.model.inference.pretrained import PretrainedModel
-    from gesturecast.model.core.threads import set_threads
 
     set_threads(1)
     if args.variations < 1:
         raise GesturecastError("--variations must be >= 1")
+    check_seed(args.seed, args.variations)
     model = PretrainedModel.load(args.model)
     style = args.style or next(iter(model.styles), None)
     if style is None:
@@ -51,5 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the style samples for --variations")
     p.add_argument("--variations", type=int, default=1, help="write K files with different style samples")
     p.add_argument("--temperature", type=float, default=1.0, help="scales the style's sigma when sampling variations")
-    p.add_argument("--blend", action="append", default=[], metavar="STYLE:W", help="blend in another style with weight W")
+    p.add_argument("--blend", action="append", default=[], metavar="STYLE:W",
+                   help="blend in another style with weight W")
     p.set_defaults(handler=run)

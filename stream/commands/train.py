@@ -4,20 +4,28 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
-    from gesturecast.model.nets.config import load_config
-    from gesturecast.model.inference.pretrained import DEFAULT_MODEL, default_model_path
     from gesturecast.model.core.threads import set_threads
-    from gesturecast.model.training.train import train, with_overrides
+    from gesturecast.model.inference.pretrained import DEFAULT_MODEL, default_model_path
+    from gesturecast.model.nets.config import load_config
+    from gesturecast.model.training.train import LAST, train, with_overrides
+    from gesturecast.stream.commands._options import check_threads
 
-    set_threads(args.threads)
+    set_threads(check_threads(args.threads))
     cfg = with_overrides(load_config(args.config), log_every=args.log_every, checkpoint_every=args.checkpoint_every,
                          batch=args.batch)
-    final = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, device=args.device,
-                  init=default_model_path() if args.init == DEFAULT_MODEL else args.init)
+    try:
+        final = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, device=args.device,
+                      init=default_model_path() if args.init == DEFAULT_MODEL else args.init)
+    except KeyboardInterrupt:
+        last = os.path.join(args.out, LAST)
+        where = f"--resume continues from {last}" if os.path.isfile(last) else "no checkpoint was written yet"
+        print(f"gesturecast train: stopped ({where})", file=sys.stderr)
+        return 130
     if os.environ.get("RANK", "0") == "0":  # under torchrun only rank 0 writes and reports
         print(f"model written to {final}")
     return 0

@@ -39,6 +39,7 @@ from websockets.http11 import Request, Response
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, WS_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.stream.wire.log_limit import RateLimitedLog
 from gesturecast.stream.wire.ws_protocol import (
     Control,
     ProtocolError,
@@ -57,6 +58,8 @@ START_TIMEOUT = 10.0
 CONTROL_RATE = 20.0  # control messages per second and client; the excess is ignored and counted
 MIN_TOKEN_LENGTH = 16
 LOOPBACK_NAMES = ("localhost",)
+SINGLE_HEADERS = ("Host", "Origin", "Upgrade", "Authorization")  # a request repeating one is refused with 400
+LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL = 10, 10.0  # refused handshakes logged per interval (s); the rest counted
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +249,7 @@ class WebSocketServer:
         self._control_rate = float(control_rate)
         self._max_clients = int(max_clients)
         self._refused: dict[int, int] = {}
+        self._refusal_log = RateLimitedLog(log, LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL)
         self._hello = hello_message(info)
         self._static_dir = Path(static_dir) if static_dir is not None else None
         self._on_control = on_control
@@ -360,17 +364,23 @@ class WebSocketServer:
                 client.connection.transport.abort()
         server.close()
         await server.wait_closed()
+        self._refusal_log.flush()
 
     def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
-        """Let permitted WebSocket upgrades through; answer any other GET with a static file or an error."""
-        if request.headers.get("Upgrade", "").lower() != "websocket":
+        """Let permitted WebSocket upgrades through; answer any other GET with a static file or an error. Refusals
+        are counted and logged (at most LOGGED_REFUSALS lines per REFUSAL_LOG_INTERVAL: clients can cause them)."""
+        repeated = next((name for name in SINGLE_HEADERS if len(request.headers.get_all(name)) > 1), None)
+        if repeated is not None:
+            refusal: tuple[HTTPStatus, str] | None = (HTTPStatus.BAD_REQUEST, f"more than one {repeated} header")
+        elif request.headers.get("Upgrade", "").lower() != "websocket":
             return static_response(self._static_dir, request.path)
-        refusal = self._refusal(request)
+        else:
+            refusal = self._refusal(request)
         if refusal is None:
             return None
         status, reason = refusal
         self._refused[status.value] = self._refused.get(status.value, 0) + 1
-        log.warning("refused WebSocket client %s: %s", _peer(connection), reason)
+        self._refusal_log.warning("refused WebSocket client %s: %s", _peer(connection), reason)
         response = http_response(status, f"gesturecast: {reason}\n".encode(), "text/plain; charset=utf-8")
         if status == HTTPStatus.UNAUTHORIZED:
             response.headers["WWW-Authenticate"] = 'Bearer realm="gesturecast"'
@@ -395,7 +405,8 @@ class WebSocketServer:
     def _capacity_refusal(self) -> tuple[HTTPStatus, str] | None:
         """Refuse a permitted client while `max_clients` are connected."""
         if len(self._clients) >= self._max_clients:
-            return HTTPStatus.SERVICE_UNAVAILABLE, f"{self._max_clients} clients are connected, the most this server takes"
+            return (HTTPStatus.SERVICE_UNAVAILABLE,
+                    f"{self._max_clients} clients are connected, the most this server takes")
         return None
 
     async def _handle(self, connection: ServerConnection) -> None:

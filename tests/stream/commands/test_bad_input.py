@@ -14,6 +14,7 @@ import pytest
 import soundfile as sf
 import soxr
 import torch
+from helpers.corpus import TAKE
 
 from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.nets.config import load_config
@@ -40,7 +41,7 @@ def _clip(motion: Motion, frames: int) -> Motion:
 
 
 def _bvh_variants(folder: Path, source: Path) -> None:
-    """Broken BVH exemplars derived from a real ZEGGS take (60 frames of it)."""
+    """Broken BVH exemplars derived from a take on the model's skeleton (60 frames of it)."""
     write_bvh(folder / "clip.bvh", _clip(read_bvh(source), 60))
     lines = (folder / "clip.bvh").read_text().splitlines(keepends=True)
     motion_at = next(i for i, line in enumerate(lines) if line.startswith("MOTION"))
@@ -56,7 +57,7 @@ def _bvh_variants(folder: Path, source: Path) -> None:
     (folder / "nan.bvh").write_text("".join(header + rows[:10]) + "nan " + rows[10].split(" ", 1)[1] + "".join(rows[11:]))
     (folder / "one_frame.bvh").write_text("".join(header).replace("Frames: 60", "Frames: 1") + rows[0])
     full = read_bvh(folder / "clip.bvh")
-    kept = [n for n in full.skeleton.names if not n.startswith(("LeftArm", "LeftForeArm", "LeftHand"))]
+    kept = [n for n in full.skeleton.names if not n.startswith(("LeftUpperArm", "LeftLowerArm", "LeftHand"))]
     write_bvh(folder / "no_left_arm.bvh", select_joints(full, kept))
 
 
@@ -96,12 +97,13 @@ def _checkpoint_variants(folder: Path, model: Path, marker: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory: pytest.TempPathFactory, data_dir: Path, trained_run: Path) -> dict[str, Path]:
+def files(tmp_path_factory: pytest.TempPathFactory, data_dir: Path, synth_take: Path,
+          trained_run: Path) -> dict[str, Path]:
     """Every input file the table names, made once."""
     folder = tmp_path_factory.mktemp("bad_input")
     marker = folder / "pwned"
     _wav_variants(folder, data_dir / "speech/arctic_a0009.wav")
-    _bvh_variants(folder, data_dir / "zeggs/067_Speech_2_x_1_0.bvh")
+    _bvh_variants(folder, synth_take / f"{TAKE}.bvh")
     _checkpoint_variants(folder, trained_run / "model.pt", marker)
     (folder / "bad.toml").write_text("[skeleton\nname = 1\n")
     (folder / "unknown_key.toml").write_text('name = "mine"\n\n[generator]\nhiden = 64\n')
@@ -145,7 +147,7 @@ ERRORS = [
     ("style-channel-count", _with(GENERATE, style="{channel_count_bvh}"), "channel_count.bvh:"),
     ("style-nan", _with(STREAM, style="{nan_bvh}"), "nan.bvh:"),
     ("style-one-frame", _with(GENERATE, style="{one_frame_bvh}"), "one_frame.bvh: style clip is too short"),
-    ("style-lacks-joints", _with(GENERATE, style="{no_left_arm_bvh}"), "no_left_arm.bvh: style clip skeleton lacks joints the model needs: LeftArm"),
+    ("style-lacks-joints", _with(GENERATE, style="{no_left_arm_bvh}"), "no_left_arm.bvh: style clip skeleton lacks joints the model needs: LeftUpperArm"),
     ("model-truncated", _with(GENERATE, model="{cut_pt}"), "cut.pt: corrupt or not a gesturecast checkpoint"),
     ("model-zero-bytes", _with(STREAM, model="{zero_bytes_pt}"), "zero_bytes.pt: corrupt"),
     ("model-other-config", _with(GENERATE, model="{paper_weights_small_config_pt}"),
@@ -155,7 +157,7 @@ ERRORS = [
     ("model-whole-module", _with(GENERATE, model="{whole_module_pt}"), "whole_module.pt: refused"),
     ("model-bare-state-dict", _with(GENERATE, model="{bare_state_dict_pt}"), "bare_state_dict.pt: not a gesturecast checkpoint"),
     ("model-is-a-folder", _with(GENERATE, model="{a_folder}"), "a_folder: checkpoint not found"),
-    ("skeleton-map-bad-toml", _with(STREAM, skeleton_map="{bad_toml}", vmc=""), "bad.toml: invalid TOML"),
+    ("skeleton-map-bad-toml", _with(STREAM, skeleton_map="{bad_toml}", vmc=""), "bad.toml:1: invalid TOML"),
     ("config-unknown-key", ["model-info", "--config", "{unknown_key_toml}"], "unknown_key.toml:4: unknown key 'generator.hiden'"),
     ("config-wrong-type", ["model-info", "--config", "{wrong_type_toml}"], "wrong_type.toml:3:"),
     ("ws-unclosed-ipv6", _with(STREAM, ws="[::1"), "'[::1': expected [IPv6-ADDRESS]:PORT"),

@@ -4,6 +4,7 @@ a full disk or unwritable path while recording, and Ctrl-C / SIGTERM leaving a c
 from __future__ import annotations
 
 import logging
+import os
 import resource
 import signal
 import socket
@@ -162,8 +163,9 @@ def test_recorder_on_a_full_disk_reports_and_the_stream_continues(model: Pretrai
     if not Path("/dev/full").exists():
         pytest.skip(reason="/dev/full is Linux-only")
     recorder = BvhRecorder(tmp_path / "rec.bvh", model.skeleton, model.full_skeleton, model.fps)
-    recorder._rows.close()
-    recorder._rows = open("/dev/full", "w", encoding="utf-8", buffering=1)  # line-buffered: fails on the first row
+    full = os.open("/dev/full", os.O_WRONLY)
+    os.dup2(full, recorder._fd)  # the recording's file descriptor now fails every write with ENOSPC
+    os.close(full)
     probe = FrameProbe()
     status = _Lines()
     engine = Engine(WavSource(speech_wav, realtime=False), StreamingGenerator(model, next(iter(model.styles))),
@@ -173,8 +175,8 @@ def test_recorder_on_a_full_disk_reports_and_the_stream_continues(model: Pretrai
     reported = [line for line in status.text.splitlines() if "rec.bvh" in line]
     assert reported == [f"{tmp_path / 'rec.bvh'}: recording stopped after 0 frames: No space left on device; "
                         "the live stream continues"]
-    assert any("No space left on device" in note for note in summary.notes)
-    assert list(tmp_path.iterdir()) == []  # no partial BVH, no temporary file
+    assert any("No space left on device" in note for note in summary.notes) and summary.recording_incomplete
+    assert list(tmp_path.iterdir()) == []  # nothing was captured: no partial BVH, no temporary file
 
 
 class _Lines:
@@ -198,15 +200,17 @@ def test_recording_hits_the_file_size_limit_and_the_stream_goes_on(trained_run: 
     """A real OS write failure (RLIMIT_FSIZE: EFBIG, as a full disk gives ENOSPC) in a real process."""
     out = tmp_path / "rec.bvh"
     process = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--fast",
-                   "--record", str(out), limit_bytes=200_000)
+                   "--record", str(out), limit_bytes=100_000)
     stdout, stderr = process.communicate(timeout=300)
-    assert process.returncode == 0, stderr
+    assert process.returncode == 1, stderr  # the recording is incomplete
     assert "Traceback" not in stderr
     failure = [line for line in stderr.splitlines() if "rec.bvh" in line]
     assert len(failure) == 1 and "recording stopped after" in failure[0] and "File too large" in failure[0]
     assert "the live stream continues" in failure[0]
     assert "streamed 300 frames" in stdout or "streamed 301 frames" in stdout, stdout
-    assert not out.exists() and not list(tmp_path.glob(".rec.bvh.*"))
+    kept = read_bvh(out).num_frames  # the frames written before the limit are kept, as a valid BVH
+    assert 0 < kept < 300 and f"the {kept} frames before it are saved in {out}" in stdout, stdout
+    assert out.stat().st_size <= 100_000 and not list(tmp_path.glob(".rec.bvh.*"))
 
 
 def test_generate_onto_a_full_disk_is_one_line_and_leaves_nothing(trained_run: Path, speech_wav: Path,
@@ -245,7 +249,7 @@ def test_signals_leave_a_complete_recording(trained_run: Path, speech_wav: Path,
     process = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--loop",
                    "--record", str(out), *publishers)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.rows")) and process.poll() is None:
+    while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.tmp")) and process.poll() is None:
         time.sleep(0.1)
     time.sleep(1.5)
     for signum in signals:
