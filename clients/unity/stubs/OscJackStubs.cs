@@ -1,6 +1,8 @@
 // STUBS, not OscJack: the OscJack (keijiro/OscJack) API that GesturecastOscReceiver.cs uses, declared so it
 // compiles with Mono's mcs outside Unity. Instead of a socket, the stub server records the last instance so
-// ReceiverCheck.cs can dispatch messages to the callbacks directly. Signatures follow OscJack's public API.
+// ReceiverCheck.cs can hand it messages (Receive), and it ends its "receive loop" on an exception escaping a
+// callback, as OscJack 2.0's OscServer.ServerLoop does (it logs the exception and breaks out of the loop, so
+// nothing more is received until the server is recreated). Signatures follow OscJack's public API.
 
 using System;
 using System.Collections.Generic;
@@ -13,28 +15,41 @@ namespace OscJack
 
         public OscDataHandle(params object[] values) { _values = values; }
 
+        // stub only: an argument that throws when read, as OscJack's getters do for a datagram whose type tags
+        // promise more data than arrived (they read past the shared 4096-byte buffer)
+        public static readonly object Truncated = new object();
+
+        object Value(int index)
+        {
+            if (_values[index] == Truncated) throw new IndexOutOfRangeException("Index was outside the bounds of the array.");
+            return _values[index];
+        }
+
         public int GetElementCount() { return _values.Length; }
 
         public int GetElementAsInt(int index)
         {
             if (index >= _values.Length) return 0;
-            if (_values[index] is int) return (int)_values[index];
-            if (_values[index] is float) return (int)(float)_values[index];
+            var value = Value(index);
+            if (value is int) return (int)value;
+            if (value is float) return (int)(float)value;
             return 0;
         }
 
         public float GetElementAsFloat(int index)
         {
             if (index >= _values.Length) return 0f;
-            if (_values[index] is float) return (float)_values[index];
-            if (_values[index] is int) return (int)_values[index];
+            var value = Value(index);
+            if (value is float) return (float)value;
+            if (value is int) return (int)value;
             return 0f;
         }
 
         public string GetElementAsString(int index)
         {
             if (index >= _values.Length) return "";
-            return _values[index] is string ? (string)_values[index] : _values[index].ToString();
+            var value = Value(index);
+            return value is string ? (string)value : value.ToString();
         }
     }
 
@@ -79,5 +94,21 @@ namespace OscJack
         public bool Disposed { get; private set; } // stub only
 
         public void Dispose() { Disposed = true; }
+
+        public bool LoopEnded { get; private set; } // stub only: an exception escaped a callback
+
+        public void Receive(string address, OscDataHandle data) // stub only: one datagram through the receive loop
+        {
+            if (LoopEnded || Disposed) return;
+            try
+            {
+                MessageDispatcher.Dispatch(address, data);
+            }
+            catch (Exception e)
+            {
+                Console.WriteLine("OscServer receive loop ended: " + e);
+                LoopEnded = true;
+            }
+        }
     }
 }

@@ -31,9 +31,24 @@ namespace UnityEngine
 
     public static class Debug
     {
-        public static void Log(object message) { Console.WriteLine(message); }
-        public static void LogWarning(object message) { Console.WriteLine("warning: " + message); }
-        public static void LogError(object message) { Console.WriteLine("error: " + message); }
+        public static readonly List<string> Logged = new List<string>(); // stub only: every line, for the check
+
+        public static void Log(object message) { Write("log: " + message); }
+        public static void LogWarning(object message) { Write("warning: " + message); }
+        public static void LogError(object message) { Write("error: " + message); }
+
+        static void Write(string line)
+        {
+            lock (Logged) Logged.Add(line);
+            Console.WriteLine(line);
+        }
+    }
+
+    public static class Time
+    {
+        // Unity's are read-only and advance by themselves; the check sets this one to simulate a display's frames
+        public static double unscaledTimeAsDouble { get; set; }
+        public static float unscaledTime { get { return (float)unscaledTimeAsDouble; } }
     }
 
     public struct Vector3

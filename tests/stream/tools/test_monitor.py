@@ -20,7 +20,6 @@ from gesturecast.stream.tools.monitor.plot import AXIS_COLORS, PLOT_WIDTH
 from gesturecast.stream.wire.osc_publisher import frame_datagrams, skeleton_chunks, skeleton_datagrams
 from helpers.osc import synthetic_frames, synthetic_info
 from helpers.png import read_png
-from helpers.prerequisites import missing
 
 # ---------------------------------------------------------------- helpers
 
@@ -204,29 +203,3 @@ def test_monitor_osc_fast_replay(data_dir, trained_run, tmp_path):
     assert summary.frames == sent and summary.gaps == 0 and summary.incomplete == 0
     assert summary.speed > 1.25 and "faster than the clock" in summary.text()
     assert "NoSuchJoint" in summary.plot_error and "Head" in summary.plot_error and not plot.exists()
-
-
-# ---------------------------------------------------------------- the Unity receiver (C#, outside Unity)
-
-UNITY_DIR = Path(__file__).resolve().parents[3] / "clients" / "unity"
-
-
-def test_unity_receiver_compiles_and_behaves_against_stubs(tmp_path):
-    """clients/unity/GesturecastOscReceiver.cs compiled by Mono's mcs against the documented stubs of the
-    UnityEngine and OscJack types it uses, without warnings; then stubs/ReceiverCheck.cs runs its logic."""
-    import shutil
-
-    if shutil.which("mcs") is None or shutil.which("mono") is None:
-        missing("Mono's C# compiler is not installed (Debian: apt-get install mono-mcs)")
-    sources = [str(UNITY_DIR / "GesturecastOscReceiver.cs"), str(UNITY_DIR / "stubs/UnityEngineStubs.cs"),
-               str(UNITY_DIR / "stubs/OscJackStubs.cs")]
-    library = subprocess.run(["mcs", "-target:library", "-warn:4", f"-out:{tmp_path / 'receiver.dll'}", *sources],
-                             capture_output=True, text=True, timeout=120)
-    assert library.returncode == 0, library.stdout + library.stderr
-    assert "GesturecastOscReceiver.cs" not in library.stdout + library.stderr, library.stdout  # no warnings
-    check = subprocess.run(["mcs", "-warn:4", f"-out:{tmp_path / 'check.exe'}", *sources,
-                            str(UNITY_DIR / "stubs/ReceiverCheck.cs")], capture_output=True, text=True, timeout=120)
-    assert check.returncode == 0, check.stdout + check.stderr
-    run = subprocess.run(["mono", str(tmp_path / "check.exe")], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert "all checks passed" in run.stdout and "FAIL" not in run.stdout, run.stdout

@@ -1,0 +1,79 @@
+"""The Unity raw-OSC receiver (clients/unity/GesturecastOscReceiver.cs) outside Unity: compiled by Mono's mcs against
+the stand-ins of the UnityEngine and OscJack types it uses (clients/unity/stubs), without warnings; then
+stubs/ReceiverCheck.cs, a console program, drives it through the stub OscJack receive loop and prints one line per
+check: reassembly and retargeting, malformed packets (a huge joint count among them), a restarted stream, a changed
+skeleton, interpolation at 144 Hz across a lost frame, and an avatar whose rest pose is not a T-pose."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from helpers.prerequisites import missing
+
+UNITY_DIR = Path(__file__).resolve().parents[2] / "clients" / "unity"
+SOURCES = [UNITY_DIR / "GesturecastOscReceiver.cs", UNITY_DIR / "stubs/UnityEngineStubs.cs",
+           UNITY_DIR / "stubs/OscJackStubs.cs"]
+SECTIONS = ["chunks and retargeting (interpolation off)", "malformed packets", "restart and skeleton change",
+            "interpolation at 144 Hz", "a rest pose that is not a T-pose"]
+
+
+@pytest.fixture(scope="module")
+def check_output(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """What ReceiverCheck prints (it exits 0 only when every check passed)."""
+    if shutil.which("mcs") is None or shutil.which("mono") is None:
+        missing("Mono's C# compiler is not installed (Debian: apt-get install mono-mcs)")
+    out = tmp_path_factory.mktemp("unity")
+    library = subprocess.run(["mcs", "-target:library", "-warn:4", f"-out:{out / 'receiver.dll'}", *map(str, SOURCES)],
+                             capture_output=True, text=True, timeout=120)
+    assert library.returncode == 0, library.stdout + library.stderr
+    assert "GesturecastOscReceiver.cs" not in library.stdout + library.stderr, library.stdout  # no warnings
+    check = subprocess.run(["mcs", "-warn:4", f"-out:{out / 'check.exe'}", *map(str, SOURCES),
+                            str(UNITY_DIR / "stubs/ReceiverCheck.cs")], capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr
+    run = subprocess.run(["mono", str(out / "check.exe")], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return run.stdout
+
+
+def section(output: str, name: str) -> list[str]:
+    """The lines ReceiverCheck printed under the section `name`."""
+    lines = output.splitlines()
+    start = lines.index(f"-- {name}")
+    stop = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("-- ")), len(lines))
+    return lines[start + 1 : stop]
+
+
+def test_every_check_runs_and_passes(check_output):
+    assert "FAIL" not in check_output and check_output.rstrip().endswith("all checks passed"), check_output
+    assert [line[3:] for line in check_output.splitlines() if line.startswith("-- ")] == SECTIONS
+    assert sum(line.startswith("ok    ") for line in check_output.splitlines()) == 42, check_output
+
+
+def test_malformed_packets_never_stop_the_receive_loop(check_output):
+    lines = section(check_output, "malformed packets")
+    assert "ok    no callback threw: OscJack's receive loop would still be running" in lines
+    assert "ok    each malformed message is rejected and counted: 19" in lines
+    warnings = [line for line in lines if line.startswith("warning:")]
+    assert len(warnings) == 1 and "joint count 2147483647" in warnings[0], lines
+    assert "OscServer receive loop ended" not in check_output
+
+
+def test_restart_and_skeleton_change_are_followed_and_reported(check_output):
+    lines = section(check_output, "restart and skeleton change")
+    assert any(line.startswith("ok    and shown at once") for line in lines), lines
+    assert sum("a new stream started (frame index 0)" in line for line in lines) == 3, lines
+    changed = [line for line in lines if "the skeleton changed" in line]
+    assert changed[0] == ("log: GesturecastOscReceiver: the skeleton changed from 4 to 5 joints (new: LeftShoulder; "
+                          "gone: none); now 4 bones bound"), lines
+    assert len(changed) == 2 and "now 0 bones bound" in changed[1], lines
+
+
+def test_interpolation_moves_every_display_frame(check_output):
+    lines = section(check_output, "interpolation at 144 Hz")
+    assert all(line.startswith(("ok", "log:")) for line in lines), lines
+    assert any(line.startswith("ok    with it the arm moves on every 144 Hz frame") for line in lines), lines
+    assert any(line.startswith("ok    after the stream stops it extrapolates at most two frames") for line in lines)
