@@ -13,19 +13,46 @@ const normalize = (a) => {
   return [a[0] / length, a[1] / length, a[2] / length];
 };
 
+/** The box {centre, height} around a flat [x, y, z, ...] array of points, to point the camera at. */
+export function pointsExtent(positions) {
+  const low = [Infinity, Infinity, Infinity];
+  const high = [-Infinity, -Infinity, -Infinity];
+  for (let i = 0; i < positions.length; i += 1) {
+    low[i % 3] = Math.min(low[i % 3], positions[i]);
+    high[i % 3] = Math.max(high[i % 3], positions[i]);
+  }
+  return { centre: low.map((value, axis) => (value + high[axis]) / 2), height: Math.max(0.3, high[1] - low[1]) };
+}
+
 export class OrbitCamera {
   constructor() {
     this.fovY = (40 * Math.PI) / 180;
     this.near = 0.05;
+    this.aspect = 16 / 9; // width / height of the last view() (framing fits wide boxes too)
+    // Boxes besides the body that framing keeps in view: functions returning {low, high} (world
+    // metres) or null. A loaded avatar adds its own, so a tall one is not cut off.
+    this.keepInView = new Set();
     this.reset([0, 1, 0], 1.8);
   }
 
-  /** Look at `target` from the front, far enough to see a body `height` metres tall. */
+  /** Look at `target` from the front, far enough to see a body `height` metres tall around it and every
+   *  box of `keepInView` (the target moves to the middle of them all). */
   reset(target, height) {
-    this.target = [...target];
+    const low = [target[0], target[1] - height / 2, target[2]];
+    const high = [target[0], target[1] + height / 2, target[2]];
+    for (const boxOf of this.keepInView) {
+      const box = boxOf();
+      if (!box) continue;
+      for (let axis = 0; axis < 3; axis += 1) {
+        low[axis] = Math.min(low[axis], box.low[axis]);
+        high[axis] = Math.max(high[axis], box.high[axis]);
+      }
+    }
+    this.target = low.map((value, axis) => (value + high[axis]) / 2);
     this.yaw = 0.35;
     this.pitch = 0.12;
-    this.distance = Math.max(0.5, (0.75 * height) / Math.tan(this.fovY / 2));
+    const size = Math.max(high[1] - low[1], Math.max(high[0] - low[0], high[2] - low[2]) / this.aspect);
+    this.distance = Math.max(0.5, (0.75 * size) / Math.tan(this.fovY / 2));
   }
 
   /** The camera's position in the world. */
@@ -69,6 +96,7 @@ export class OrbitCamera {
   /** The view of a width × height canvas: project(point) -> [x, y, depth] (pixels, metres) and
    *  segment(a, b) -> the two projected ends of the part of a-b in front of the near plane, or null. */
   view(width, height) {
+    if (width > 0 && height > 0) this.aspect = width / height;
     const { eye, right, up, forward } = this.basis();
     const focal = height / 2 / Math.tan(this.fovY / 2);
     const near = this.near;

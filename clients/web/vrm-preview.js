@@ -2,20 +2,119 @@
 // given) drive a VRM 0.x or 1.0 avatar with the stream's normalized humanoid rotations.
 //
 // The stream's humanoid rotations are local, normalized (identity = T-pose with bones aligned to the
-// world), right-handed, Y up, the character facing +Z: VRM 1.0's own convention, so they go onto
-// three-vrm's normalized bones as they are. A VRM 0.x model faces −Z: VRMUtils.rotateVRM0 turns it
-// round, and each rotation is turned the same way (conjugated by 180° about Y: x and z negate).
+// world), right-handed, Y up, the character facing +Z. three-vrm's normalized bones have world-aligned
+// axes too, but their identity is the avatar's own rest pose, which need not be a T-pose (an A-pose is
+// legal in VRM 1.0). So each avatar is calibrated on loading: for every spine, arm and leg bone, C(b) is
+// the rotation taking its T-pose direction (the same table as stream/live/retarget.py) to its direction
+// in the avatar's rest pose; other bones take their parent's. A streamed world rotation W(b) becomes the
+// avatar's W(b) C(b)^-1, so each bone points where the stream's points, and the normalized bone gets that
+// relative to its parent in the avatar. World rotations are accumulated over Unity's humanoid tree, so a
+// bone that only one side has (an avatar without UpperChest, a stream without fingers) loses nothing.
+// A VRM 0.x model faces −Z: VRMUtils.rotateVRM0 turns it round, and each rotation is turned the same
+// way (conjugated by 180° about Y: x and z negate).
 // Unity's thumb names are shifted against VRM 1.0's (which three-vrm uses for both versions):
 // ThumbProximal -> thumbMetacarpal, ThumbIntermediate -> thumbProximal, ThumbDistal -> thumbDistal.
 
+import { pointsExtent } from "./camera.js";
+
 const VENDOR = "./vendor/three-vrm.js";
 const THUMB_NAMES = { Proximal: "Metacarpal", Intermediate: "Proximal", Distal: "Distal" };
+const SIDES = ["left", "right"];
+const MIN_BONE_LENGTH = 1e-6; // metres: shorter bones keep their parent's calibration
 
 /** three-vrm's (VRM 1.0) bone name for a Unity HumanBodyBones name: lowerCamelCase, thumbs shifted. */
 export function vrmBoneName(unityName) {
   const thumb = /^(Left|Right)Thumb(Proximal|Intermediate|Distal)$/.exec(unityName);
   const name = thumb ? `${thumb[1]}Thumb${THUMB_NAMES[thumb[2]]}` : unityName;
   return name[0].toLowerCase() + name.slice(1);
+}
+
+/** Unity's humanoid hierarchy in three-vrm's names, parents first: [bone, parent] (null for hips). */
+export const HUMANOID_TREE = (() => {
+  const tree = [["hips", null], ["spine", "hips"], ["chest", "spine"], ["upperChest", "chest"], ["neck", "upperChest"],
+    ["head", "neck"], ["leftEye", "head"], ["rightEye", "head"], ["jaw", "head"]];
+  for (const side of SIDES) {
+    tree.push([`${side}Shoulder`, "upperChest"], [`${side}UpperArm`, `${side}Shoulder`],
+      [`${side}LowerArm`, `${side}UpperArm`], [`${side}Hand`, `${side}LowerArm`]);
+  }
+  for (const side of SIDES) {
+    tree.push([`${side}UpperLeg`, "hips"], [`${side}LowerLeg`, `${side}UpperLeg`], [`${side}Foot`, `${side}LowerLeg`],
+      [`${side}Toes`, `${side}Foot`]);
+  }
+  for (const side of SIDES) {
+    for (const [finger, segments] of [["Thumb", ["Metacarpal", "Proximal", "Distal"]],
+      ...["Index", "Middle", "Ring", "Little"].map((f) => [f, ["Proximal", "Intermediate", "Distal"]])]) {
+      let parent = `${side}Hand`;
+      for (const segment of segments) {
+        tree.push([`${side}${finger}${segment}`, parent]);
+        parent = `${side}${finger}${segment}`;
+      }
+    }
+  }
+  return tree;
+})();
+
+// T-pose directions (stream frame: +X the character's left, Y up, +Z forward) of the bones whose rest
+// direction is calibrated, with the bones where each may end (the first the avatar has).
+const TPOSE = {
+  spine: [[0, 1, 0], ["chest", "upperChest", "neck"]],
+  chest: [[0, 1, 0], ["upperChest", "neck"]],
+  upperChest: [[0, 1, 0], ["neck"]],
+  neck: [[0, 1, 0], ["head"]],
+  ...Object.fromEntries(SIDES.flatMap((side) => {
+    const x = side === "left" ? 1 : -1;
+    return [
+      [`${side}UpperArm`, [[x, 0, 0], [`${side}LowerArm`]]],
+      [`${side}LowerArm`, [[x, 0, 0], [`${side}Hand`]]],
+      [`${side}Hand`, [[x, 0, 0], [`${side}MiddleProximal`]]],
+      [`${side}UpperLeg`, [[0, -1, 0], [`${side}LowerLeg`]]],
+      [`${side}LowerLeg`, [[0, -1, 0], [`${side}Foot`]]],
+    ];
+  })),
+};
+
+// Quaternions as [x, y, z, w] arrays (three.js order), Hamilton product.
+const IDENTITY = [0, 0, 0, 1];
+const qmul = (a, b) => [
+  a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
+  a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
+  a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
+  a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
+];
+const qconj = (q) => [-q[0], -q[1], -q[2], q[3]];
+
+/** The smallest rotation taking direction `from` to direction `to` (neither need be unit length). */
+export function rotationBetween(from, to) {
+  const a = normalized(from);
+  const b = normalized(to);
+  const d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  if (d < -1 + 1e-9) { // opposite: half a turn about any axis perpendicular to `from`
+    const axis = normalized(Math.abs(a[0]) < 0.9 ? [0, -a[2], a[1]] : [-a[1], a[0], 0]);
+    return [...axis, 0];
+  }
+  const q = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0], 1 + d];
+  const n = Math.hypot(...q);
+  return q.map((v) => v / n);
+}
+
+function normalized(v) {
+  const n = Math.hypot(v[0], v[1], v[2]);
+  return [v[0] / n, v[1] / n, v[2] / n];
+}
+
+/** Rest calibration of an avatar: bone name -> C(b) as above, from its rest-pose bone positions
+ *  `restPosition(name)` -> [x, y, z] (stream frame) or null when the avatar has no such bone. */
+export function restCalibration(restPosition) {
+  const calibration = {};
+  for (const [bone, parent] of HUMANOID_TREE) {
+    const inherited = parent ? calibration[parent] : IDENTITY;
+    const head = restPosition(bone);
+    const entry = TPOSE[bone];
+    const tip = head && entry ? entry[1].map(restPosition).find((p) => p) : null;
+    const along = tip ? [tip[0] - head[0], tip[1] - head[1], tip[2] - head[2]] : null;
+    calibration[bone] = along && Math.hypot(...along) > MIN_BONE_LENGTH ? rotationBetween(entry[0], along) : inherited;
+  }
+  return calibration;
 }
 
 /** Load the vendored libraries and make a preview inside `stage` (a positioned element). */
@@ -42,8 +141,13 @@ export class VrmPreview {
     this.scene.add(this.root);
     this.clock = new lib.Clock();
     this.vrm = null;
-    this.targets = [];
+    this.calibration = null; // bone -> C(b), see the top of this file
+    this.restBox = null; // the avatar's box in its rest pose, in the root's frame: {low, high}
+    this.plan = []; // HUMANOID_TREE with each bone's stream index, normalized node and parent in the avatar
+    this.targets = []; // the avatar's bones the stream drives: {index, node}
     this.framesApplied = 0;
+    this.framePending = false; // fit the orbit camera to the avatar at the next render
+    this.boxInView = () => this.worldBox(); // kept in view by the orbit camera's framing
   }
 
   /** Parse a .vrm file's bytes and show it instead of the previous avatar; returns a description. */
@@ -58,12 +162,55 @@ export class VrmPreview {
       this.root.remove(this.vrm.scene);
       this.lib.VRMUtils.deepDispose(this.vrm.scene);
     }
+    // Still in its rest pose and outside the root, so world coordinates are the stream's frame.
+    vrm.scene.updateMatrixWorld(true);
+    const rest = Object.fromEntries(HUMANOID_TREE.map(([bone]) => {
+      const node = vrm.humanoid.getRawBoneNode(bone);
+      return [bone, node ? node.getWorldPosition(new this.lib.Vector3()).toArray() : null];
+    }));
+    this.calibration = restCalibration((bone) => rest[bone]);
+    this.restBox = this.measure(vrm, Object.values(rest).filter((p) => p));
     this.vrm = vrm;
     this.root.add(vrm.scene);
     this.framesApplied = 0;
+    this.framePending = true;
+    this.plan = [];
+    this.targets = [];
     if (this.hello) this.setStream(this.hello);
     const title = vrm.meta?.name ?? vrm.meta?.title ?? "avatar";
-    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven)`;
+    const off = this.restPoseAngle();
+    const pose = off > 2 ? `, rest pose up to ${off.toFixed(0)}° off T-pose, calibrated` : "";
+    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven${pose})`;
+  }
+
+  /** The box around the avatar's meshes and bones (in the frame of vrm.scene's parent), in its rest pose. */
+  measure(vrm, bonePositions) {
+    const low = [Infinity, Infinity, Infinity];
+    const high = [-Infinity, -Infinity, -Infinity];
+    const add = (p) => {
+      for (let axis = 0; axis < 3; axis += 1) {
+        low[axis] = Math.min(low[axis], p[axis]);
+        high[axis] = Math.max(high[axis], p[axis]);
+      }
+    };
+    bonePositions.forEach(add);
+    const corner = new this.lib.Vector3();
+    vrm.scene.traverse((object) => {
+      if (!object.isMesh || !object.geometry) return;
+      if (!object.geometry.boundingBox) object.geometry.computeBoundingBox();
+      const { min, max } = object.geometry.boundingBox;
+      for (let i = 0; i < 8; i += 1) {
+        corner.set(i & 1 ? max.x : min.x, i & 2 ? max.y : min.y, i & 4 ? max.z : min.z);
+        add(corner.applyMatrix4(object.matrixWorld).toArray());
+      }
+    });
+    return Number.isFinite(low[0]) ? { low, high } : null;
+  }
+
+  /** The largest angle (degrees) between a calibrated bone's rest direction and its T-pose direction. */
+  restPoseAngle() {
+    const angles = Object.keys(TPOSE).map((bone) => (2 * Math.acos(Math.min(1, Math.abs(this.calibration[bone][3]))) * 180) / Math.PI);
+    return Math.max(0, ...angles);
   }
 
   /** "0" for a VRM 0.x model, "1" for VRM 1.0, null before one is loaded. */
@@ -74,21 +221,36 @@ export class VrmPreview {
   /** Map the stream's humanoid bones (from the hello) onto the avatar's normalized bones. */
   setStream(hello) {
     this.hello = hello;
+    this.plan = [];
     this.targets = [];
     if (!this.vrm) return;
-    hello.humanoidBones.forEach((unityName, index) => {
-      const node = this.vrm.humanoid.getNormalizedBoneNode(vrmBoneName(unityName));
-      if (node) this.targets.push({ index, node });
-    });
+    const streamed = new Map(hello.humanoidBones.map((unityName, index) => [vrmBoneName(unityName), index]));
+    const parentOf = Object.fromEntries(HUMANOID_TREE);
+    for (const [bone, parent] of HUMANOID_TREE) {
+      const node = this.vrm.humanoid.getNormalizedBoneNode(bone);
+      let avatarParent = parent;
+      while (avatarParent && !this.vrm.humanoid.getNormalizedBoneNode(avatarParent)) avatarParent = parentOf[avatarParent];
+      const index = streamed.has(bone) ? streamed.get(bone) : -1;
+      this.plan.push({ bone, parent, index, node, avatarParent, inverse: qconj(this.calibration[bone]) });
+      if (node && index >= 0) this.targets.push({ index, node });
+    }
   }
 
-  /** Pose the avatar as in `frame`: root transform, then every mapped bone's local rotation. */
+  /** Pose the avatar as in `frame`: root transform, then every normalized bone's local rotation. */
   applyFrame(frame) {
     const flip = this.metaVersion === "0" ? -1 : 1;
     const q = frame.humanoidRotations;
-    for (const { index, node } of this.targets) {
-      const i = 4 * index;
-      node.quaternion.set(flip * q[i + 1], q[i + 2], flip * q[i + 3], q[i]);
+    const streamWorld = {}; // the streamed bones' world rotations below the root (missing bones: identity locally)
+    const avatarWorld = {}; // the same for the avatar's normalized bones, calibrated to its rest pose
+    for (const { bone, parent, index, node, avatarParent, inverse } of this.plan) {
+      const local = index >= 0 ? [q[4 * index + 1], q[4 * index + 2], q[4 * index + 3], q[4 * index]] : IDENTITY;
+      const world = parent ? qmul(streamWorld[parent], local) : local;
+      streamWorld[bone] = world;
+      if (!node) continue;
+      const avatar = qmul(world, inverse);
+      avatarWorld[bone] = avatar;
+      const relative = avatarParent ? qmul(qconj(avatarWorld[avatarParent]), avatar) : avatar;
+      node.quaternion.set(flip * relative[0], relative[1], flip * relative[2], relative[3]).normalize();
     }
     const r = frame.rootRotation;
     this.root.quaternion.set(r[1], r[2], r[3], r[0]);
@@ -96,7 +258,8 @@ export class VrmPreview {
     this.framesApplied += 1;
   }
 
-  /** Draw the avatar (posed as the latest frame) from the viewer's orbit camera. */
+  /** Draw the avatar (posed as the latest frame) from the viewer's orbit camera; the first time after a
+   *  load, frame the body and the avatar (which then stays in the camera's framing, as on a double-click). */
   render(frame, orbit) {
     const canvas = this.renderer.domElement;
     const width = this.stage.clientWidth;
@@ -105,8 +268,16 @@ export class VrmPreview {
       this.renderer.setPixelRatio(devicePixelRatio);
       this.renderer.setSize(width, height, false);
     }
-    if (this.vrm && frame && this.targets.length) this.applyFrame(frame);
+    if (this.vrm && frame && this.plan.length) this.applyFrame(frame);
     if (this.vrm) this.vrm.update(this.clock.getDelta());
+    if (this.vrm && this.framePending) {
+      this.framePending = false;
+      orbit.keepInView.add(this.boxInView);
+      const box = this.worldBox();
+      const body = frame ? pointsExtent(frame.worldPositions) : null;
+      if (body) orbit.reset(body.centre, body.height);
+      else if (box) orbit.reset(box.low.map((v, axis) => (v + box.high[axis]) / 2), 0);
+    }
     this.camera.fov = (orbit.fovY * 180) / Math.PI;
     this.camera.aspect = width / Math.max(1, height);
     this.camera.updateProjectionMatrix();
@@ -115,18 +286,60 @@ export class VrmPreview {
     this.renderer.render(this.scene, this.camera);
   }
 
+  /** The avatar's rest-pose box where the root now stands (world metres): {low, high}, or null. */
+  worldBox() {
+    if (!this.vrm || !this.restBox) return null;
+    this.root.updateMatrixWorld(true);
+    const low = [Infinity, Infinity, Infinity];
+    const high = [-Infinity, -Infinity, -Infinity];
+    const corner = new this.lib.Vector3();
+    for (let i = 0; i < 8; i += 1) {
+      const b = this.restBox;
+      corner.set(i & 1 ? b.high[0] : b.low[0], i & 2 ? b.high[1] : b.low[1], i & 4 ? b.high[2] : b.low[2]);
+      corner.applyMatrix4(this.root.matrixWorld).toArray().forEach((v, axis) => {
+        low[axis] = Math.min(low[axis], v);
+        high[axis] = Math.max(high[axis], v);
+      });
+    }
+    return { low, high };
+  }
+
+  /** For tests: the screen box {left, top, right, bottom} (CSS pixels of the stage) of worldBox()'s corners. */
+  boxOnScreen() {
+    const box = this.worldBox();
+    if (!box) return null;
+    const xs = [];
+    const ys = [];
+    for (let i = 0; i < 8; i += 1) {
+      const p = [i & 1 ? box.high[0] : box.low[0], i & 2 ? box.high[1] : box.low[1], i & 4 ? box.high[2] : box.low[2]];
+      const [x, y] = this.project(p);
+      xs.push(x);
+      ys.push(y);
+    }
+    return { left: Math.min(...xs), top: Math.min(...ys), right: Math.max(...xs), bottom: Math.max(...ys) };
+  }
+
+  /** Where the world point `p` is drawn, in CSS pixels of the stage. */
+  project(p) {
+    const ndc = new this.lib.Vector3(...p).project(this.camera);
+    return [((ndc.x + 1) / 2) * this.stage.clientWidth, ((1 - ndc.y) / 2) * this.stage.clientHeight];
+  }
+
   /** For tests: where the avatar's node `name` is drawn, in CSS pixels of the stage (as the 2-D view's project). */
   screenPosition(name) {
     const world = this.nodeWorldPosition(name);
-    if (!world) return null;
-    const ndc = new this.lib.Vector3(...world).project(this.camera);
-    return [((ndc.x + 1) / 2) * this.stage.clientWidth, ((1 - ndc.y) / 2) * this.stage.clientHeight];
+    return world ? this.project(world) : null;
   }
 
   /** For tests: the [x, y, z, w] rotation of a normalized bone (three-vrm name), or null. */
   normalizedQuaternion(name) {
     const node = this.vrm?.humanoid.getNormalizedBoneNode(name);
     return node ? node.quaternion.toArray() : null;
+  }
+
+  /** For tests: the [x, y, z, w] rest calibration C(b) of a bone (three-vrm name), or null. */
+  restRotation(name) {
+    return this.calibration?.[name] ?? null;
   }
 
   /** For tests: the world position of the avatar's node called `name` (its glTF node name), or null. */

@@ -1,16 +1,24 @@
-"""The viewer's VRM preview in the system's headless Chromium: a small humanoid avatar in a known pose, whose
-bones must follow the streamed humanoid rotations, and the vendored three-vrm bundle it loads."""
+"""The viewer's VRM preview in the system's headless Chromium: small humanoid avatars (made here as .vrm files,
+VRM 0.x and 1.0, in a T-pose or an A-pose, one tall) in a known pose, whose bones must follow the streamed
+humanoid rotations and skeleton, framed in view; and the vendored three-vrm bundle the preview loads."""
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from helpers.browser import Browser
 
+REPO = Path(__file__).resolve().parents[2]
+# Screenshots of the test's avatars for the docs: written when missing or with GESTURECAST_UPDATE_SCREENSHOT=1.
+SCREENSHOTS = {"apose-vrm1": REPO / "docs" / "screenshot-vrm-apose.png",
+               "tall-apose-vrm1": REPO / "docs" / "screenshot-vrm-tall.png"}
 
 # ---------------------------------------------------------------- the VRM preview, on a known pose
 
@@ -60,38 +68,118 @@ def vrm_name(unity: str, version: str) -> str:
     return unity[0].lower() + unity[1:]
 
 
-def build_vrm(version: str) -> bytes:
-    """A skeleton-only glTF 2.0 binary (.vrm) of AVATAR with the VRMC_vrm 1.0 or the VRM 0.x extension.
-    VRM 0.x models face -Z, so their offsets are AVATAR's turned 180 degrees about Y. Nodes carry the Unity names."""
-    index = {bone: i for i, (bone, _, _) in enumerate(AVATAR)}
+Avatar = tuple[tuple[str, str | None, tuple[float, float, float]], ...]
+# Mesh colours (RGBA) by side: the avatar's left, right and middle.
+COLOURS = {"Left": (0.25, 0.55, 0.95, 1.0), "Right": (0.95, 0.6, 0.2, 1.0), "": (0.8, 0.8, 0.82, 1.0)}
+
+
+def segment_box(end: np.ndarray, radius: float) -> np.ndarray:
+    """The 8 corners (8, 3) of a square box of half-width `radius` from the origin to `end`."""
+    along = end / np.linalg.norm(end)
+    side = np.cross(along, (0.0, 0.0, 1.0) if abs(along[2]) < 0.9 else (1.0, 0.0, 0.0))
+    side /= np.linalg.norm(side)
+    other = np.cross(along, side)
+    return np.array([t * end + a * radius * side + b * radius * other
+                     for t in (0.0, 1.0) for a in (-1.0, 1.0) for b in (-1.0, 1.0)])
+
+
+BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], dtype=np.uint16)
+
+
+def build_vrm(version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, np.ndarray] | None = None,
+              meshes: bool = False) -> bytes:
+    """A glTF 2.0 binary (.vrm) of `avatar` with the VRMC_vrm 1.0 or the VRM 0.x extension; nodes carry the
+    Unity names. `node_rotations` (w, x, y, z) go on the bones' nodes (offsets stay in each parent's frame).
+    VRM 0.x models face -Z, so their offsets (and rotations) are the avatar's turned 180 degrees about Y. With
+    `meshes`, every bone gets a box to each child (and the head a cube), rigidly attached, so the avatar shows."""
+    index = {bone: i for i, (bone, _, _) in enumerate(avatar)}
     turn = np.array([1.0, 1.0, 1.0]) if version == "1.0" else np.array([-1.0, 1.0, -1.0])
-    nodes = [{"name": bone, "translation": (np.asarray(offset) * turn).tolist(),
-              "children": [index[child] for child, parent, _ in AVATAR if parent == bone]}
-             for bone, _, offset in AVATAR]
+    nodes: list[dict[str, Any]] = [
+        {"name": bone, "translation": (np.asarray(offset) * turn).tolist(),
+         "children": [index[child] for child, parent, _ in avatar if parent == bone]}
+        for bone, _, offset in avatar]
+    for bone, (w, x, y, z) in (node_rotations or {}).items():
+        nodes[index[bone]]["rotation"] = [x, y, z, w] if version == "1.0" else [-x, y, -z, w]
+    document: dict[str, Any] = {"asset": {"version": "2.0", "generator": "gesturecast tests"}, "scene": 0,
+                                "scenes": [{"nodes": [index["Hips"]]}], "nodes": nodes}
+    binary = b""
+    if meshes:
+        document.update(materials=[{"name": name or "Middle", "pbrMetallicRoughness": {
+            "baseColorFactor": list(colour), "metallicFactor": 0.0, "roughnessFactor": 0.8}}
+            for name, colour in COLOURS.items()], meshes=[], accessors=[], bufferViews=[])
+        scale = float(np.linalg.norm(dict((b, o) for b, _, o in avatar)["Spine"])) / 0.1  # the avatar's size
+        pieces = [(bone, np.asarray(offset) * turn, 0.025 * scale) for child, bone, offset in avatar if bone]
+        pieces += [("Head", np.array([0.0, 0.22, 0.0]) * scale, 0.09 * scale)]
+        for bone, end, radius in pieces:
+            corners = segment_box(end, radius).astype(np.float32)
+            side = next((s for s in ("Left", "Right") if bone.startswith(s)), "")
+            for data, target in ((corners.tobytes(), 34962), (BOX_TRIANGLES.tobytes(), 34963)):
+                document["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(data),
+                                                "target": target})
+                binary += data + b"\0" * (-len(data) % 4)
+            views = len(document["bufferViews"])
+            document["accessors"] += [
+                {"bufferView": views - 2, "componentType": 5126, "count": 8, "type": "VEC3",
+                 "min": corners.min(axis=0).tolist(), "max": corners.max(axis=0).tolist()},
+                {"bufferView": views - 1, "componentType": 5123, "count": BOX_TRIANGLES.size, "type": "SCALAR"}]
+            accessors = len(document["accessors"])
+            primitive = {"attributes": {"POSITION": accessors - 2}, "indices": accessors - 1,
+                         "material": list(COLOURS).index(side)}
+            document["meshes"].append({"primitives": [primitive]})
+            nodes[index[bone]]["children"].append(len(nodes))
+            nodes.append({"name": f"{bone} mesh {len(document['meshes'])}", "mesh": len(document["meshes"]) - 1})
+        document["buffers"] = [{"byteLength": len(binary)}]
     for node in nodes:
-        if not node["children"]:
+        if "children" in node and not node["children"]:
             del node["children"]
     if version == "1.0":
         extension = {"VRMC_vrm": {
             "specVersion": "1.0",
             "meta": {"name": "gesturecast test avatar", "version": "1", "authors": ["gesturecast tests"],
                      "licenseUrl": "https://vrm.dev/licenses/1.0/"},
-            "humanoid": {"humanBones": {vrm_name(bone, version): {"node": i} for i, (bone, _, _) in enumerate(AVATAR)}},
+            "humanoid": {"humanBones": {vrm_name(bone, version): {"node": i} for i, (bone, _, _) in enumerate(avatar)}},
         }}
     else:
         extension = {"VRM": {
             "specVersion": "0.0",
             "meta": {"title": "gesturecast test avatar", "version": "1", "author": "gesturecast tests"},
             "humanoid": {"humanBones": [{"bone": vrm_name(bone, version), "node": i, "useDefaultValues": True}
-                                        for i, (bone, _, _) in enumerate(AVATAR)]},
+                                        for i, (bone, _, _) in enumerate(avatar)]},
         }}
-    document = {"asset": {"version": "2.0", "generator": "gesturecast tests"}, "scene": 0,
-                "scenes": [{"nodes": [index["Hips"]]}], "nodes": nodes,
-                "extensionsUsed": list(extension), "extensions": extension}
+    document.update(extensionsUsed=list(extension), extensions=extension)
     payload = json.dumps(document).encode()
     payload += b" " * (-len(payload) % 4)
-    chunk = len(payload).to_bytes(4, "little") + b"JSON" + payload
-    return b"glTF" + (2).to_bytes(4, "little") + (12 + len(chunk)).to_bytes(4, "little") + chunk
+    chunks = len(payload).to_bytes(4, "little") + b"JSON" + payload
+    if binary:
+        chunks += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
+    return b"glTF" + (2).to_bytes(4, "little") + (12 + len(chunks)).to_bytes(4, "little") + chunks
+
+
+def baked_pose(avatar: Avatar, rotations: dict[str, np.ndarray]) -> Avatar:
+    """`avatar` with a pose baked into its offsets: the same bones, rest positions posed by `rotations`
+    (local, w x y z), no node rotations (as exporters write an A-pose)."""
+    from gesturecast.model.geometry.rotations import quat_apply, quat_mul
+
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    world: dict[str | None, np.ndarray] = {None: identity}
+    position: dict[str | None, np.ndarray] = {None: np.zeros(3)}
+    baked = []
+    for bone, parent, offset in avatar:
+        position[bone] = position[parent] + quat_apply(world[parent], np.asarray(offset, dtype=float))
+        world[bone] = quat_mul(world[parent], rotations.get(bone, identity))
+        baked.append((bone, parent, tuple((position[bone] - position[parent]).tolist())))
+    return tuple(baked)
+
+
+def scaled(avatar: Avatar, factor: float) -> Avatar:
+    """`avatar` `factor` times as tall."""
+    return tuple((bone, parent, tuple(factor * v for v in offset)) for bone, parent, offset in avatar)
+
+
+# Arms 45 degrees down from the T-pose, legs a little apart: an A-pose.
+A_POSE = {"LeftUpperArm": ((0, 0, 1), -45.0), "RightUpperArm": ((0, 0, 1), 45.0),
+          "LeftUpperLeg": ((0, 0, 1), 6.0), "RightUpperLeg": ((0, 0, 1), -6.0)}
 
 
 def expected_world(bone_rotations: dict[str, np.ndarray], root: np.ndarray) -> dict[str, np.ndarray]:
@@ -202,4 +290,66 @@ def test_vrm_preview_follows_the_humanoid_rotations(browser: Browser, tmp_path: 
                                " return [g.overlays[0].screenPosition('LeftHand'),"
                                " g.camera.view(stage.clientWidth, stage.clientHeight).project(p).slice(0, 2)]; })()")
             np.testing.assert_allclose(drawn[0], drawn[1], atol=0.5, err_msg="avatar and skeleton views disagree")
+        assert browser.call("page_errors") == []
+
+
+def angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two directions, in degrees."""
+    cosine = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+
+
+# Bones whose direction (bone -> child) must follow the stream, whatever the avatar's rest pose.
+LIMBS = (("Spine", "Chest"), ("UpperChest", "Neck"), ("Neck", "Head"),
+         *((f"{side}{bone}", f"{side}{child}") for side in ("Left", "Right")
+           for bone, child in (("Shoulder", "UpperArm"), ("UpperArm", "LowerArm"), ("LowerArm", "Hand"),
+                               ("UpperLeg", "LowerLeg"), ("LowerLeg", "Foot"))))
+
+
+def test_vrm_preview_follows_the_stream_from_any_rest_pose_and_frames_the_avatar(browser: Browser,
+                                                                                 tmp_path: Path) -> None:
+    """T-pose VRM 0.x and 1.0 avatars, A-pose ones (baked into the offsets, or as node rotations) and a tall one:
+    every arm and leg bone points where the streamed skeleton's does (within 5 degrees), and loading an avatar
+    frames it, so the tall one is wholly in view."""
+    from gesturecast.stream.live.session import packaged_viewer
+    from gesturecast.stream.wire.ws_server import WebSocketServer
+
+    info, frame, rotations = known_pose_stream()
+    expected = expected_world(rotations, frame.root_rotation)
+    a_pose = {bone: axis_angle(*turn) for bone, turn in A_POSE.items()}
+    cases = (
+        ("tpose-vrm0", "VRM 0.x", build_vrm("0.0", meshes=True)),
+        ("tpose-vrm1", "VRM 1.0", build_vrm("1.0", meshes=True)),
+        ("apose-vrm1", "VRM 1.0", build_vrm("1.0", baked_pose(AVATAR, a_pose), meshes=True)),
+        ("apose-vrm0-rotations", "VRM 0.x", build_vrm("0.0", node_rotations=a_pose, meshes=True)),
+        ("tall-apose-vrm1", "VRM 1.0", build_vrm("1.0", scaled(baked_pose(AVATAR, a_pose), 1.45), meshes=True)),
+    )
+    with WebSocketServer("127.0.0.1", 0, info=info, static_dir=packaged_viewer()) as server, Publishing(server, frame):
+        browser.open(f"http://127.0.0.1:{server.port}/")
+        browser.wait_for("window.__gesturecast && window.__gesturecast.state.frame !== null", timeout=20)
+        for name, label, data in cases:
+            path = tmp_path / f"{name}.vrm"
+            path.write_bytes(data)
+            browser.call("set_files", selector="#vrm-file", path=str(path))
+            status = browser.wait_for(f"(t => t.startsWith({path.name + ':'!r}) && t)"
+                                      "(document.getElementById('vrm-status').textContent)", timeout=30)
+            assert label in status and f"{len(AVATAR)} bones driven" in status, status
+            browser.wait_for("window.__gesturecast.overlays.length === 1 && "
+                             "window.__gesturecast.overlays[0].framesApplied > 3", timeout=10)
+            for bone, child in LIMBS:
+                start, end = (np.array(browser.js(f"window.__gesturecast.overlays[0].nodeWorldPosition({n!r})"))
+                              for n in (bone, child))
+                off = angle_degrees(end - start, expected[child] - expected[bone])
+                assert off < 5.0, f"{name}: {bone}->{child} is {off:.1f} degrees off the stream"
+            assert ("calibrated" in status) == ("apose" in name), status  # an A-pose is reported, a T-pose is not
+            box, size = browser.js("[window.__gesturecast.overlays[0].boxOnScreen(),"
+                                   " [document.getElementById('stage').clientWidth,"
+                                   " document.getElementById('stage').clientHeight]]")
+            assert box["left"] >= 0 and box["top"] >= 0 and box["right"] <= size[0] and box["bottom"] <= size[1], \
+                f"{name}: the avatar ({box}) is not wholly in the {size} view"
+            assert box["bottom"] - box["top"] > 0.4 * size[1], f"{name}: framed too far away ({box}, view {size})"
+            shot = browser.call("screenshot", path=str(tmp_path / f"{name}.png"))
+            target = SCREENSHOTS.get(name)
+            if target and (not target.exists() or os.environ.get("GESTURECAST_UPDATE_SCREENSHOT") == "1"):
+                shutil.copyfile(shot, target)
         assert browser.call("page_errors") == []
