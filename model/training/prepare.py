@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
-from gesturecast.model.core.interrupts import interrupt_on_signals
+from gesturecast.model.core.interrupts import interrupt_on_signals, signals_deferred
 from gesturecast.model.core.json_file import read_json
 from gesturecast.model.core.progress import Progress
 from gesturecast.model.features.audio_io import load_audio
@@ -253,7 +253,9 @@ def _prepare(fmt: str, src: Path, out: Path, data: DataConfig, options: PrepareO
     workers = max(1, min(options.workers, len(takes)))
     with ProcessPoolExecutor(workers, initializer=_worker_signals) if workers > 1 else _Inline() as pool:
         try:
-            for name, outcome in pool.map(_work, jobs):
+            with signals_deferred():  # the workers are forked here: a signal inside fork's hooks would be lost
+                outcomes = pool.map(_work, jobs)
+            for name, outcome in outcomes:
                 if isinstance(outcome, str):
                     summary.skipped.append((name, outcome))
                     print(f"skipped {name}: {outcome}", file=sys.stderr, flush=True)
@@ -330,13 +332,15 @@ def _worker_signals() -> None:
 
 
 def _end_workers(pool: ProcessPoolExecutor | _Inline) -> None:
-    """Stop a pool at once (queued takes dropped, running ones killed), so no worker outlives an interrupted run."""
+    """Stop a pool at once (queued takes dropped, running ones killed), so no worker outlives an interrupted run.
+    SIGKILL, not SIGTERM: a worker caught between fork and its initializer still has the parent's handler, which
+    would print a traceback; the parent removes whatever a worker was writing."""
     if isinstance(pool, _Inline):
         return
     processes = list((pool._processes or {}).values())  # no public way to end running workers before 3.14
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
-        process.terminate()
+        process.kill()
     for process in processes:
         process.join()
 

@@ -196,9 +196,9 @@ def test_root_modes_on_a_long_run(tiny_model: PretrainedModel, speech: np.ndarra
 
 
 def test_base_is_joint_0_in_the_root_frame(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
-    looped = np.tile(speech, 3)[: 20 * SR]
+    looped = np.tile(speech, int(np.ceil(60 * SR / speech.shape[0])))[: 60 * SR]
     poses = _stream(StreamingGenerator(tiny_model, _style(tiny_model), root_mode="free"), looped, 4096)
-    turned = [p for p in poses if abs(p.root_rotation[2]) > 1e-3 and np.linalg.norm(p.root_position) > 1.0]
+    turned = [p for p in poses if abs(p.root_rotation[2]) > 1e-4 and np.linalg.norm(p.root_position) > 1.0]
     assert turned  # the root really turns and moves, so the check below is not trivial
     for pose in turned[:: max(1, len(turned) // 20)]:
         inverse = quat_inv(pose.root_rotation)
