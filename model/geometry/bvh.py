@@ -30,6 +30,8 @@ _CANONICAL = {c.lower(): c for c in POSITION_CHANNELS + _ROTATION_CHANNELS}
 MAX_JOINTS = 1024
 MAX_DEPTH = 128
 MIN_FPS, MAX_FPS = 1.0, 1000.0
+#: Rows formatted by one %-formatting call in `format_rows` (bounds the argument tuple of a long take).
+FORMAT_BLOCK = 256
 
 
 @dataclass
@@ -286,7 +288,7 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def _channel_columns(channels: tuple[tuple[str, ...], ...]) -> list[tuple[list[int], list[int], str]]:
+def channel_columns(channels: tuple[tuple[str, ...], ...]) -> list[tuple[list[int], list[int], str]]:
     """Per joint: data columns of x/y/z position (or []), rotation columns and their axis order (e.g. 'ZYX')."""
     out, column = [], 0
     for names in channels:
@@ -321,7 +323,7 @@ def read_bvh(path: str | os.PathLike[str]) -> Motion:
     frames = data.shape[0]
     rotations = np.broadcast_to(quat_identity((1, 1), data), (frames, skeleton.num_joints, 4)).copy()
     positions = np.broadcast_to(skeleton.offsets, (frames, skeleton.num_joints, 3)).copy()
-    for j, (pos_cols, rot_cols, order) in enumerate(_channel_columns(skeleton.channels)):
+    for j, (pos_cols, rot_cols, order) in enumerate(channel_columns(skeleton.channels)):
         if pos_cols:
             positions[:, j] = data[:, pos_cols]
         if rot_cols:
@@ -359,7 +361,7 @@ def _hierarchy_lines(skeleton: Skeleton, precision: int) -> list[str]:
 def channel_data(motion: Motion) -> np.ndarray:
     """(T, C) channel values in file order: positions as stored, rotations as Euler degrees per joint order."""
     skeleton = motion.skeleton
-    layout = _channel_columns(skeleton.channels)
+    layout = channel_columns(skeleton.channels)
     data = np.zeros((motion.num_frames, sum(len(c) for c in skeleton.channels)), dtype=np.float64)
     for j, (pos_cols, rot_cols, order) in enumerate(layout):
         if pos_cols:
@@ -370,11 +372,12 @@ def channel_data(motion: Motion) -> np.ndarray:
 
 
 def format_rows(data: np.ndarray, precision: int = 6) -> str:
-    """MOTION-section lines (each ending in a newline) for channel rows (T, C)."""
-    data = data.copy()
-    data[np.abs(data) < 0.5 * 10.0 ** (-precision)] = 0.0
-    row = " ".join([f"%.{precision}f"] * data.shape[1])
-    return "".join(row % tuple(values) + "\n" for values in data)
+    """MOTION-section lines (each ending in a newline) for channel rows (T, C); one formatting call per
+    FORMAT_BLOCK rows."""
+    data = np.where(np.abs(data) < 0.5 * 10.0 ** (-precision), 0.0, data)
+    row = " ".join([f"%.{precision}f"] * data.shape[1]) + "\n"
+    blocks = (data[start:start + FORMAT_BLOCK] for start in range(0, len(data), FORMAT_BLOCK))
+    return "".join(row * len(block) % tuple(block.ravel().tolist()) for block in blocks)
 
 
 def bvh_header(skeleton: Skeleton, frames: int, fps: float, precision: int = 6) -> str:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import fnmatch
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -351,30 +352,38 @@ def drop_joints_matching(motion: Motion, patterns: Sequence[str]) -> Motion:
     return select_joints(motion, [n for n in motion.skeleton.names if n not in dropped])
 
 
-def restore_joints(motion_subset: Motion, full_skeleton: Skeleton) -> Motion:
-    """Put the joints dropped by `select_joints` back at rest (identity rotation, rest offset).
-
-    Kept joints whose parent was dropped get the folded rest chain taken out again, so the result is
-    exact when the dropped joints were leaves or whole sub-trees, and at rest otherwise.
-    """
-    subset = motion_subset.skeleton
+def restore_plan(subset: Skeleton, full_skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """For `restore_joints`: each kept joint's index in `full_skeleton` (K,) and the folded rest chain (K, 3) that
+    its translation loses on the way back."""
     missing = [n for n in subset.names if n not in full_skeleton.names]
     if missing:
         raise GesturecastError(f"restore_joints: joints {missing[:5]} are not in the full skeleton")
-    frames, count = motion_subset.num_frames, full_skeleton.num_joints
-    rotations = np.broadcast_to(quat_identity((1, 1), np.zeros(1)), (frames, count, 4)).copy()
-    positions = np.broadcast_to(full_skeleton.offsets, (frames, count, 3)).copy()
-    kept = {full_skeleton.index(n) for n in subset.names}
-    for i, name in enumerate(subset.names):
-        j = full_skeleton.index(name)
+    indices = np.array([full_skeleton.index(n) for n in subset.names], dtype=np.int64)
+    kept = set(indices.tolist())
+    chains = np.zeros((len(indices), 3))
+    for i, j in enumerate(indices.tolist()):
         anchor = _nearest_kept(full_skeleton.parents, kept, j)
         rest_chain = np.zeros(3)
         p = full_skeleton.parents[j]
         while p != anchor:
             rest_chain = rest_chain + full_skeleton.offsets[p]
             p = full_skeleton.parents[p]
-        rotations[:, j] = motion_subset.rotations[:, i]
-        positions[:, j] = motion_subset.positions[:, i] - rest_chain
+        chains[i] = rest_chain
+    return indices, chains
+
+
+def restore_joints(motion_subset: Motion, full_skeleton: Skeleton) -> Motion:
+    """Put the joints dropped by `select_joints` back at rest (identity rotation, rest offset).
+
+    Kept joints whose parent was dropped get the folded rest chain taken out again, so the result is
+    exact when the dropped joints were leaves or whole sub-trees, and at rest otherwise.
+    """
+    indices, chains = restore_plan(motion_subset.skeleton, full_skeleton)
+    frames, count = motion_subset.num_frames, full_skeleton.num_joints
+    rotations = np.broadcast_to(quat_identity((1, 1), np.zeros(1)), (frames, count, 4)).copy()
+    positions = np.broadcast_to(full_skeleton.offsets, (frames, count, 3)).copy()
+    rotations[:, indices] = motion_subset.rotations
+    positions[:, indices] = motion_subset.positions - chains
     return Motion(full_skeleton, rotations, positions, motion_subset.fps)
 
 

@@ -11,15 +11,25 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from gesturecast.model.core.atomic import atomic_write
+    from gesturecast.model.core.errors import GesturecastError
     from gesturecast.stream.tools.bench.report import format_report
     from gesturecast.stream.tools.bench.run import run_bench
     from gesturecast.stream.tools.bench.settings import BenchSettings
 
-    settings = BenchSettings.quick_settings() if args.quick else BenchSettings()
-    report = run_bench(
-        args.config, settings, progress=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True)
-    )
-    print(format_report(report), flush=True)
+    def progress(text: str) -> None:
+        print(f"bench: {text}", file=sys.stderr, flush=True)
+
+    if args.wav is not None and args.skeleton is None:
+        raise GesturecastError("bench: --wav is for the end-to-end run of --skeleton")
+    if args.skeleton is not None:
+        from gesturecast.stream.tools.bench.end_to_end import format_end_to_end, run_end_to_end
+
+        report = run_end_to_end(args.config, args.skeleton, args.quick, args.wav, progress=progress)
+        print(format_end_to_end(report), flush=True)
+    else:
+        settings = BenchSettings.quick_settings() if args.quick else BenchSettings()
+        report = run_bench(args.config, settings, progress=progress)
+        print(format_report(report), flush=True)
     if args.json:
         with atomic_write(args.json) as stream:
             json.dump(report, stream, indent=1)
@@ -45,6 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="paper",
         help="small, paper or a model config TOML (random weights), or a checkpoint .pt (default: paper)",
     )
+    p.add_argument("--skeleton", choices=("zeggs",),
+                   help="instead: the whole `stream --fast` command (WAV in, OSC, VMC, WebSocket, --record) on a "
+                        "ZEGGS-shaped model with random weights, with and without the recorder, and the recorder alone")
+    p.add_argument("--wav", help="with --skeleton: the speech to stream (default: 60 s of synthetic speech)")
     p.add_argument("--json", metavar="OUT", help="also write every figure to this JSON file")
     p.add_argument("--quick", action="store_true", help="few iterations: a smoke test, not figures to report")
     p.set_defaults(handler=run)

@@ -1,11 +1,15 @@
-"""BVH recording of a live stream (`--record out.bvh`): rows are written, as each pose is made, to a temporary
-sibling of the output that starts with room for the header; closing writes the header with the final frame
-count, moves the rows up against it in place and renames the file into place. Finishing needs no second copy
-(a nearly full disk still keeps the take), a full disk mid-take keeps every frame written before it, a Ctrl-C
-or SIGTERM still leaves a complete, valid BVH, and memory does not grow with the recording's length."""
+"""BVH recording of a live stream (`--record out.bvh`): poses are buffered BLOCK frames at a time in preallocated
+arrays, turned into channel rows for the whole block at once (one Euler conversion per rotation order, one
+formatting call) and written to a temporary sibling of the output that starts with room for the header; closing
+writes the last rows and the header with the final frame count, moves the rows up against it in place and renames
+the file into place. The bytes are those of the offline writer (`write_bvh`) for the same motion. Finishing needs no
+second copy (a nearly full disk still keeps the take), a full disk mid-take keeps every whole row written before it
+and is seen within BLOCK frames, a Ctrl-C or SIGTERM still leaves a complete, valid BVH, and memory does not grow
+with the recording's length."""
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from pathlib import Path
@@ -14,18 +18,60 @@ import numpy as np
 
 from gesturecast.model.core.atomic import check_writable, is_stream
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.geometry.bvh import bvh_header, channel_data, format_rows
-from gesturecast.model.geometry.skeleton import Motion, Skeleton, restore_joints
+from gesturecast.model.geometry.bvh import bvh_header, channel_columns, channel_data, format_rows
+from gesturecast.model.geometry.rotations import quat_identity, quat_to_euler
+from gesturecast.model.geometry.skeleton import Motion, Skeleton, restore_joints, restore_plan
 
 #: Digits reserved for the frame count in the header's room (a count of any length fits).
 COUNT_DIGITS = 20
 #: Bytes moved per read/write while closing.
 CHUNK = 1 << 20
+#: Frames converted and written together (about half a second at 30 fps: a failing write is seen that soon).
+BLOCK = 16
+
+
+class BlockRows:
+    """Channel rows of `full_skeleton` for blocks of poses of `skeleton`'s joints, with the values that
+    `channel_data(restore_joints(motion, full_skeleton))` gives: fill `rotations` / `positions`, then `text`."""
+
+    def __init__(self, skeleton: Skeleton, full_skeleton: Skeleton, fps: float, precision: int, block: int) -> None:
+        self.precision = precision
+        indices, self._chains = restore_plan(skeleton, full_skeleton)
+        count = skeleton.num_joints
+        rest = Motion(skeleton, quat_identity((1, count), np.zeros(1)), skeleton.offsets[None], fps)
+        template = channel_data(restore_joints(rest, full_skeleton))[0]  # dropped joints' constant channels
+        self._data = np.broadcast_to(template, (block, len(template))).copy()
+        self.rotations = np.zeros((block, count, 4))
+        self.positions = np.zeros((block, count, 3))
+        slot = {j: i for i, j in enumerate(indices.tolist())}
+        position_joints, position_columns, orders = [], [], {}
+        for j, (pos_cols, rot_cols, order) in enumerate(channel_columns(full_skeleton.channels)):
+            if j in slot and pos_cols:
+                position_joints.append(slot[j])
+                position_columns.append(pos_cols)
+            if j in slot and rot_cols:
+                joints, columns = orders.setdefault(order, ([], []))
+                joints.append(slot[j])
+                columns.append(rot_cols)
+        self._position_joints = np.array(position_joints, dtype=np.int64)
+        self._position_columns = np.array(position_columns, dtype=np.int64).reshape(-1, 3)
+        self._orders = [(order, np.array(joints), np.array(columns)) for order, (joints, columns) in orders.items()]
+
+    def text(self, frames: int) -> str:
+        """The MOTION lines of the first `frames` buffered poses."""
+        data = self._data[:frames]
+        if len(self._position_joints):
+            data[:, self._position_columns] = (self.positions[:frames, self._position_joints]
+                                               - self._chains[self._position_joints])
+        for order, joints, columns in self._orders:
+            data[:, columns] = np.degrees(quat_to_euler(self.rotations[:frames, joints], order))
+        return format_rows(data, self.precision)
 
 
 class BvhRecorder:
     """Records poses of `skeleton` (the model's kept joints) as BVH on `full_skeleton` (dropped joints at rest).
-    `error` says why the recording is incomplete (None while it is whole); `complete` is its negation."""
+    `frames` counts the rows written so far (up to BLOCK poses may wait in the buffer until the next write or
+    `close`); `error` says why the recording is incomplete (None while it is whole); `complete` is its negation."""
 
     def __init__(self, path: str | os.PathLike[str], skeleton: Skeleton, full_skeleton: Skeleton, fps: float,
                  precision: int = 5) -> None:
@@ -41,6 +87,8 @@ class BvhRecorder:
         except OSError as exc:
             raise GesturecastError(f"{self.path}: cannot record: {exc.strerror}") from None
         self._target, self._end = target, self._room  # rows start after the header's room (a hole until closing)
+        self._rows = BlockRows(skeleton, full_skeleton, fps, precision, BLOCK)
+        self._pending = 0
         self.frames = 0
         self.error: str | None = None
 
@@ -50,25 +98,39 @@ class BvhRecorder:
         return self.error is None
 
     def add(self, local_rotations: np.ndarray, local_positions: np.ndarray) -> None:
-        """Append one pose (J,4) + (J,3); a write failure (disk full) stops recording, never the stream, and
-        keeps the frames written before it."""
+        """Append one pose (J,4) + (J,3); every BLOCK poses the block is written. A write failure (disk full) stops
+        recording, never the stream, and keeps the whole rows written before it."""
         if self.error is not None:
             return
-        motion = Motion(self.skeleton, local_rotations[None], local_positions[None], self.fps)
-        row = format_rows(channel_data(restore_joints(motion, self.full_skeleton)), self.precision).encode()
+        self._rows.rotations[self._pending] = local_rotations
+        self._rows.positions[self._pending] = local_positions
+        self._pending += 1
+        if self._pending == BLOCK:
+            self._write_block()
+
+    def _write_block(self) -> None:
+        """Write the buffered poses' rows after those already written; on a failure count the whole rows that
+        made it and set `error`."""
+        rows = self._rows.text(self._pending).encode()
+        count, self._pending = self._pending, 0
         try:
-            _write_all(self._fd, row, self._end)
-        except OSError as exc:
+            _write_all(self._fd, rows, self._end)
+        except _WriteFailed as exc:
+            whole = rows.rfind(b"\n", 0, exc.written) + 1  # bytes up to the last complete row
+            self._end += whole
+            self.frames += rows.count(b"\n", 0, whole)
             self.error = f"{self.path}: recording stopped after {self.frames} frames: {exc.strerror}"
             return
-        self._end += len(row)
-        self.frames += 1
+        self._end += len(rows)
+        self.frames += count
 
     def close(self) -> None:
         """Finish the BVH (header + rows) under its name; without frames, leave nothing. If it cannot be finished,
         the captured rows stay in the temporary file and `error` says where."""
         if self._fd < 0:
             return
+        if self._pending and self.error is None:
+            self._write_block()
         try:
             if self.frames:
                 header = bvh_header(self.full_skeleton, self.frames, self.fps, self.precision).encode()
@@ -114,12 +176,22 @@ class BvhRecorder:
                 read += len(chunk)
 
 
-def _write_all(fd: int, data: bytes, offset: int) -> None:
-    """Write all of `data` at `offset` (a short write is continued; a failure raises OSError)."""
-    view = memoryview(data)
-    while view:
-        written = os.pwrite(fd, view, offset)
-        if written == 0:
-            raise OSError(28, os.strerror(28))
-        view, offset = view[written:], offset + written
+class _WriteFailed(OSError):
+    """A write that failed after `written` bytes of its data reached the file."""
 
+    def __init__(self, error: OSError, written: int) -> None:
+        super().__init__(error.errno, error.strerror)
+        self.written = written
+
+
+def _write_all(fd: int, data: bytes, offset: int) -> None:
+    """Write all of `data` at `offset` (a short write is continued; a failure raises _WriteFailed)."""
+    view, done = memoryview(data), 0
+    while done < len(view):
+        try:
+            written = os.pwrite(fd, view[done:], offset + done)
+        except OSError as exc:
+            raise _WriteFailed(exc, done) from None
+        if written == 0:
+            raise _WriteFailed(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)), done)
+        done += written

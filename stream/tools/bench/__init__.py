@@ -8,5 +8,7 @@ of `stream --avatars`, which the streams targets count (batching.py); launch-to-
 process (launch.py); offline generation throughput (offline.py). run.py runs them all, targets.py holds the
 targets they are checked against and report.py prints the result. A config name (small, paper, a TOML) gets
 random weights on the procedural humanoid skeleton (inputs.py): costs do not depend on the weights' values, and
-the output says they are random.
+the output says they are random. `--skeleton zeggs` instead times the whole `gesturecast stream --fast` command
+(WAV in, every publisher, with and without `--record`) on a ZEGGS-shaped model (zeggs.py) and the recorder alone
+(end_to_end.py).
 """

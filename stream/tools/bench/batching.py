@@ -14,8 +14,8 @@ from gesturecast.model.inference.backends import StepBackend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.batched import BatchedGenerator
 from gesturecast.stream.live.engine import fill_many
-from gesturecast.stream.live.streaming_generator import StreamingGenerator, decode_streams
 from gesturecast.stream.live.session import pick_skeleton_map
+from gesturecast.stream.live.streaming_generator import StreamingGenerator, decode_streams
 from gesturecast.stream.tools.bench.inputs import frame_chunks, synthetic_speech
 from gesturecast.stream.tools.bench.rig import FrameRig, UdpSink
 from gesturecast.stream.tools.bench.settings import BenchSettings

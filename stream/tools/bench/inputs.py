@@ -12,7 +12,7 @@ import torch
 from gesturecast.model.features.motion_features import Normalizer, motion_to_features
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, samples_needed
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
-from gesturecast.model.geometry.skeleton import Motion
+from gesturecast.model.geometry.skeleton import Motion, Skeleton, drop_joints_matching
 from gesturecast.model.inference.pretrained import DEFAULT_MODEL, default_model_path
 from gesturecast.model.nets.checkpoint import save_checkpoint
 from gesturecast.model.nets.config import load_config
@@ -39,17 +39,19 @@ def frame_chunks(audio: np.ndarray, frames: int, cfg: SpeechFeatureConfig) -> li
     return [audio[a:b] for a, b in zip(starts, ends)]
 
 
-def random_checkpoint_content(config: str, seed: int = 0) -> dict[str, Any]:
-    """A loadable checkpoint of `config` (small, paper or a TOML) with random weights on the humanoid
-    skeleton; motion statistics centred on its rest pose, so decoded poses stay plausible."""
+def random_checkpoint_content(config: str, seed: int = 0, full_skeleton: Skeleton | None = None) -> dict[str, Any]:
+    """A loadable checkpoint of `config` (small, paper or a TOML) with random weights on `full_skeleton` (default
+    the humanoid) less the config's dropped joints; motion statistics centred on its rest pose, so decoded poses
+    stay plausible."""
     cfg = load_config(config)
-    skeleton = humanoid_skeleton()
-    rest = Motion(
-        skeleton,
-        np.tile([1.0, 0.0, 0.0, 0.0], (2, skeleton.num_joints, 1)),
-        np.broadcast_to(skeleton.offsets, (2, skeleton.num_joints, 3)).copy(),
+    full = humanoid_skeleton() if full_skeleton is None else full_skeleton
+    rest = drop_joints_matching(Motion(
+        full,
+        np.tile([1.0, 0.0, 0.0, 0.0], (2, full.num_joints, 1)),
+        np.broadcast_to(full.offsets, (2, full.num_joints, 3)).copy(),
         float(cfg.data.fps),
-    )
+    ), cfg.data.drop)
+    skeleton = rest.skeleton
     features, layout = motion_to_features(rest, None)
     torch.manual_seed(seed)
     model = GestureModel(cfg, layout.dim)
@@ -63,7 +65,7 @@ def random_checkpoint_content(config: str, seed: int = 0) -> dict[str, Any]:
             "motion": Normalizer(features[0], np.full(layout.dim, 0.1)).to_dict(),
         },
         "skeleton": skeleton.to_dict(),
-        "data": {"full_skeleton": skeleton.to_dict(), "layout": layout.to_dict(), "fps": float(cfg.data.fps)},
+        "data": {"full_skeleton": full.to_dict(), "layout": layout.to_dict(), "fps": float(cfg.data.fps)},
         "styles": {RANDOM_STYLE: {"mu": [0.0] * latent, "logvar": [0.0] * latent}},
     }
 

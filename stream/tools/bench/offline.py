@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.inference.generate import features_to_full_motion, generate_features
+from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.tools.bench.inputs import synthetic_speech
 
 

@@ -8,10 +8,10 @@ from typing import Any
 
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import Engine
-from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 from gesturecast.stream.live.retarget import Retargeter
 from gesturecast.stream.live.session import pick_skeleton_map, stream_info
 from gesturecast.stream.live.sources import NoAudio
+from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 from gesturecast.stream.wire.frame import Frame
 from gesturecast.stream.wire.osc_publisher import OscPublisher
 from gesturecast.stream.wire.vmc_publisher import VmcPublisher
