@@ -231,7 +231,9 @@ def run_long(model: str, wav: str, seconds: float = 3600.0, root: str = "anchore
         root_max_m=checks.root_max_m, root_mode=root, rss=checks.rss,
         published={type(p).__name__: _published(p) for p in publishers}, received=received,
         controls={"sent": received["controls sent"], "applied": summary.controls_applied,
-                  "ignored": summary.controls_ignored, "dropped": summary.controls_dropped},
+                  "ignored": summary.controls_ignored + sum(p.stats.styles_refused for p in publishers
+                                                            if isinstance(p, WebSocketServer)),
+                  "dropped": summary.controls_dropped},
         latency_p99_ms=summary.latency_p99_ms, recording_frames=recording, notes=summary.notes[-1:])
 
 

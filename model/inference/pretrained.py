@@ -4,7 +4,8 @@ turn audio into poses on the model's skeleton (normalisers, feature layout, skel
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
 
@@ -21,6 +22,12 @@ from gesturecast.model.inference.numpy_step import NumpyStepModel, pack_model
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
 
 DEFAULT_MODEL = "default"
+#: Style temperatures beyond this scale sigma to no use (the WebSocket variation control has the same bound).
+MAX_TEMPERATURE = 10.0
+#: A style vector's mu beyond this (its prior is N(0, 1)) or a logvar outside this range is not a trained model's.
+MAX_STYLE_MU, LOGVAR_RANGE = 100.0, (-40.0, 10.0)
+#: A style clip's normalised features beyond this many standard deviations are absurd (positions of 1e300 cm...).
+MAX_STYLE_Z = 1e6
 
 
 def asset_path(name: str) -> Path:
@@ -60,6 +67,16 @@ def _tensor_shape(value: object) -> tuple[int, ...] | None:
     return tuple(value.shape) if isinstance(value, torch.Tensor) else None
 
 
+def style_vector_problem(mu: torch.Tensor, logvar: torch.Tensor) -> str | None:
+    """What makes a style's (mu, logvar) unusable (non-finite, or beyond MAX_STYLE_MU / LOGVAR_RANGE), or None."""
+    if not (torch.isfinite(mu).all() and torch.isfinite(logvar).all()):
+        return "mu or logvar holds NaN or infinite values"
+    low, high = LOGVAR_RANGE
+    if float(mu.abs().max()) > MAX_STYLE_MU or not low <= float(logvar.min()) <= float(logvar.max()) <= high:
+        return f"mu beyond +-{MAX_STYLE_MU:g} or logvar outside {low:g}..{high:g}: not a trained style"
+    return None
+
+
 def build_model(config: ModelConfig, pose_dim: int, weights: object) -> GestureModel:
     """The networks of `config` holding `weights`; the shapes are checked on a storage-less (meta) copy first,
     so another config's weights give a clear error and a crafted config cannot allocate huge tensors."""
@@ -88,6 +105,7 @@ class PretrainedModel:
     styles: dict[str, tuple[torch.Tensor, torch.Tensor]]
     fps: float
     rest_pose: torch.Tensor  # (D,) normalised; zeros (the mean pose) for checkpoints made before it was stored
+    clips: dict[str, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)  # encoded style clips, by name
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_MODEL) -> PretrainedModel:
@@ -115,6 +133,10 @@ class PretrainedModel:
         if (layout.dim != loaded.model.pose_dim or loaded.skeleton.num_joints != layout.num_joints
                 or loaded.rest_pose.shape != (layout.dim,)):
             raise InputFileError(path, "inconsistent checkpoint: feature layout does not match the networks")
+        for name, (mu, logvar) in loaded.styles.items():
+            problem = style_vector_problem(mu, logvar)
+            if problem is not None:
+                raise InputFileError(path, f"checkpoint style {name!r}: {problem}")
         return loaded
 
     @functools.cached_property
@@ -129,17 +151,31 @@ class PretrainedModel:
         return NumpyStepModel(self.inference_model)
 
     def style_distribution(self, style: str) -> tuple[torch.Tensor, torch.Tensor]:
-        """(mu, logvar) of a style: a name stored in the checkpoint, or a BVH exemplar clip."""
+        """(mu, logvar) of a style: a name stored in the checkpoint, a clip already encoded (`add_style_clip`),
+        or a BVH exemplar clip (read and encoded once, then kept under that path)."""
         if style in self.styles:
             return self.styles[style]
+        if style in self.clips:
+            return self.clips[style]
         path = Path(style)
         if path.suffix.lower() != ".bvh":
             known = ", ".join(sorted(self.styles)) or "none"
             raise GesturecastError(f"unknown style {style!r}: give a .bvh clip or one of the model's styles ({known})")
+        return self.add_style_clip(style, path)
+
+    def add_style_clip(self, name: str, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+        """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file); a clip
+        whose values or embedding are not sane is an InputFileError naming it."""
+        if name in self.styles:
+            raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
         clip = self.style_clip_features(path)
         with torch.no_grad():
             mu, logvar = self.model.encode_style(clip[None])
-        return mu[0], logvar[0]
+        problem = style_vector_problem(mu[0], logvar[0])
+        if problem is not None:
+            raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")
+        self.clips[name] = mu[0], logvar[0]
+        return self.clips[name]
 
     def style_clip_features(self, path: Path, max_frames: int = 512) -> torch.Tensor:
         """Normalised pose features (M, D) of a BVH exemplar on the model's skeleton (at most `max_frames`)."""
@@ -152,12 +188,18 @@ class PretrainedModel:
         if motion.num_frames < 2:
             raise InputFileError(path, "style clip is too short (needs at least 2 frames)")
         features, _ = motion_to_features(motion, self.layout.root_joint, self.layout.forward_axis)
-        return self.motion_norm.apply(torch.from_numpy(features[:max_frames]).float())
+        clip = self.motion_norm.apply(torch.from_numpy(features[:max_frames]).float())
+        if not torch.isfinite(clip).all() or float(clip.abs().max()) > MAX_STYLE_Z:
+            raise InputFileError(path, f"style clip values are absurd: beyond {MAX_STYLE_Z:g} standard deviations of "
+                                       "the training motion (positions in the wrong units, or corrupt)")
+        return clip
 
     def style_embedding(self, style: str, blend: list[tuple[str, float]] = (), seed: int | None = None,
                         temperature: float = 0.0) -> torch.Tensor:
         """The 64-d embedding: mu of `style` (or a sample scaled by `temperature` when > 0, seeded),
         linearly blended with other styles given as (style, weight) pairs."""
+        if not (math.isfinite(temperature) and 0.0 <= temperature <= MAX_TEMPERATURE):
+            raise GesturecastError(f"temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got {temperature}")
         mu, logvar = self.style_distribution(style)
         embedding = mu
         if temperature > 0:

@@ -8,7 +8,7 @@ from gesturecast.model.inference.backends import BACKENDS, PRECISIONS
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, TOKEN_VARIABLE, VMC_PORT, WS_PORT
 
 #: Flags that belong to one avatar: with --avatars each avatar sets them in the file.
-SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map")
+SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map", "style_dir")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -21,11 +21,12 @@ def run(args: argparse.Namespace) -> int:
     from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.live.session import SessionOptions, build_engine
 
+    check_temperature(args.temperature)
+
     options = SessionOptions(model=args.model, style=args.style, wav=args.wav, mic=args.mic, device=args.device,
                              fast=args.fast, loop=args.loop, osc=args.osc, vmc=args.vmc, ws=args.ws,
                              record=args.record, root=args.root, seed=check_seed(args.seed),
-                             temperature=args.temperature,
-                             skeleton_map=args.skeleton_map,
+                             temperature=args.temperature, skeleton_map=args.skeleton_map, style_dir=args.style_dir,
                              vmc_root=not args.no_vmc_root, backend=args.backend, precision=args.precision,
                              token=args.token or os.environ.get(TOKEN_VARIABLE))
     engine, endpoints = build_engine(options)
@@ -35,6 +36,17 @@ def run(args: argparse.Namespace) -> int:
     summary = engine.run(duration=args.duration, stop=stop)
     print(summary.text(), flush=True)
     return 1 if summary.recording_incomplete else 0
+
+
+def check_temperature(temperature: float) -> None:
+    """Refuse a --temperature that is not a number from 0 to MAX_TEMPERATURE (inf made every pose NaN)."""
+    import math
+
+    from gesturecast.model.core.errors import GesturecastError
+    from gesturecast.stream.wire.ws_protocol import MAX_TEMPERATURE
+
+    if not (math.isfinite(temperature) and 0.0 <= temperature <= MAX_TEMPERATURE):
+        raise GesturecastError(f"--temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got {temperature}")
 
 
 def _run_avatars(args: argparse.Namespace) -> int:
@@ -69,6 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     source.add_argument("--avatars", metavar="FILE.toml",
                         help="many avatars in one process, each with its own source, style and publishers "
                              "(docs/avatars.md); the file is watched: edit it to add or remove avatars")
+    p.add_argument("--style-dir", metavar="DIR",
+                   help="offer the .bvh clips in DIR as styles WebSocket clients may switch to, named by file stem "
+                        "(encoded at start; clients can name no other file)")
     p.add_argument("--device", help="microphone: device index or name substring (see `gesturecast devices`)")
     p.add_argument("--fast", action="store_true", help="WAV replay as fast as possible instead of real time")
     p.add_argument("--loop", action="store_true", help="WAV replay: start again at the end")

@@ -3,13 +3,17 @@
 Each [[avatar]] has its own source, style, root mode and publishers (its own ports); they all run in one
 FrameLoop (loop.py), where the avatars of one model are stepped by one BatchedGenerator call per frame. The
 file is polled every second: avatars added to it join, removed ones leave, changed ones restart; a file that
-no longer parses is reported and the running set kept.
+no longer parses is reported and the running set kept. A file holds at most MAX_AVATARS avatars; no two may
+record to one file or send to one UDP port (hosts resolved first, OSC and VMC alike) or listen on one TCP port.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import math
 import os
 import re
+import socket
 import sys
 import threading
 import time
@@ -25,9 +29,14 @@ from gesturecast.stream.live.loop import FrameLoop
 from gesturecast.stream.live.session import SessionOptions, SharedModel, build_engine
 from gesturecast.stream.live.streaming_generator import ROOT_MODES
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, DEFAULT_PORTS, TOKEN_VARIABLE, parse_hostport
+from gesturecast.stream.wire.ws_protocol import MAX_TEMPERATURE
 
 #: How often the avatars file is checked for changes (s).
 WATCH_PERIOD_S = 1.0
+#: The most avatars one file may hold (docs/avatars.md: one core steps about 128 default-model avatars in time).
+MAX_AVATARS = 256
+#: The transport each destination key uses: two avatars may not share an address of one transport.
+_TRANSPORTS = {"osc": "udp", "vmc": "udp", "ws": "tcp"}
 
 
 @dataclass(frozen=True)
@@ -96,8 +105,10 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
     if entry.get("root", "anchored") not in ROOT_MODES:
         raise InputFileError(path, f"{where}: root must be one of {', '.join(ROOT_MODES)}, got {entry['root']!r}",
                              line)
-    if entry.get("temperature", 0.0) < 0:
-        raise InputFileError(path, f"{where}: temperature must be >= 0", line)
+    temperature = entry.get("temperature", 0.0)
+    if not (math.isfinite(temperature) and 0 <= temperature <= MAX_TEMPERATURE):
+        raise InputFileError(path, f"{where}: temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got "
+                                   f"{temperature}", line)
     for key in DEFAULT_PORTS:
         if key in entry:
             try:
@@ -120,6 +131,27 @@ def _destinations(spec: AvatarSpec) -> list[tuple[str, tuple[str, int]]]:
             for key, port in DEFAULT_PORTS.items() if getattr(spec, key) is not None]
 
 
+def _addresses(host: str, port: int) -> set[str]:
+    """The IP addresses `host` resolves to (so "localhost" and "127.0.0.1" compare equal); GesturecastError if none."""
+    try:
+        found = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as exc:
+        raise GesturecastError(f"cannot resolve host {host!r}: {exc}") from None
+    return {str(ipaddress.ip_address(info[4][0].split("%")[0])) for info in found}
+
+
+def _claims(spec: AvatarSpec) -> list[tuple[Any, str]]:
+    """What an avatar must have to itself, each with how to say it: every (transport, address, port) it sends to
+    or listens on, and the file it records to."""
+    claims: list[tuple[Any, str]] = []
+    for key, (host, port) in _destinations(spec):
+        for address in sorted(_addresses(host, port)):
+            claims.append(((_TRANSPORTS[key], address, port), f"{key} destination {host}:{port}"))
+    if spec.record is not None:
+        claims.append((("record", os.path.realpath(spec.record)), f"record file {spec.record}"))
+    return claims
+
+
 def parse_avatars(path: str | Path, default_model: str | None = None) -> list[AvatarSpec]:
     """Read an avatars file: optional top-level `model`, then [[avatar]] tables with unique names and
     destinations. Every mistake is one InputFileError naming the file (and the line where known)."""
@@ -134,15 +166,31 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
     entries = data.get("avatar", [])
     if not isinstance(entries, list):
         raise InputFileError(path, "avatars are [[avatar]] tables")
+    if len(entries) > MAX_AVATARS:
+        extra = entries[MAX_AVATARS]
+        name = extra.get("name") if isinstance(extra, dict) else None
+        raise InputFileError(path, f"avatar {MAX_AVATARS + 1} {name!r} is one too many: a file holds at most "
+                                   f"{MAX_AVATARS} avatars ({len(entries)} given)",
+                             _line_of(text, name) if isinstance(name, str) else None)
     specs = [_spec(entry, number, path, text, model) for number, entry in enumerate(entries, 1)]
-    seen: dict[Any, str] = {}
+    seen: dict[Any, tuple[str, str]] = {}
+    names: set[str] = set()
     for spec in specs:
-        for key in [("name", spec.name)] + _destinations(spec):
-            if key in seen:
-                what = "name" if key[0] == "name" else f"{key[0]} destination {key[1][0]}:{key[1][1]}"
-                raise InputFileError(path, f"avatars {seen[key]!r} and {spec.name!r} have the same {what}",
+        if spec.name in names:
+            raise InputFileError(path, f"two avatars have the same name {spec.name!r}", _line_of(text, spec.name))
+        names.add(spec.name)
+        try:
+            claims = _claims(spec)
+        except GesturecastError as exc:
+            raise InputFileError(path, f"avatar {spec.name!r}: {exc}", _line_of(text, spec.name)) from None
+        for key, what in claims:
+            if key in seen and seen[key][0] != spec.name:
+                other, said = seen[key]
+                reach = f": both reach {key[1]} port {key[2]} over {key[0].upper()}" if key[0] != "record" else ""
+                raise InputFileError(path, f"avatars {other!r} and {spec.name!r} have the same {said}"
+                                     + ("" if said == what else f" ({spec.name!r}: {what})") + reach,
                                      _line_of(text, spec.name))
-            seen[key] = spec.name
+            seen.setdefault(key, (spec.name, what))
     return specs
 
 

@@ -144,6 +144,20 @@ class BatchedGenerator:
         self._embeddings = self._embeddings[keep]
         return lane.generator
 
+    def restart(self, name: str) -> None:
+        """Give stream `name` a fresh network state row (after a non-finite pose; see StreamingGenerator.
+        restart_motion): a fresh ring reads alike at every position, so it needs no alignment."""
+        embedding = self._lane(name).generator.current_embedding
+        row = list(self._lanes).index(name)
+        self._embeddings[row] = embedding
+        fresh = self.backend.init_state(1, embedding, self.model.initial_pose())
+        if len(self._lanes) == 1:
+            self._state = fresh
+            return
+        dims = self._batch_dims()
+        index = torch.as_tensor([row], dtype=torch.long)
+        _zip_leaves(lambda d, a, b: a.index_copy_(d, index, b), dims, self._state, fresh)  # in place, row only
+
     def push(self, name: str, samples: np.ndarray) -> int:
         """Feed stream `name` 16 kHz mono samples (feature extraction only); returns how many frames it queued."""
         return self.push_many({name: samples})[name]

@@ -11,11 +11,12 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, Protocol, TextIO
 
 import numpy as np
 
+from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.retarget import Retargeter
@@ -112,6 +113,7 @@ class RunSummary:
     controls_applied: int = 0
     controls_dropped: int = 0
     controls_ignored: int = 0
+    nonfinite_frames: int = 0  # poses with NaN or infinite values, replaced by the last good one
     notes: list[str] = field(default_factory=list)
     recording_incomplete: bool = False  # --record lost frames (a full disk): the command exits non-zero
 
@@ -122,6 +124,8 @@ class RunSummary:
                  f"({fps:.1f} fps); latency p50 {self.latency_p50_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms"]
         if self.controls_ignored > NOTED_CONTROL_ERRORS:
             lines.append(f"ignored {self.controls_ignored} control messages in all")
+        if self.nonfinite_frames:
+            lines.append(f"held the last good pose for {self.nonfinite_frames} non-finite frames")
         return "\n".join(lines + self.notes)
 
 
@@ -148,6 +152,7 @@ class Engine:
         if retargeter is not None:
             self.frame.humanoid_positions[:] = retargeter.rest_positions
         self._in_root = np.zeros((len(generator.model.skeleton.names), 4))
+        self._good: Pose | None = None  # the last finite pose published
         self.pace = pace
         self._origin: float | None = None
         self._started = self._last_status = time.monotonic()
@@ -157,9 +162,9 @@ class Engine:
         for control in self.inbox.drain():
             try:
                 if isinstance(control, StyleControl):
-                    self.generator.set_style(control.name)
+                    self.generator.set_style(self._known(control.name))
                 elif isinstance(control, BlendControl):
-                    self.generator.set_style(self.frame.style, blend=[(control.name, control.weight)])
+                    self.generator.set_style(self.frame.style, blend=[(self._known(control.name), control.weight)])
                 elif isinstance(control, VariationControl):
                     self.generator.vary(control.seed, control.temperature)
                 elif isinstance(control, PauseControl):
@@ -169,6 +174,12 @@ class Engine:
                 self.summary.controls_ignored += 1
                 if self.summary.controls_ignored <= NOTED_CONTROL_ERRORS:
                     self.summary.notes.append(f"ignored control {control}: {exc}")
+
+    def _known(self, name: str) -> str:
+        """`name` if it is one of the stream's styles, else GesturecastError (never a file path to open)."""
+        if name not in self.info.styles:
+            raise GesturecastError("unknown style: not one of the stream's styles")
+        return name
 
     def fill(self, pose: Pose) -> Frame:
         """Copy a pose into the preallocated frame (metres; humanoid bones relative to the root)."""
@@ -222,9 +233,16 @@ class Engine:
             return float("-inf")
         return self._origin + index / self.generator.fps + PACE_DELAY_S
 
-    def publish(self, pose: Pose, frame: Frame, arrival: float) -> None:
+    def publish(self, pose: Pose, frame: Frame, arrival: float) -> bool:
         """Hand a pose, filled into `frame`, to every publisher (at its slot when paced) and the recorder, and
-        count it; `arrival` is when the audio that completed it arrived (its latency is measured from there)."""
+        count it; `arrival` is when the audio that completed it arrived (its latency is measured from there).
+        False when the pose was not finite: the last good pose went out in its place, and the caller must restart
+        the lane's network state (the generator's own motion is restarted here)."""
+        finite = _finite(pose, frame)
+        if finite:
+            self._good = pose
+        else:
+            pose = self._hold_good(pose, frame)
         if self.pace:
             _sleep_until(self.slot(pose.index))
         for publisher in self.publishers:
@@ -236,6 +254,21 @@ class Engine:
             self.summary.first_frame_at = time.monotonic()
         self.summary.frames += 1
         self.summary.audio_seconds = pose.time
+        return finite
+
+    def _hold_good(self, bad: Pose, frame: Frame) -> Pose:
+        """The last good pose (the rest pose before the first) stamped as `bad`'s frame and filled into `frame`;
+        the first time, one line on `status`; each time counted and the generator's motion restarted."""
+        self.summary.nonfinite_frames += 1
+        if self.summary.nonfinite_frames == 1 and self.status is not None:
+            self.status.write(f"\nframe {bad.index}: the model produced NaN or infinite values; holding the last "
+                              "good pose and restarting the motion (later ones are only counted)\n")
+            self.status.flush()
+        self.generator.restart_motion(self._good)
+        good = self._good if self._good is not None else self.generator.held_pose(bad.index, bad.audio_level)
+        pose = replace(good, index=bad.index, time=bad.time, audio_level=bad.audio_level, style=bad.style)
+        self.fill(pose)
+        return pose
 
     def report_progress(self, now: float) -> None:
         """The progress line on `status`, at most every STATUS_PERIOD_S (not when `progress` is off)."""
@@ -298,6 +331,13 @@ class Engine:
                 self.summary.notes.append(f"recorded {self.recorder.frames} frames to {self.recorder.path}")
             self.recorder = None
         self.source.close()
+
+
+def _finite(pose: Pose, frame: Frame) -> bool:
+    """Whether everything published or recorded of a frame is finite (a sum is NaN or inf if any element is)."""
+    arrays = (frame.root_position, frame.root_rotation, frame.local_rotations, frame.world_positions,
+              frame.humanoid_rotations, pose.local_positions)
+    return all(np.isfinite(np.sum(array)) for array in arrays) and np.isfinite(pose.audio_level)
 
 
 def fill_many(engines: Sequence[Engine], poses: Sequence[Pose]) -> list[Frame]:

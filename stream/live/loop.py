@@ -5,7 +5,8 @@ so a single stream is a batch of one and N avatars of one model take one network
 Per pass: one read per source (blocking briefly when only one avatar runs), features extracted together per
 batch, then every batch steps while it is ready, or as soon as its oldest queued frame has waited one frame
 period (the avatars without audio are held so the others go on). Avatars join and leave between passes;
-one whose source ended (all its frames published) or that reached `duration` leaves by itself.
+one whose source ended (all its frames published) or that reached `duration` leaves by itself. A pose that is
+not finite is never published (Engine.publish holds the last good one) and its lane's network state is restarted.
 """
 
 from __future__ import annotations
@@ -153,7 +154,8 @@ class FrameLoop:
         frames = fill_many([member.engine for member in members], list(poses.values()))
         slots = sorted(zip(poses, members, poses.values(), frames), key=lambda item: item[1].engine.slot(item[2].index))
         for name, member, pose, frame in slots:
-            member.engine.publish(pose, frame, member.arrivals.popleft())
+            if not member.engine.publish(pose, frame, member.arrivals.popleft()):
+                member.batch.restart(name)  # a non-finite pose: its lane's network state starts afresh
             if self.duration is not None and pose.time >= self.duration:
                 self.leave(name)
                 self._ended_any = True

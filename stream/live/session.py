@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, TextIO
 
-from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
@@ -21,8 +21,11 @@ from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, parse_hostport
 from gesturecast.stream.wire.frame import StreamInfo
+from gesturecast.stream.wire.ws_protocol import MAX_NAME_LENGTH
 
 VIEWER_PACKAGE = "gesturecast.web"
+#: The most clips a --style-dir may offer (each is encoded at start and listed in every WebSocket hello).
+MAX_STYLE_CLIPS = 256
 
 
 def packaged_viewer() -> Path | None:
@@ -53,6 +56,7 @@ class SessionOptions:
     temperature: float = 0.0
     skeleton_map: str | None = None
     vmc_root: bool = True
+    style_dir: str | None = None  # BVH clips remote clients may switch to, by file stem
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
     backend: str | None = None  # None: backends.default_backend(precision)
@@ -70,6 +74,30 @@ def pick_skeleton_map(model: PretrainedModel, wanted: str | None) -> Retargeter 
         except GesturecastError:
             continue
     return None
+
+
+def load_style_dir(model: PretrainedModel, folder: str) -> tuple[str, ...]:
+    """Encode every .bvh clip in `folder` now, before any frame, as a style named by its file stem (so a remote
+    control names it and the server never opens a file for a client); returns the names. Errors name the file."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise InputFileError(root, "--style-dir must be a folder of .bvh clips")
+    paths = sorted(path for path in root.iterdir() if path.suffix.lower() == ".bvh" and not path.is_dir())
+    if not paths:
+        raise InputFileError(root, "--style-dir holds no .bvh clips")
+    if len(paths) > MAX_STYLE_CLIPS:
+        raise InputFileError(root, f"--style-dir holds {len(paths)} clips, more than {MAX_STYLE_CLIPS}")
+    names: list[str] = []
+    for path in paths:
+        name = path.stem
+        if not name.isprintable() or len(name) > MAX_NAME_LENGTH:
+            raise InputFileError(path, f"a style clip's name (its file stem) must be 1..{MAX_NAME_LENGTH} printable "
+                                       "characters")
+        if name in names:
+            raise InputFileError(path, f"two clips in --style-dir are named {name!r}")
+        model.add_style_clip(name, path)
+        names.append(name)
+    return tuple(names)
 
 
 class SharedModel:
@@ -117,12 +145,13 @@ class Endpoints:
         return lines
 
 
-def stream_info(model: PretrainedModel, retargeter: Retargeter | None) -> StreamInfo:
-    """The stream description every receiver gets (metres)."""
+def stream_info(model: PretrainedModel, retargeter: Retargeter | None, clips: tuple[str, ...] = ()) -> StreamInfo:
+    """The stream description every receiver gets (metres); its styles, the model's and then `clips`, are the only
+    names a remote control may give."""
     skeleton = model.skeleton
     scale = metres_per_unit(skeleton.units)
     return StreamInfo(joint_names=skeleton.names, parents=skeleton.parents, rest_offsets=skeleton.offsets * scale,
-                      fps=model.fps, styles=tuple(model.styles),
+                      fps=model.fps, styles=tuple(model.styles) + clips,
                       humanoid_bones=retargeter.bone_names if retargeter is not None else ())
 
 
@@ -155,6 +184,7 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
         raise GesturecastError("--token protects the WebSocket server: give --ws HOST:PORT too")
     shared = SharedModel.load(options.model, options.backend, options.precision) if shared is None else shared
     model = shared.model
+    clips = load_style_dir(model, options.style_dir) if options.style_dir is not None else ()
     style = options.style or next(iter(model.styles), None)
     if style is None:
         raise GesturecastError(f"{model.path} has no named styles: give --style CLIP.bvh")
@@ -164,7 +194,7 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
     if addresses["vmc"] is not None and retargeter is None:
         raise GesturecastError(f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
                                "give --skeleton-map FILE.toml for VMC")
-    info = stream_info(model, retargeter)
+    info = stream_info(model, retargeter, clips)
     inbox = ControlInbox()
     with ExitStack() as opened:
         from gesturecast.stream.live.recorder import BvhRecorder

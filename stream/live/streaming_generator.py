@@ -189,6 +189,19 @@ class StreamingGenerator:
         self._anchor = np.zeros(3)
         self._last = self._rest_pose()
 
+    def restart_motion(self, last: Pose | None) -> None:
+        """After a non-finite pose: the network state and root afresh (audio and frame count go on), the style
+        back to the initial one if the current embedding is not finite, and `last` (or the rest pose) held."""
+        self._root.reset()
+        self._free_position, self._anchor = np.zeros(3), np.zeros(3)
+        if not (torch.isfinite(self._embedding).all() and torch.isfinite(self._fade_to).all()):
+            self._embedding = self._initial_embedding.clone()
+            self._fade_from = self._fade_to = self._embedding
+            self._fade_pos = self._fade_len = 0
+            self._style, self._blend, self._label = self._initial_style, (), self._initial_style
+        self._state = self.backend.init_state(1, self._embedding, self.model.initial_pose())
+        self._last = last if last is not None else self._rest_pose()
+
     @property
     def current_embedding(self) -> torch.Tensor:
         """The style embedding (64,) the generator's FiLM was last computed from (a copy)."""

@@ -9,6 +9,8 @@ Size = 24 + 4 * (7 + 7J + 4H) bytes. The hello (JSON text, first message) descri
 Control messages (JSON text from a client, at most 4096 bytes):
     {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
     {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
+A style or blend names one of the hello's styles; any other name is refused with {"type": "error", "message": str}
+to that client alone (a name is never a file path: the server opens no file on a client's behalf).
 """
 
 from __future__ import annotations
@@ -140,6 +142,11 @@ def hello_message(info: StreamInfo) -> str:
 def style_message(name: str) -> str:
     """The JSON text sent to every client when the frames' style changes."""
     return json.dumps({"type": "style", "name": name})
+
+
+def error_message(text: str) -> str:
+    """The JSON text sent to one client whose control was refused, saying why."""
+    return json.dumps({"type": "error", "message": text})
 
 
 def encode_frame(frame: Frame) -> bytes:

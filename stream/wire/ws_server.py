@@ -9,7 +9,8 @@ Access: the server listens on loopback unless given a token; with a token, a Web
 present it (`?token=` or `Authorization: Bearer`) or is refused with 401/403 before the handshake
 completes. Browsers are held to the same origin (a page served by this server) and, on loopback, to
 a loopback Host header (no DNS rebinding). Control messages are rate-limited per client, and at most
-`max_clients` connect at once (later ones get 503 until one leaves).
+`max_clients` connect at once (later ones get 503 until one leaves). A style or blend control must name one of
+the hello's styles; any other name is refused with an error message to that client alone, never passed on.
 """
 
 from __future__ import annotations
@@ -41,9 +42,12 @@ from gesturecast.stream.wire.addresses import DEFAULT_HOST, WS_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.log_limit import RateLimitedLog
 from gesturecast.stream.wire.ws_protocol import (
+    BlendControl,
     Control,
     ProtocolError,
+    StyleControl,
     encode_frame,
+    error_message,
     hello_message,
     parse_control,
     style_message,
@@ -85,6 +89,7 @@ class ServerStats:
     frames_published: int
     frames_coalesced: int  # frames replaced by a newer one before the server loop could send them
     refused: dict[int, int] = field(default_factory=dict)  # WebSocket handshakes refused, by HTTP status
+    styles_refused: int = 0  # style and blend controls naming no style of the stream, over all clients
     per_client: list[ClientStats] = field(default_factory=list)
 
 
@@ -251,6 +256,8 @@ class WebSocketServer:
         self._refused: dict[int, int] = {}
         self._refusal_log = RateLimitedLog(log, LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL)
         self._hello = hello_message(info)
+        self._styles = frozenset(info.styles)  # the only names a style or blend control may give
+        self._styles_refused = 0
         self._static_dir = Path(static_dir) if static_dir is not None else None
         self._on_control = on_control
         self._buffer_limit = buffer_limit
@@ -317,6 +324,7 @@ class WebSocketServer:
             frames_published=self._published,
             frames_coalesced=self._coalesced,
             refused=dict(self._refused),
+            styles_refused=self._styles_refused,
             per_client=[replace(client.stats) for client in clients],
         )
 
@@ -442,11 +450,21 @@ class WebSocketServer:
             return
         if control is None or self._on_control is None:
             return
+        if isinstance(control, (StyleControl, BlendControl)) and control.name not in self._styles:
+            client.stats.controls_rejected += 1
+            self._styles_refused += 1
+            self._tell(client, "unknown style: name one of the hello's styles")
+            return
         client.stats.controls_accepted += 1
         try:
             self._on_control(control)
         except Exception as exc:  # a failing handler must not end the connection or the server
             log.error("control handler failed on %s: %s", control, exc)
+
+    def _tell(self, client: _Client, text: str) -> None:
+        """An error message to this client alone, unless its write buffer is full (it is not reading)."""
+        if client.connection.transport.get_write_buffer_size() <= self._buffer_limit:
+            broadcast([client.connection], error_message(text))
 
     def _flush(self) -> None:
         """In the server loop: send the latest frame to every client whose write buffer has room."""

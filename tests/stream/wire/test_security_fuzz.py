@@ -242,8 +242,10 @@ def test_fuzzing_leaves_the_stream_and_other_clients_untouched(info: StreamInfo)
 
 
 def _parses(message: str | bytes) -> bool:
+    """Whether the server passes `message` on: a valid control whose style or blend names a style of the stream."""
     try:
-        return parse_control(message) is not None
+        control = parse_control(message)
     except ProtocolError:
         return False
+    return control is not None and getattr(control, "name", "calm") in synthetic_info(30, 24).styles
 
