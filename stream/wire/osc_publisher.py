@@ -2,7 +2,8 @@
 
 Every datagram is one message whose first two arguments are the frame index (`i`) and timestamp (`f`), so a
 receiver can reassemble a frame from its chunks and notice a lost one. Sending never raises into the frame loop:
-errors (receiver down: ECONNREFUSED, full socket buffer) are counted in `stats`.
+errors (receiver down: ECONNREFUSED, full socket buffer) are counted in `stats`, and a receiver that refuses
+datagrams is reported in one line when it starts and again every REFUSED_REPORT_S while it lasts.
 """
 
 from __future__ import annotations
@@ -10,6 +11,9 @@ from __future__ import annotations
 import errno
 import socket
 import struct
+import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -18,6 +22,7 @@ from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.osc_codec import encode_fixed_message, encode_message, message_size, osc_string, padded_size
 
 MAX_DATAGRAM = 1400  # larger datagrams fragment on Ethernet; a lost fragment loses the whole datagram
+REFUSED_REPORT_S = 10.0  # while a receiver refuses datagrams, one line at the start and one this often after
 FRAME_ADDRESS = "/gesturecast/frame"
 ROOT_ADDRESS = "/gesturecast/root"
 ROTATIONS_ADDRESS = "/gesturecast/joints/rot"
@@ -37,12 +42,22 @@ class SendStats:
     last_error: str = ""
 
 
-class UdpSender:
-    """One non-blocking, connected UDP socket whose send errors are counted, never raised."""
+def _stderr_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
-    def __init__(self, host: str, port: int) -> None:
+
+class UdpSender:
+    """One non-blocking, connected UDP socket whose send errors are counted, never raised.
+
+    `label` names the stream in the refusal notices (e.g. "OSC"); `report` receives each notice line.
+    """
+
+    def __init__(self, host: str, port: int, label: str = "UDP",
+                 report: Callable[[str], None] = _stderr_line) -> None:
         family, address = _resolve(host, port)
         self.stats = SendStats()
+        self._target, self._report = f"{label} receiver {host}:{port}", report
+        self._refused, self._reported_at = 0, -float("inf")
         self._socket = socket.socket(family, socket.SOCK_DGRAM)
         try:
             if family == socket.AF_INET:
@@ -60,9 +75,25 @@ class UdpSender:
         except OSError as exc:
             self.stats.send_errors += 1
             self.stats.last_error = errno.errorcode.get(exc.errno or 0, str(exc))
+            if exc.errno == errno.ECONNREFUSED:
+                self._note_refused()
             return
         self.stats.datagrams += 1
         self.stats.bytes += len(datagram)
+
+    def _note_refused(self) -> None:
+        """Count a refused datagram; say so when the refusals start, then every REFUSED_REPORT_S while they last."""
+        self._refused += 1
+        now = time.monotonic()
+        if now - self._reported_at < REFUSED_REPORT_S:
+            return
+        if self._reported_at == -float("inf") or now - self._reported_at > 2 * REFUSED_REPORT_S:
+            self._report(f"{self._target} refuses datagrams (ICMP port unreachable: nothing listens there); "
+                         "the stream goes on")
+        else:
+            self._report(f"{self._target} still refuses datagrams: {self._refused} in the last "
+                         f"{now - self._reported_at:.0f} s")
+        self._refused, self._reported_at = 0, now
 
     def close(self) -> None:
         """Close the socket (idempotent)."""
@@ -158,7 +189,7 @@ class OscPublisher:
                           for chunk in chunks]
         self._skeleton_every = max(1, skeleton_every)
         self._limit = max_datagram
-        self._sender = UdpSender(host, port)
+        self._sender = UdpSender(host, port, "OSC")
 
     @property
     def stats(self) -> SendStats:

@@ -147,7 +147,7 @@ class VmcPublisher:
         self._bundles = [_BundleTemplate(messages, bundle)
                          for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)]
         self._gather, self._signs = _conversion_plan(np.array(self._order, dtype=np.intp), len(bones), send_positions)
-        self._sender = UdpSender(host, port)
+        self._sender = UdpSender(host, port, "VMC")
 
     @property
     def stats(self) -> SendStats:

@@ -230,6 +230,30 @@ def test_receiver_down_is_counted_not_raised() -> None:
     assert publisher.stats.send_errors > 0 and publisher.stats.last_error == "ECONNREFUSED"
 
 
+def test_a_refusing_receiver_is_reported_once_then_periodically(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gesturecast.stream.wire.osc_publisher as osc_publisher
+
+    monkeypatch.setattr(osc_publisher, "REFUSED_REPORT_S", 0.3)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()  # nothing listens there: the kernel answers each datagram with ICMP port unreachable
+    lines: list[str] = []
+    sender = osc_publisher.UdpSender("127.0.0.1", port, "OSC", report=lines.append)
+    started = time.monotonic()
+    while time.monotonic() - started < 0.2:
+        sender.send(b"x")
+        time.sleep(0.002)
+    assert lines == [f"OSC receiver 127.0.0.1:{port} refuses datagrams (ICMP port unreachable: nothing listens "
+                     "there); the stream goes on"]
+    while time.monotonic() - started < 0.45:
+        sender.send(b"x")
+        time.sleep(0.002)
+    sender.close()
+    assert len(lines) == 2 and lines[1].startswith(f"OSC receiver 127.0.0.1:{port} still refuses datagrams: ")
+    assert sender.stats.send_errors > 10
+
+
 def test_unresolvable_host_is_a_user_error() -> None:
     with pytest.raises(GesturecastError, match="cannot resolve"):
         OscPublisher("no-such-host.invalid", 9000)
