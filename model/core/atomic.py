@@ -11,12 +11,13 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.core.input_files import refuse_output_among_inputs
 
 _KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISBLK, "a block device (refused: it is never written or replaced)"),
           (stat.S_ISSOCK, "a socket"))
@@ -43,10 +44,12 @@ def is_stream(path: str | os.PathLike[str]) -> bool:
     raise InputFileError(path, f"cannot write: it is {kind}")
 
 
-def check_writable(path: str | os.PathLike[str]) -> None:
-    """Raise InputFileError unless `path` can be written as a file: its folder exists and is writable, and
-    it is not a folder itself (or it is a FIFO or device that may be written). Call it before long work."""
+def check_writable(path: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str] | None] = ()) -> None:
+    """Raise InputFileError unless `path` can be written as a file: its folder exists and is writable, it is not
+    a folder itself (or it is a FIFO or device that may be written), and it is none of `inputs`. Call it before
+    long work."""
     path = Path(path)
+    refuse_output_among_inputs(path, inputs)
     if is_stream(path):
         if not os.access(path, os.W_OK):
             raise InputFileError(path, "cannot write: no permission")

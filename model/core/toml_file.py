@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.core.input_files import read_regular_bytes
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -32,15 +33,10 @@ def parse_toml(text: str, where: str | Path) -> dict[str, Any]:
 
 def read_toml_text(path: str | Path) -> str:
     """The UTF-8 text of a TOML file; an InputFileError names the file when it is missing or unreadable."""
-    path = Path(path)
     try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
+        return read_regular_bytes(path).decode("utf-8")
     except UnicodeDecodeError:
         raise InputFileError(path, "not UTF-8 text") from None
-    except OSError as error:
-        raise InputFileError(path, f"cannot read: {error.strerror or error}") from None
 
 
 def read_toml(path: str | Path) -> tuple[dict[str, Any], str]:

@@ -13,6 +13,7 @@ import soundfile as sf
 import soxr
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.input_files import require_regular_file
 
 #: The sample rate every model and feature in gesturecast works at.
 MODEL_SR = 16000
@@ -41,10 +42,7 @@ def resample(x: np.ndarray, in_rate: int, out_rate: int = MODEL_SR) -> np.ndarra
 
 def _read(path: Path) -> tuple[np.ndarray, int]:
     """Read all frames of an audio file as (frames, channels) float64, or raise InputFileError."""
-    if not path.exists():
-        raise InputFileError(path, "no such file")
-    if path.is_dir():
-        raise InputFileError(path, "is a directory, not an audio file")
+    require_regular_file(path)
     if path.stat().st_size == 0:
         raise InputFileError(path, "empty file (0 bytes)")
     try:

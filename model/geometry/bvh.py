@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import os
-import stat
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,7 @@ import numpy as np
 
 from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.core.input_files import read_regular_bytes
 from gesturecast.model.geometry.rotations import euler_to_quat, quat_identity, quat_to_euler
 from gesturecast.model.geometry.skeleton import POSITION_CHANNELS, Motion, Skeleton
 
@@ -105,14 +105,7 @@ def _is_count(text: str) -> bool:
 def _read_lines(path: Path) -> list[str]:
     """The file's text lines (any newline convention); binary files and anything but a regular file
     (a FIFO would block forever, a device never end) are rejected before opening."""
-    try:
-        mode = os.stat(path).st_mode
-        if not stat.S_ISREG(mode):
-            kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket"
-            raise InputFileError(path, f"cannot read: it is {kind}, not a regular file")
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
+    raw = read_regular_bytes(path)
     if b"\x00" in raw[:4096]:
         raise InputFileError(path, "not a BVH file (binary data)", line=1)
     return raw.decode("utf-8-sig", errors="replace").splitlines()

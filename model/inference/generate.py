@@ -43,7 +43,7 @@ def generate_files(model: PretrainedModel, wav: str | Path, style: str, out: str
     """Write one BVH per variation; a single output uses the style's mean (mu), variations sample it."""
     paths = variation_paths(Path(out), variations)
     for path in paths:
-        check_writable(path)
+        check_writable(path, inputs=[wav, style if style.endswith(".bvh") else None])
     audio = load_audio(wav)
     embeddings = [model.style_embedding(style, blend)] if variations == 1 else [
         model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]

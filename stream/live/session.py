@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Literal, TextIO
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.input_files import refuse_output_among_inputs
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
@@ -182,6 +183,9 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
         check_exposure(addresses["ws"][0], options.token)
     elif options.token is not None:
         raise GesturecastError("--token protects the WebSocket server: give --ws HOST:PORT too")
+    if options.record:
+        clip = options.style if options.style and options.style.endswith(".bvh") else None
+        refuse_output_among_inputs(options.record, [options.wav, clip])
     shared = SharedModel.load(options.model, options.backend, options.precision) if shared is None else shared
     model = shared.model
     clips = load_style_dir(model, options.style_dir) if options.style_dir is not None else ()
