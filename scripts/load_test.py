@@ -61,7 +61,7 @@ class LoadReport:
     def text(self) -> str:
         """The printed report."""
         got = np.asarray(self.received)
-        p50, p99, worst = (np.percentile(self.delays_ms, [50, 99, 100]) if self.delays_ms.size else [np.nan] * 3)
+        p50, p99, worst = np.percentile(self.delays_ms, [50, 99, 100]) if self.delays_ms.size else [np.nan] * 3
         lines = [
             f"{self.clients} reading + {self.stuck} never-reading WebSocket clients, {self.seconds:g} s at "
             f"{self.fps:g} fps, {self.frame_bytes}-byte frames",
@@ -82,8 +82,13 @@ class LoadReport:
 def stream_info(joints: int = 24, bones: int = 24) -> StreamInfo:
     """A chain skeleton the size of the shipped model's (24 joints) driving `bones` humanoid bones."""
     names = tuple(f"Joint{index:02d}" for index in range(joints))
-    return StreamInfo(names, tuple(range(-1, joints - 1)), np.tile([0.0, 0.1, 0.0], (joints, 1)), 30.0,
-                      humanoid_bones=HUMAN_BODY_BONES[:bones])
+    return StreamInfo(
+        names,
+        tuple(range(-1, joints - 1)),
+        np.tile([0.0, 0.1, 0.0], (joints, 1)),
+        30.0,
+        humanoid_bones=HUMAN_BODY_BONES[:bones],
+    )
 
 
 def random_frame(info: StreamInfo, rng: np.random.Generator) -> Frame:
@@ -142,8 +147,10 @@ def stuck_client(port: int) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     sock.connect(("127.0.0.1", port))
-    sock.sendall(f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                 "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n".encode())
+    sock.sendall(
+        f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+    )
     head = b""
     while b"\r\n\r\n" not in head:
         chunk = sock.recv(1)
@@ -160,8 +167,9 @@ def _cpu_seconds() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_load(clients: int = 200, stuck: int = 20, seconds: float = 60.0, fps: float = 30.0,
-             processes: int = 2, seed: int = 0) -> LoadReport:
+def run_load(
+    clients: int = 200, stuck: int = 20, seconds: float = 60.0, fps: float = 30.0, processes: int = 2, seed: int = 0
+) -> LoadReport:
     """Run one load test and return its figures (readers in `processes` spawned processes)."""
     info = stream_info()
     frame = random_frame(info, np.random.default_rng(seed))
@@ -189,13 +197,20 @@ def run_load(clients: int = 200, stuck: int = 20, seconds: float = 60.0, fps: fl
             sock.close()
     stuck_stats = [c for c in stats.per_client if int(c.address.rsplit(":", 1)[1]) in stuck_ports]
     return LoadReport(
-        clients=clients, stuck=stuck, seconds=seconds, fps=fps, frame_bytes=len(encode_frame(frame)),
-        published=published, coalesced=stats.frames_coalesced,
+        clients=clients,
+        stuck=stuck,
+        seconds=seconds,
+        fps=fps,
+        frame_bytes=len(encode_frame(frame)),
+        published=published,
+        coalesced=stats.frames_coalesced,
         received=[count for counts, _ in results for count in counts],
         delays_ms=np.concatenate([sample for _, sample in results]) if results else np.zeros(0),
         stuck_skipped=[c.frames_skipped for c in stuck_stats],
         stuck_max_buffered=max((c.max_buffered for c in stuck_stats), default=0),
-        stuck_still_connected=len(stuck_stats), server_cpu_fraction=cpu_fraction)
+        stuck_still_connected=len(stuck_stats),
+        server_cpu_fraction=cpu_fraction,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

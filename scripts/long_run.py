@@ -23,9 +23,9 @@ import numpy as np
 from websockets.asyncio.client import connect
 
 from gesturecast.model.geometry.bvh import read_bvh
-from gesturecast.stream.wire.frame import Frame
-from gesturecast.stream.live.streaming_generator import ANCHOR_RADIUS_M
 from gesturecast.stream.live.session import SessionOptions, build_engine
+from gesturecast.stream.live.streaming_generator import ANCHOR_RADIUS_M
+from gesturecast.stream.wire.frame import Frame
 from gesturecast.stream.wire.ws_server import WebSocketServer
 
 MAX_RSS_GROWTH_MB = 20.0
@@ -62,8 +62,13 @@ class FrameChecks:
         if frame.index != self.frames:
             self.gaps += 1
         self.frames += 1
-        values = (frame.root_position, frame.root_rotation, frame.local_rotations, frame.world_positions,
-                  frame.humanoid_rotations)
+        values = (
+            frame.root_position,
+            frame.root_rotation,
+            frame.local_rotations,
+            frame.world_positions,
+            frame.humanoid_rotations,
+        )
         if not all(np.isfinite(v).all() for v in values):
             self.nan_frames += 1
         self.root_max_m = max(self.root_max_m, float(np.linalg.norm(frame.root_position)))
@@ -113,8 +118,13 @@ async def _receive(commands: multiprocessing.Queue, results: multiprocessing.Que
             while True:
                 await asyncio.sleep(CONTROL_EVERY_S)
                 seed = counts["controls sent"]
-                await client.send(json.dumps({"type": "style", "name": "no-such-style"} if seed % 5 == 4
-                                             else {"type": "variation", "seed": seed, "temperature": 0.5}))
+                await client.send(
+                    json.dumps(
+                        {"type": "style", "name": "no-such-style"}
+                        if seed % 5 == 4
+                        else {"type": "variation", "seed": seed, "temperature": 0.5}
+                    )
+                )
                 counts["controls sent"] += 1
 
         tasks = [asyncio.create_task(read()), asyncio.create_task(send_controls())]
@@ -122,8 +132,13 @@ async def _receive(commands: multiprocessing.Queue, results: multiprocessing.Que
         for task in tasks:
             task.cancel()
     (osc, osc_counter), (vmc, vmc_counter) = sinks
-    counts.update({"OSC frames": osc_counter.frames, "OSC datagrams": osc_counter.datagrams,
-                   "VMC datagrams": vmc_counter.datagrams})
+    counts.update(
+        {
+            "OSC frames": osc_counter.frames,
+            "OSC datagrams": osc_counter.datagrams,
+            "VMC datagrams": vmc_counter.datagrams,
+        }
+    )
     osc.close()
     vmc.close()
     results.put(counts)
@@ -166,9 +181,15 @@ class LongRunReport:
         """No NaN, RSS growth within bounds, no frame dropped by the engine, the root within its bounds."""
         root_ok = self.root_mode != "anchored" or self.root_max_m <= ANCHOR_RADIUS_M + 1e-6
         recorded = self.recording_frames is None or self.recording_frames == self.frames
-        return (self.nan_frames == 0 and self.rss_growth_mb <= MAX_RSS_GROWTH_MB and self.dropped == 0
-                and self.frames >= self.expected_frames and root_ok and recorded
-                and self.controls.get("dropped", 0) == 0)
+        return (
+            self.nan_frames == 0
+            and self.rss_growth_mb <= MAX_RSS_GROWTH_MB
+            and self.dropped == 0
+            and self.frames >= self.expected_frames
+            and root_ok
+            and recorded
+            and self.controls.get("dropped", 0) == 0
+        )
 
     def text(self) -> str:
         """The printed report."""
@@ -177,10 +198,13 @@ class LongRunReport:
             f"{self.audio_seconds:.0f} s of looped audio in {self.wall_seconds:.0f} s "
             f"({self.frames / max(self.wall_seconds, 1e-9):.0f} fps), latency p99 {self.latency_p99_ms:.1f} ms",
             f"frames: {self.frames} made (expected >= {self.expected_frames}), index gaps {self.index_gaps}, "
-            f"dropped by the engine {self.dropped}; published " + ", ".join(f"{k} {v}" for k, v in self.published.items()),
+            f"dropped by the engine {self.dropped}; published "
+            + ", ".join(f"{k} {v}" for k, v in self.published.items()),
             f"NaN/inf frames: {self.nan_frames}",
             f"RSS: start {rss[0]:.1f} MB, after warm-up -> end growth {self.rss_growth_mb:+.1f} MB "
-            f"(limit {MAX_RSS_GROWTH_MB:g}), max {max(rss):.1f} MB" if rss else "RSS: not sampled",
+            f"(limit {MAX_RSS_GROWTH_MB:g}), max {max(rss):.1f} MB"
+            if rss
+            else "RSS: not sampled",
             f"root ({self.root_mode}): farthest {self.root_max_m:.3f} m from the origin (bound {ANCHOR_RADIUS_M} m)",
             "receivers: " + ", ".join(f"{k} {v}" for k, v in self.received.items()),
             "controls: " + ", ".join(f"{k} {v}" for k, v in self.controls.items()),
@@ -198,17 +222,31 @@ def _free_tcp_port() -> int:
         return probe.getsockname()[1]
 
 
-def run_long(model: str, wav: str, seconds: float = 3600.0, root: str = "anchored", record: str | None = None,
-             status: bool = False) -> LongRunReport:
+def run_long(
+    model: str,
+    wav: str,
+    seconds: float = 3600.0,
+    root: str = "anchored",
+    record: str | None = None,
+    status: bool = False,
+) -> LongRunReport:
     """Stream `seconds` of looped `wav` in fast mode through every publisher and check every frame."""
     context = multiprocessing.get_context("spawn")
     commands, results = context.Queue(), context.Queue()
     receivers = context.Process(target=receiver_process, args=(commands, results), daemon=True)
     receivers.start()
     osc_port, vmc_port = results.get(timeout=120)
-    options = SessionOptions(model=model, wav=wav, fast=True, loop=True, osc=f"127.0.0.1:{osc_port}",
-                             vmc=f"127.0.0.1:{vmc_port}", ws=f"127.0.0.1:{_free_tcp_port()}", record=record,
-                             root=root)
+    options = SessionOptions(
+        model=model,
+        wav=wav,
+        fast=True,
+        loop=True,
+        osc=f"127.0.0.1:{osc_port}",
+        vmc=f"127.0.0.1:{vmc_port}",
+        ws=f"127.0.0.1:{_free_tcp_port()}",
+        record=record,
+        root=root,
+    )
     engine, _ = build_engine(options)
     publishers = list(engine.publishers)
     commands.put(next(p for p in publishers if isinstance(p, WebSocketServer)).port)
@@ -226,15 +264,28 @@ def run_long(model: str, wav: str, seconds: float = 3600.0, root: str = "anchore
     receivers.join(timeout=10)
     recording = read_bvh(record).num_frames if record and Path(record).is_file() else (0 if record else None)
     return LongRunReport(
-        audio_seconds=summary.audio_seconds, wall_seconds=summary.wall_seconds, frames=summary.frames,
-        expected_frames=int(seconds * engine.generator.fps), index_gaps=checks.gaps, nan_frames=checks.nan_frames,
-        root_max_m=checks.root_max_m, root_mode=root, rss=checks.rss,
-        published={type(p).__name__: _published(p) for p in publishers}, received=received,
-        controls={"sent": received["controls sent"], "applied": summary.controls_applied,
-                  "ignored": summary.controls_ignored + sum(p.stats.styles_refused for p in publishers
-                                                            if isinstance(p, WebSocketServer)),
-                  "dropped": summary.controls_dropped},
-        latency_p99_ms=summary.latency_p99_ms, recording_frames=recording, notes=summary.notes[-1:])
+        audio_seconds=summary.audio_seconds,
+        wall_seconds=summary.wall_seconds,
+        frames=summary.frames,
+        expected_frames=int(seconds * engine.generator.fps),
+        index_gaps=checks.gaps,
+        nan_frames=checks.nan_frames,
+        root_max_m=checks.root_max_m,
+        root_mode=root,
+        rss=checks.rss,
+        published={type(p).__name__: _published(p) for p in publishers},
+        received=received,
+        controls={
+            "sent": received["controls sent"],
+            "applied": summary.controls_applied,
+            "ignored": summary.controls_ignored
+            + sum(p.stats.styles_refused for p in publishers if isinstance(p, WebSocketServer)),
+            "dropped": summary.controls_dropped,
+        },
+        latency_p99_ms=summary.latency_p99_ms,
+        recording_frames=recording,
+        notes=summary.notes[-1:],
+    )
 
 
 def _published(publisher: object) -> int:

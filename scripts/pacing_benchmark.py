@@ -28,10 +28,25 @@ def main() -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.5)
-    process = subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model", args.model,
-                                "--wav", args.wav, "--loop", "--duration", str(args.seconds),
-                                "--osc", f"127.0.0.1:{sock.getsockname()[1]}"],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            args.model,
+            "--wav",
+            args.wav,
+            "--loop",
+            "--duration",
+            str(args.seconds),
+            "--osc",
+            f"127.0.0.1:{sock.getsockname()[1]}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     arrivals: list[float] = []
     deadline = time.monotonic() + args.seconds + 60
     while process.poll() is None and time.monotonic() < deadline:
@@ -45,9 +60,12 @@ def main() -> None:
     process.wait(timeout=60)
     intervals = np.diff(arrivals)
     jitter_ms = np.abs(intervals - 1 / 30) * 1000
-    print(f"frames {len(arrivals)} over {arrivals[-1] - arrivals[0]:.2f} s = {(len(arrivals) - 1) / (arrivals[-1] - arrivals[0]):.2f} fps")
-    print(f"send-interval jitter p50 {np.percentile(jitter_ms, 50):.2f} ms, p99 {np.percentile(jitter_ms, 99):.2f} ms, "
-          f"max {jitter_ms.max():.2f} ms")
+    span = arrivals[-1] - arrivals[0]
+    print(f"frames {len(arrivals)} over {span:.2f} s = {(len(arrivals) - 1) / span:.2f} fps")
+    print(
+        f"send-interval jitter p50 {np.percentile(jitter_ms, 50):.2f} ms, p99 {np.percentile(jitter_ms, 99):.2f} ms, "
+        f"max {jitter_ms.max():.2f} ms"
+    )
 
 
 if __name__ == "__main__":

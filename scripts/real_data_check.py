@@ -10,15 +10,20 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import torch
 
-from gesturecast.model.features.audio_io import load_audio
-from gesturecast.model.training.dataset import PreparedData
-from gesturecast.model.inference.generate import generate_features
-from gesturecast.model.features.loudness import normalize_loudness
-from gesturecast.model.evaluation.metrics import hellinger, joint_speed, position_error, root_space_positions, speed_histogram
-from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.core.threads import set_threads
+from gesturecast.model.evaluation.metrics import (
+    hellinger,
+    joint_speed,
+    position_error,
+    root_space_positions,
+    speed_histogram,
+)
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.loudness import normalize_loudness
+from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.training.dataset import PreparedData
 
 
 def main() -> None:
@@ -40,15 +45,22 @@ def main() -> None:
     mean_pose = np.broadcast_to(true_pos.mean(axis=0), true_pos.shape)
     hands = [model.skeleton.index(n) for n in ("LeftHand", "RightHand")]
     edges = np.linspace(0.0, 150.0, 31)
-    speeds = {name: joint_speed(p[:, hands], model.fps).ravel() for name, p in (("take", true_pos), ("generated", gen_pos))}
+    speeds = {
+        name: joint_speed(p[:, hands], model.fps).ravel() for name, p in (("take", true_pos), ("generated", gen_pos))
+    }
     hist = {k: speed_histogram(v, edges) for k, v in speeds.items()}
     print(f"frames compared              {frames}")
-    print(f"joint position error (cm)    {position_error(gen_pos, true_pos):.2f}   "
-          f"(the take's own mean pose scores {position_error(mean_pose, true_pos):.2f})")
+    print(
+        f"joint position error (cm)    {position_error(gen_pos, true_pos):.2f}   "
+        f"(the take's own mean pose scores {position_error(mean_pose, true_pos):.2f})"
+    )
     print(f"hand speed mean (cm/s)       take {speeds['take'].mean():.1f}   generated {speeds['generated'].mean():.1f}")
-    print(f"hand speed p90 (cm/s)        take {np.percentile(speeds['take'], 90):.1f}   "
-          f"generated {np.percentile(speeds['generated'], 90):.1f}")
-    print(f"hand-speed histogram Hellinger distance (5 cm/s bins, 0-150)  {hellinger(hist['take'], hist['generated']):.3f}")
+    print(
+        f"hand speed p90 (cm/s)        take {np.percentile(speeds['take'], 90):.1f}   "
+        f"generated {np.percentile(speeds['generated'], 90):.1f}"
+    )
+    distance = hellinger(hist["take"], hist["generated"])
+    print(f"hand-speed histogram Hellinger distance (5 cm/s bins, 0-150)  {distance:.3f}")
     print(f"motion NaN-free              {bool(np.isfinite(generated).all())}")
 
 

@@ -66,18 +66,24 @@ def main() -> None:
         full = zeggs_like_skeleton()
         rng = np.random.default_rng(0)
         q = rng.normal(size=(args.frames, full.num_joints, 4))
-        take = Motion(full, q / np.linalg.norm(q, axis=-1, keepdims=True),
-                      full.offsets + rng.normal(size=(args.frames, full.num_joints, 3)), FPS)
+        take = Motion(
+            full,
+            q / np.linalg.norm(q, axis=-1, keepdims=True),
+            full.offsets + rng.normal(size=(args.frames, full.num_joints, 3)),
+            FPS,
+        )
     kept = drop_joints_matching(take, DataConfig().drop)
-    rotations = kept.rotations[:args.frames].astype(np.float32)
-    positions = kept.positions[:args.frames].astype(np.float32)
+    rotations = kept.rotations[: args.frames].astype(np.float32)
+    positions = kept.positions[: args.frames].astype(np.float32)
     old, new = [], []
     with tempfile.TemporaryDirectory() as folder:
         for _ in range(args.rounds):
             old.append(per_frame(Path(folder) / "old.bvh", kept.skeleton, take.skeleton, rotations, positions))
             new.append(block(Path(folder) / "new.bvh", kept.skeleton, take.skeleton, rotations, positions))
-    print(f"{kept.skeleton.num_joints} joints kept, {take.skeleton.num_joints} written, {len(rotations)} frames, "
-          f"{args.rounds} rounds alternating; load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"{kept.skeleton.num_joints} joints kept, {take.skeleton.num_joints} written, {len(rotations)} frames, "
+        f"{args.rounds} rounds alternating; load average {os.getloadavg()[0]:.2f}"
+    )
     print(f"per-frame path  ms per frame median {1000 * np.median(old):.3f}  (min {1000 * min(old):.3f})")
     print(f"block recorder  ms per frame median {1000 * np.median(new):.3f}  (min {1000 * min(new):.3f})")
 

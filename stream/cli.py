@@ -18,12 +18,28 @@ from gesturecast.stream.commands._signals import ignore_signals
 Handler = Callable[[argparse.Namespace], int]
 
 #: Subcommand modules in gesturecast.stream.commands, each with `register(sub)`, in --help order.
-COMMANDS = ("demo", "stream", "styles", "devices", "generate", "prepare", "train", "synth", "evaluate", "model_info", "monitor", "bench", "export_onnx")
+COMMANDS = (
+    "demo",
+    "stream",
+    "styles",
+    "devices",
+    "generate",
+    "prepare",
+    "train",
+    "synth",
+    "evaluate",
+    "model_info",
+    "monitor",
+    "bench",
+    "export_onnx",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the top-level parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(prog="gesturecast", description="Speech in, full-body co-speech gestures out, live.")
+    parser = argparse.ArgumentParser(
+        prog="gesturecast", description="Speech in, full-body co-speech gestures out, live."
+    )
     parser.add_argument("--version", action="version", version=f"gesturecast {version('gesturecast')}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from helpers.corpus import prepare_take, synth_corpus, train_small
 from helpers.data import DATA, ZEGGS_ABSENT, find_zeggs
 

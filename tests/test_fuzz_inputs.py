@@ -31,10 +31,29 @@ from helpers.data import ARCTIC, DATA
 #: Mutants per reader (1,550 in all); each reader's share runs in a few seconds.
 CASES = {"bvh": 300, "wav": 250, "config": 150, "avatars": 150, "skeleton_map": 100, "checkpoint": 600}
 CASE_TIMEOUT_S = 10.0  # one file taking longer is a finding too (a hang or a runaway allocation)
-EXTREMES = [b"nan", b"inf", b"-inf", b"1e309", b"-0", b"0", b"99999999999999999999999", b"-1", b"", b"\x00",
-            b"\xff\xfe", b'"', b"[", b"=", b"{", b"}", b"\n"]
-CONFIG_TEXT = ('extends = "small"\nname = "fuzz"\n[generator]\ngru_size = 64\n[loss]\nkl_anneal_steps = 20\n'
-               '[train]\nsteps = 10\nbatch = 4\nlr = 1e-3\nlog_every = 1\n')
+EXTREMES = [
+    b"nan",
+    b"inf",
+    b"-inf",
+    b"1e309",
+    b"-0",
+    b"0",
+    b"99999999999999999999999",
+    b"-1",
+    b"",
+    b"\x00",
+    b"\xff\xfe",
+    b'"',
+    b"[",
+    b"=",
+    b"{",
+    b"}",
+    b"\n",
+]
+CONFIG_TEXT = (
+    'extends = "small"\nname = "fuzz"\n[generator]\ngru_size = 64\n[loss]\nkl_anneal_steps = 20\n'
+    "[train]\nsteps = 10\nbatch = 4\nlr = 1e-3\nlog_every = 1\n"
+)
 
 
 class Hang(Exception):
@@ -50,26 +69,26 @@ def mutate(data: bytes, rng: np.random.Generator, text: bool) -> tuple[bytes, st
         at = int(rng.integers(0, max(n, 1)))
         span = int(rng.integers(1, max(2, min(n - at, 64) + 1)))
         if kind == "flip" and n:
-            data = data[:at] + bytes([data[at] ^ (1 << int(rng.integers(0, 8)))]) + data[at + 1:]
+            data = data[:at] + bytes([data[at] ^ (1 << int(rng.integers(0, 8)))]) + data[at + 1 :]
         elif kind == "byte" and n:
-            data = data[:at] + bytes([int(rng.choice([0, 0x7F, 0x80, 0xFF]))]) + data[at + 1:]
+            data = data[:at] + bytes([int(rng.choice([0, 0x7F, 0x80, 0xFF]))]) + data[at + 1 :]
         elif kind == "truncate":
             data = data[:at]
         elif kind == "delete":
-            data = data[:at] + data[at + span:]
+            data = data[:at] + data[at + span :]
         elif kind == "duplicate":
-            data = data[:at + span] + data[at:at + span] * int(rng.integers(1, 4)) + data[at + span:]
+            data = data[: at + span] + data[at : at + span] * int(rng.integers(1, 4)) + data[at + span :]
         elif kind == "insert":
             data = data[:at] + rng.bytes(span) + data[at:]
         elif kind == "token":
             tokens = list(re.finditer(rb"-?\d+(\.\d+)?(e-?\d+)?|[A-Za-z_]+|\"[^\"\n]*\"", data))
             if tokens:
                 token = tokens[int(rng.integers(0, len(tokens)))]
-                data = data[:token.start()] + EXTREMES[int(rng.integers(0, len(EXTREMES)))] + data[token.end():]
+                data = data[: token.start()] + EXTREMES[int(rng.integers(0, len(EXTREMES)))] + data[token.end() :]
         elif kind == "line":
             lines = data.split(b"\n")
             k = int(rng.integers(0, len(lines)))
-            lines[k:k + 1] = [lines[k]] * int(rng.integers(0, 3))  # deleted, kept or doubled
+            lines[k : k + 1] = [lines[k]] * int(rng.integers(0, 3))  # deleted, kept or doubled
             data = b"\n".join(lines)
         done.append(f"{kind}@{at}")
     return data, "+".join(done)
@@ -123,13 +142,19 @@ def _seeds(tmp: Path) -> dict[str, tuple[list[Path], Callable[[Path], object], b
     config = tmp / "seed_config.toml"
     config.write_text(CONFIG_TEXT)
     avatars = tmp / "seed_avatars.toml"
-    avatars.write_text('model = "default"\n[[avatar]]\nname = "a"\nwav = "voice.wav"\nloop = true\nseed = 3\n'
-                       'osc = "127.0.0.1:9000"\n[[avatar]]\nname = "b"\nmic = true\ndevice = 2\nroot = "locked"\n')
+    avatars.write_text(
+        'model = "default"\n[[avatar]]\nname = "a"\nwav = "voice.wav"\nloop = true\nseed = 3\n'
+        'osc = "127.0.0.1:9000"\n[[avatar]]\nname = "b"\nmic = true\ndevice = 2\nroot = "locked"\n'
+    )
     skeleton_map = Path(__file__).resolve().parents[1] / "configs" / "skeletons" / "humanoid.toml"
-    return {"bvh": ([_small_bvh(tmp)], read_bvh, True), "wav": (wavs, load_audio, False),
-            "config": ([config], load_config, True), "avatars": ([avatars], parse_avatars, True),
-            "skeleton_map": ([skeleton_map], load_skeleton_map, True),
-            "checkpoint": ([_small_checkpoint(tmp)], load_checkpoint, False)}
+    return {
+        "bvh": ([_small_bvh(tmp)], read_bvh, True),
+        "wav": (wavs, load_audio, False),
+        "config": ([config], load_config, True),
+        "avatars": ([avatars], parse_avatars, True),
+        "skeleton_map": ([skeleton_map], load_skeleton_map, True),
+        "checkpoint": ([_small_checkpoint(tmp)], load_checkpoint, False),
+    }
 
 
 def _alarm(signum: int, frame: object) -> None:
@@ -172,8 +197,9 @@ def test_mutated_files_load_or_raise_the_user_facing_error(tmp_path: Path) -> No
     finally:
         signal.signal(signal.SIGALRM, previous)
     elapsed = time.monotonic() - started
-    assert not failures, f"{len(failures)} of {sum(CASES.values())} mutants escaped as other exceptions:\n" + \
-        "\n".join(failures[:25])
+    assert not failures, f"{len(failures)} of {sum(CASES.values())} mutants escaped as other exceptions:\n" + "\n".join(
+        failures[:25]
+    )
     assert outcomes["refused"] > sum(CASES.values()) / 4 and elapsed < 240, (outcomes, elapsed)
 
 
@@ -195,13 +221,23 @@ def test_mutated_files_through_the_real_cli(tmp_path: Path) -> None:
         path = tmp_path / f"cli_{case}{seeds[kind][0][0].suffix}"
         path.write_bytes(data)
         out = tmp_path / f"cli_{case}_out.bvh"
-        argv = {"wav": ["generate", "--wav", str(path), "--out", str(out)],
-                "bvh": ["generate", "--wav", str(ARCTIC[0]), "--style", str(path), "--out", str(out)],
-                "config": ["train", "--config", str(path), "--data", str(tmp_path / "no_data"), "--out",
-                           str(tmp_path / f"run_{case}")],
-                "checkpoint": ["styles", "--model", str(path)]}[kind]
-        done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", *argv], capture_output=True, text=True,
-                              timeout=120)
+        argv = {
+            "wav": ["generate", "--wav", str(path), "--out", str(out)],
+            "bvh": ["generate", "--wav", str(ARCTIC[0]), "--style", str(path), "--out", str(out)],
+            "config": [
+                "train",
+                "--config",
+                str(path),
+                "--data",
+                str(tmp_path / "no_data"),
+                "--out",
+                str(tmp_path / f"run_{case}"),
+            ],
+            "checkpoint": ["styles", "--model", str(path)],
+        }[kind]
+        done = subprocess.run(
+            [sys.executable, "-m", "gesturecast.stream.cli", *argv], capture_output=True, text=True, timeout=120
+        )
         ran += 1
         report = f"{path.name} ({what}): rc {done.returncode}\n{done.stderr[-1500:]}"
         assert "Traceback" not in done.stderr, report

@@ -21,7 +21,9 @@ def _imported_modules(path: Path) -> set[str]:
 
 def test_model_never_imports_stream() -> None:
     offenders = {
-        str(path.relative_to(REPO)): sorted(name for name in _imported_modules(path) if name.startswith("gesturecast.stream"))
+        str(path.relative_to(REPO)): sorted(
+            name for name in _imported_modules(path) if name.startswith("gesturecast.stream")
+        )
         for path in sorted((REPO / "model").rglob("*.py"))
     }
     offenders = {path: names for path, names in offenders.items() if names}

@@ -19,8 +19,11 @@ from typing import IO
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.core.input_files import refuse_output_among_inputs
 
-_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISBLK, "a block device (refused: it is never written or replaced)"),
-          (stat.S_ISSOCK, "a socket"))
+_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISBLK, "a block device (refused: it is never written or replaced)"),
+    (stat.S_ISSOCK, "a socket"),
+)
 
 
 def _umask() -> int:

@@ -18,24 +18,69 @@ BLACK: Colour = (0, 0, 0)
 GREY: Colour = (200, 200, 200)
 WHITE: Colour = (255, 255, 255)
 #: Distinct colours for series, in order (blue, orange, green, red, purple, brown).
-PALETTE: tuple[Colour, ...] = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-                               (140, 86, 75))
+PALETTE: tuple[Colour, ...] = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+)
 
 #: 3×5 glyphs, five rows top to bottom, '#' = ink. Lower case is drawn as upper case; unknown characters as '?'.
 _GLYPHS = {
-    '0': "### #.# #.# #.# ###", '1': ".#. ##. .#. .#. ###", '2': "### ..# ### #.. ###", '3': "### ..# ### ..# ###",
-    '4': "#.# #.# ### ..# ..#", '5': "### #.. ### ..# ###", '6': "### #.. ### #.# ###", '7': "### ..# ..# .#. .#.",
-    '8': "### #.# ### #.# ###", '9': "### #.# ### ..# ###", 'A': ".#. #.# ### #.# #.#", 'B': "##. #.# ##. #.# ##.",
-    'C': ".## #.. #.. #.. .##", 'D': "##. #.# #.# #.# ##.", 'E': "### #.. ##. #.. ###", 'F': "### #.. ##. #.. #..",
-    'G': ".## #.. #.# #.# .##", 'H': "#.# #.# ### #.# #.#", 'I': "### .#. .#. .#. ###", 'J': "..# ..# ..# #.# .#.",
-    'K': "#.# #.# ##. #.# #.#", 'L': "#.. #.. #.. #.. ###", 'M': "#.# ### ### #.# #.#", 'N': "##. #.# #.# #.# #.#",
-    'O': ".#. #.# #.# #.# .#.", 'P': "##. #.# ##. #.. #..", 'Q': ".#. #.# #.# ##. .##", 'R': "##. #.# ##. #.# #.#",
-    'S': ".## #.. .#. ..# ##.", 'T': "### .#. .#. .#. .#.", 'U': "#.# #.# #.# #.# ###", 'V': "#.# #.# #.# #.# .#.",
-    'W': "#.# #.# ### ### #.#", 'X': "#.# #.# .#. #.# #.#", 'Y': "#.# #.# .#. .#. .#.", 'Z': "### ..# .#. #.. ###",
-    '.': "... ... ... ... .#.", ',': "... ... ... .#. #..", '-': "... ... ### ... ...", '+': "... .#. ### .#. ...",
-    ':': "... .#. ... .#. ...", '=': "... ### ... ### ...", '(': ".#. #.. #.. #.. .#.", ')': ".#. ..# ..# ..# .#.",
-    '/': "..# ..# .#. #.. #..", '%': "#.# ..# .#. #.. #.#", '_': "... ... ... ... ###", '<': "..# .#. #.. .#. ..#",
-    '>': "#.. .#. ..# .#. #..", "'": ".#. .#. ... ... ...", ' ': "... ... ... ... ...", '?': "### ..# .## ... .#.",
+    "0": "### #.# #.# #.# ###",
+    "1": ".#. ##. .#. .#. ###",
+    "2": "### ..# ### #.. ###",
+    "3": "### ..# ### ..# ###",
+    "4": "#.# #.# ### ..# ..#",
+    "5": "### #.. ### ..# ###",
+    "6": "### #.. ### #.# ###",
+    "7": "### ..# ..# .#. .#.",
+    "8": "### #.# ### #.# ###",
+    "9": "### #.# ### ..# ###",
+    "A": ".#. #.# ### #.# #.#",
+    "B": "##. #.# ##. #.# ##.",
+    "C": ".## #.. #.. #.. .##",
+    "D": "##. #.# #.# #.# ##.",
+    "E": "### #.. ##. #.. ###",
+    "F": "### #.. ##. #.. #..",
+    "G": ".## #.. #.# #.# .##",
+    "H": "#.# #.# ### #.# #.#",
+    "I": "### .#. .#. .#. ###",
+    "J": "..# ..# ..# #.# .#.",
+    "K": "#.# #.# ##. #.# #.#",
+    "L": "#.. #.. #.. #.. ###",
+    "M": "#.# ### ### #.# #.#",
+    "N": "##. #.# #.# #.# #.#",
+    "O": ".#. #.# #.# #.# .#.",
+    "P": "##. #.# ##. #.. #..",
+    "Q": ".#. #.# #.# ##. .##",
+    "R": "##. #.# ##. #.# #.#",
+    "S": ".## #.. .#. ..# ##.",
+    "T": "### .#. .#. .#. .#.",
+    "U": "#.# #.# #.# #.# ###",
+    "V": "#.# #.# #.# #.# .#.",
+    "W": "#.# #.# ### ### #.#",
+    "X": "#.# #.# .#. #.# #.#",
+    "Y": "#.# #.# .#. .#. .#.",
+    "Z": "### ..# .#. #.. ###",
+    ".": "... ... ... ... .#.",
+    ",": "... ... ... .#. #..",
+    "-": "... ... ### ... ...",
+    "+": "... .#. ### .#. ...",
+    ":": "... .#. ... .#. ...",
+    "=": "... ### ... ### ...",
+    "(": ".#. #.. #.. #.. .#.",
+    ")": ".#. ..# ..# ..# .#.",
+    "/": "..# ..# .#. #.. #..",
+    "%": "#.# ..# .#. #.. #.#",
+    "_": "... ... ... ... ###",
+    "<": "..# .#. #.. .#. ..#",
+    ">": "#.. .#. ..# .#. #..",
+    "'": ".#. .#. ... ... ...",
+    " ": "... ... ... ... ...",
+    "?": "### ..# .## ... .#.",
 }
 GLYPH_W, GLYPH_H = 3, 5
 
@@ -119,7 +164,7 @@ class Canvas:
     def fill(self, x0: int, y0: int, x1: int, y1: int, colour: Colour) -> None:
         """Fill the rectangle [x0, x1) × [y0, y1) (clipped to the image)."""
         width, height = self.size
-        self.pixels[max(0, y0):min(height, y1), max(0, x0):min(width, x1)] = colour
+        self.pixels[max(0, y0) : min(height, y1), max(0, x0) : min(width, x1)] = colour
 
     def text(self, x: int, y: int, text: str, colour: Colour = BLACK, scale: int = 1) -> None:
         """Draw `text` with its top-left corner at (x, y) in the 3×5 font, each font pixel scale×scale."""
@@ -181,18 +226,23 @@ class Panel:
 
     def frame(self, title: str = "", xlabel: str = "", ylabel: str = "") -> None:
         """Box, min/max tick labels on both axes, a title above and axis labels outside."""
-        c, l, t, w, h = self.canvas, self.left, self.top, self.width, self.height
-        for x0, y0, x1, y1 in ((l, t, l + w, t), (l, t + h, l + w, t + h), (l, t, l, t + h), (l + w, t, l + w, t + h)):
+        c, left, t, w, h = self.canvas, self.left, self.top, self.width, self.height
+        for x0, y0, x1, y1 in (
+            (left, t, left + w, t),
+            (left, t + h, left + w, t + h),
+            (left, t, left, t + h),
+            (left + w, t, left + w, t + h),
+        ):
             c.line(x0, y0, x1, y1, BLACK)
-        c.text(l, t - 9, title)
-        c.text(l, t + h + 4, _tick_label(self.xlim[0]))
+        c.text(left, t - 9, title)
+        c.text(left, t + h + 4, _tick_label(self.xlim[0]))
         right = _tick_label(self.xlim[1])
-        c.text(l + w - text_width(right), t + h + 4, right)
-        c.text(l + w // 2 - text_width(xlabel) // 2, t + h + 11, xlabel)
+        c.text(left + w - text_width(right), t + h + 4, right)
+        c.text(left + w // 2 - text_width(xlabel) // 2, t + h + 11, xlabel)
         top_label, bottom_label = _tick_label(self.ylim[1]), _tick_label(self.ylim[0])
-        c.text(l - 3 - text_width(top_label), t, top_label)
-        c.text(l - 3 - text_width(bottom_label), t + h - GLYPH_H, bottom_label)
-        c.text(l - 3 - text_width(ylabel), t + h // 2 - 2, ylabel)
+        c.text(left - 3 - text_width(top_label), t, top_label)
+        c.text(left - 3 - text_width(bottom_label), t + h - GLYPH_H, bottom_label)
+        c.text(left - 3 - text_width(ylabel), t + h // 2 - 2, ylabel)
 
     def scatter(self, x: np.ndarray, y: np.ndarray, colour: Colour, hollow: bool = False, radius: int = 2) -> None:
         """Markers at the finite points (x, y)."""
@@ -211,8 +261,13 @@ class Panel:
             self.plot(np.array([lo, hi]), np.array([lo, hi]), colour)
 
 
-def panel_grid(canvas: Canvas, rows: int, cols: int, margin: tuple[int, int, int, int] = (40, 20, 14, 26),
-               limits: list[tuple[tuple[float, float], tuple[float, float]]] | None = None) -> list[Panel]:
+def panel_grid(
+    canvas: Canvas,
+    rows: int,
+    cols: int,
+    margin: tuple[int, int, int, int] = (40, 20, 14, 26),
+    limits: list[tuple[tuple[float, float], tuple[float, float]]] | None = None,
+) -> list[Panel]:
     """rows×cols panels filling the canvas row by row; margin = (left, top, right, bottom) pixels around each,
     limits = ((xlim, ylim) per panel), unit limits when omitted."""
     width, height = canvas.size
@@ -222,8 +277,9 @@ def panel_grid(canvas: Canvas, rows: int, cols: int, margin: tuple[int, int, int
     for i in range(rows * cols):
         xlim, ylim = limits[i] if limits else ((0.0, 1.0), (0.0, 1.0))
         r, c = divmod(i, cols)
-        panels.append(Panel(canvas, c * cell_w + left, r * cell_h + top, cell_w - left - right,
-                            cell_h - top - bottom, xlim, ylim))
+        panels.append(
+            Panel(canvas, c * cell_w + left, r * cell_h + top, cell_w - left - right, cell_h - top - bottom, xlim, ylim)
+        )
     return panels
 
 

@@ -15,8 +15,8 @@ from gesturecast.model.evaluation.decoding import hand_indices, root_positions
 from gesturecast.model.evaluation.metrics import joint_speed
 from gesturecast.model.evaluation.targets import TARGET_REAL_SPEECH
 from gesturecast.model.features.audio_io import MODEL_SR, load_audio
-from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.inference.pretrained import PretrainedModel
 
 REAL_SPEECH_GAP_S = 2.0
 

@@ -67,12 +67,14 @@ def load_audio(path: str | Path, sr: int = MODEL_SR) -> np.ndarray:
     if not np.isfinite(data).all():
         raise InputFileError(path, "contains NaN or infinite samples")
     if data.shape[0] < MIN_SECONDS * rate:
-        raise InputFileError(path, f"is {data.shape[0] / rate:.3f} s long: too short to gesture to "
-                                   f"(at least {MIN_SECONDS:g} s)")
+        raise InputFileError(
+            path, f"is {data.shape[0] / rate:.3f} s long: too short to gesture to (at least {MIN_SECONDS:g} s)"
+        )
     peak = float(np.abs(data).max())
     if peak > MAX_PEAK:
-        raise InputFileError(path, f"peak amplitude {peak:.3g} is absurd for audio (full scale is 1.0; "
-                                   f"above {MAX_PEAK:g} is refused)")
+        raise InputFileError(
+            path, f"peak amplitude {peak:.3g} is absurd for audio (full scale is 1.0; above {MAX_PEAK:g} is refused)"
+        )
     return resample(to_mono(data), rate, sr).astype(np.float32)
 
 

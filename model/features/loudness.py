@@ -261,8 +261,13 @@ def process_many(gains: list[CausalGain], chunks: list[np.ndarray]) -> list[np.n
         first = gains[rows[0]]
         if any(gains[r].sr != first.sr for r in rows):
             raise GesturecastError("process_many needs gains of one sample rate")
-        out, zf = scipy.signal.lfilter(first._b, first._a, np.stack([chunks[r] for r in rows]), axis=-1,
-                                       zi=np.stack([gains[r].state.zi for r in rows]))
+        out, zf = scipy.signal.lfilter(
+            first._b,
+            first._a,
+            np.stack([chunks[r] for r in rows]),
+            axis=-1,
+            zi=np.stack([gains[r].state.zi for r in rows]),
+        )
         for k, r in enumerate(rows):
             weighted[r], gains[r].state.zi = out[k], zf[k]
     return [gain.apply(chunk, w) for gain, chunk, w in zip(gains, chunks, weighted)]

@@ -130,8 +130,14 @@ def _place_roots(
     return mask * placed_rot + (1.0 - mask) * rotations, mask * placed_pos + (1.0 - mask) * positions
 
 
-def features_to_world(features: Any, layout: FeatureLayout, skeleton: Skeleton, fps: float,
-                      initial_root: tuple[Any, Any] | None = None, root_space: bool = False) -> tuple[Any, Any]:
+def features_to_world(
+    features: Any,
+    layout: FeatureLayout,
+    skeleton: Skeleton,
+    fps: float,
+    initial_root: tuple[Any, Any] | None = None,
+    root_space: bool = False,
+) -> tuple[Any, Any]:
     """World joint rotations (..., T, J, 4) and positions (..., T, J, 3) from features (..., T, D) by FK.
 
     With `root_space` the root is not integrated: results are in each frame's root frame (drift-free,
@@ -144,8 +150,13 @@ def features_to_world(features: Any, layout: FeatureLayout, skeleton: Skeleton, 
     return forward_kinematics(rotations, positions, skeleton.parents)
 
 
-def features_to_motion(features: np.ndarray, layout: FeatureLayout, skeleton: Skeleton, fps: float,
-                       initial_root: tuple[np.ndarray, np.ndarray] | None = None) -> Motion:
+def features_to_motion(
+    features: np.ndarray,
+    layout: FeatureLayout,
+    skeleton: Skeleton,
+    fps: float,
+    initial_root: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Motion:
     """A Motion (T frames) from features (T, D), integrating the root from its velocities."""
     features = np.asarray(features, dtype=np.float64)
     rotations, positions = features_to_local(features, layout, skeleton)
@@ -154,8 +165,13 @@ def features_to_motion(features: np.ndarray, layout: FeatureLayout, skeleton: Sk
     return Motion(skeleton, rotations, positions, fps)
 
 
-def pose_transforms(features: np.ndarray, layout: FeatureLayout, skeleton: Skeleton, root_rotations: np.ndarray,
-                    root_positions: np.ndarray) -> tuple[np.ndarray, ...]:
+def pose_transforms(
+    features: np.ndarray,
+    layout: FeatureLayout,
+    skeleton: Skeleton,
+    root_rotations: np.ndarray,
+    root_positions: np.ndarray,
+) -> tuple[np.ndarray, ...]:
     """Streaming twin of `features_to_motion` + FK for B frames: raw features (B, D) and their roots (B, 4), (B, 3)
     -> local rotations (B, J, 4) and positions (B, J, 3), BVH-style (the skeleton's roots placed in the world),
     world rotation matrices (B, J, 3, 3) and positions (B, J, 3), and joint 0 in the root frame (B, 4), (B, 3),

@@ -104,15 +104,20 @@ class FeatureLayout:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values for a weights_only checkpoint."""
-        return {"num_joints": self.num_joints, "root_joint": self.root_joint,
-                "forward_axis": self.forward_axis, "up_axis": self.up_axis}
+        return {
+            "num_joints": self.num_joints,
+            "root_joint": self.root_joint,
+            "forward_axis": self.forward_axis,
+            "up_axis": self.up_axis,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeatureLayout:
         """Inverse of `to_dict`."""
         try:
-            return cls(int(data["num_joints"]), str(data["root_joint"]),
-                       str(data["forward_axis"]), str(data["up_axis"]))
+            return cls(
+                int(data["num_joints"]), str(data["root_joint"]), str(data["forward_axis"]), str(data["up_axis"])
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise GesturecastError(f"invalid feature layout: {exc}") from None
 

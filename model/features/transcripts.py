@@ -22,9 +22,7 @@ class Word:
     text: str
 
 
-_INTERVAL = re.compile(
-    r'xmin\s*=\s*([-+0-9.eE]+)\s*xmax\s*=\s*([-+0-9.eE]+)\s*text\s*=\s*"((?:[^"]|"")*)"', re.S
-)
+_INTERVAL = re.compile(r'xmin\s*=\s*([-+0-9.eE]+)\s*xmax\s*=\s*([-+0-9.eE]+)\s*text\s*=\s*"((?:[^"]|"")*)"', re.S)
 
 
 def read_textgrid(path: str | Path, tier: str = "words") -> list[Word]:
@@ -87,15 +85,17 @@ def read_words(path: str | Path) -> list[Word]:
     return readers[suffix](path)
 
 
-def speech_segments_from_words(words: list[Word], duration: float, max_silence: float = 0.5,
-                               margin: float = 0.1) -> list[tuple[float, float]]:
+def speech_segments_from_words(
+    words: list[Word], duration: float, max_silence: float = 0.5, margin: float = 0.1
+) -> list[tuple[float, float]]:
     """Intervals to keep: words merged across gaps up to `max_silence`, padded by `margin`, within the take."""
     intervals = sorted((max(0.0, w.start - margin), min(duration, w.end + margin)) for w in words if w.end > w.start)
     return _merge(intervals, max_silence - 2 * margin)
 
 
-def speech_segments_from_energy(x: np.ndarray, sr: int, max_silence: float = 0.5, margin: float = 0.1,
-                                threshold_db: float = -35.0) -> list[tuple[float, float]]:
+def speech_segments_from_energy(
+    x: np.ndarray, sr: int, max_silence: float = 0.5, margin: float = 0.1, threshold_db: float = -35.0
+) -> list[tuple[float, float]]:
     """Intervals to keep when there is no transcript: 25 ms frames louder than `threshold_db` below the
     take's loud level (95th percentile of frame energy) count as voiced; gaps over `max_silence` are cut."""
     hop = int(0.01 * sr)

@@ -211,7 +211,7 @@ def _header_value(path: Path, lines: list[str], index: int, key: str) -> str:
     normalized = " ".join(text.split())
     if not normalized.lower().startswith(key.lower()):
         raise InputFileError(path, f"expected '{key}', found '{text[:40]}'", line=index + 1)
-    return normalized[len(key):].strip()
+    return normalized[len(key) :].strip()
 
 
 def _first_nonempty(lines: list[str], start: int) -> int:
@@ -229,8 +229,11 @@ def _parse_frames(path: Path, lines: list[str], start: int, num_channels: int) -
         raise InputFileError(path, f"Frames: '{declared_text[:40]}' is not a whole number", line=frames_line + 1)
     room = os.stat(path).st_size // (2 * max(num_channels, 1))  # each value takes a digit and a separator
     if int(declared_text) > room:
-        raise InputFileError(path, f"Frames: {declared_text} is more than a file of this size can hold "
-                                   f"(at most {room}; corrupt header?)", line=frames_line + 1)
+        raise InputFileError(
+            path,
+            f"Frames: {declared_text} is more than a file of this size can hold (at most {room}; corrupt header?)",
+            line=frames_line + 1,
+        )
     time_line = _first_nonempty(lines, frames_line + 1)
     time_text = _header_value(path, lines, time_line, "Frame Time:")
     try:
@@ -240,9 +243,13 @@ def _parse_frames(path: Path, lines: list[str], start: int, num_channels: int) -
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise InputFileError(path, f"Frame Time must be positive, got {time_text[:40]}", line=time_line + 1)
     if not 1.0 / MAX_FPS <= frame_time <= 1.0 / MIN_FPS:
-        raise InputFileError(path, f"Frame Time {time_text[:40]} s is outside {1 / MAX_FPS:g}..{1 / MIN_FPS:g} s "
-                                   f"({MIN_FPS:g} to {MAX_FPS:g} fps)", line=time_line + 1)
-    rows = [(number, line.split()) for number, line in enumerate(lines[time_line + 1:], start=time_line + 2)]
+        raise InputFileError(
+            path,
+            f"Frame Time {time_text[:40]} s is outside {1 / MAX_FPS:g}..{1 / MIN_FPS:g} s "
+            f"({MIN_FPS:g} to {MAX_FPS:g} fps)",
+            line=time_line + 1,
+        )
+    rows = [(number, line.split()) for number, line in enumerate(lines[time_line + 1 :], start=time_line + 2)]
     rows = [(number, values) for number, values in rows if values]
     if not rows:
         raise InputFileError(path, "no frame data after 'Frame Time' (truncated?)", line=len(lines))
@@ -369,7 +376,7 @@ def format_rows(data: np.ndarray, precision: int = 6) -> str:
     FORMAT_BLOCK rows."""
     data = np.where(np.abs(data) < 0.5 * 10.0 ** (-precision), 0.0, data)
     row = " ".join([f"%.{precision}f"] * data.shape[1]) + "\n"
-    blocks = (data[start:start + FORMAT_BLOCK] for start in range(0, len(data), FORMAT_BLOCK))
+    blocks = (data[start : start + FORMAT_BLOCK] for start in range(0, len(data), FORMAT_BLOCK))
     return "".join(row * len(block) % tuple(block.ravel().tolist()) for block in blocks)
 
 

@@ -38,7 +38,9 @@ _LEG = (
 _END_SITES = {"Head": (0.0, 17.0, 0.0), "Hand": (18.0, 0.0, 0.0), "Toes": (0.0, 0.0, 6.0)}
 
 
-def _sided(parts: tuple[tuple[str, str | None, tuple[float, float, float]], ...], side: str) -> list[tuple[str, str | None, tuple[float, float, float]]]:
+def _sided(
+    parts: tuple[tuple[str, str | None, tuple[float, float, float]], ...], side: str
+) -> list[tuple[str, str | None, tuple[float, float, float]]]:
     """Name a limb's joints for one side ('Left' keeps +X offsets, 'Right' mirrors them)."""
     sign = 1.0 if side == "Left" else -1.0
     limb = {name for name, _, _ in parts}
@@ -58,7 +60,9 @@ def humanoid_skeleton() -> Skeleton:
     table = _joint_table()
     names = [name for name, _, _ in table]
     parents = [names.index(parent) if parent else -1 for _, parent, _ in table]
-    channels = [POSITION_CHANNELS + ROTATION_CHANNELS if parent is None else ROTATION_CHANNELS for _, parent, _ in table]
+    channels = [
+        POSITION_CHANNELS + ROTATION_CHANNELS if parent is None else ROTATION_CHANNELS for _, parent, _ in table
+    ]
     end_sites = []
     for j, name in enumerate(names):
         for suffix, offset in _END_SITES.items():

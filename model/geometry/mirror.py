@@ -11,8 +11,12 @@ from gesturecast.model.geometry.skeleton import Motion
 def mirror_pairs(names: tuple[str, ...]) -> np.ndarray:
     """For each joint the index of its mirror twin (Left<->Right in the name), itself when it has none."""
     index = {n: i for i, n in enumerate(names)}
-    swap = lambda n: n.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")
-    return np.array([index.get(swap(n), i) for i, n in enumerate(names)])
+    return np.array([index.get(_swap_sides(n), i) for i, n in enumerate(names)])
+
+
+def _swap_sides(name: str) -> str:
+    """The name with Left and Right exchanged."""
+    return name.replace("Left", "\0").replace("Right", "Left").replace("\0", "Right")
 
 
 def mirror_motion(motion: Motion, lateral_axis: int = 0) -> Motion:
@@ -22,4 +26,6 @@ def mirror_motion(motion: Motion, lateral_axis: int = 0) -> Motion:
     flip_pos = np.ones(3)
     flip_pos[lateral_axis] = -1.0
     flip_quat = np.r_[1.0, -flip_pos]
-    return Motion(motion.skeleton, motion.rotations[:, twin] * flip_quat, motion.positions[:, twin] * flip_pos, motion.fps)
+    return Motion(
+        motion.skeleton, motion.rotations[:, twin] * flip_quat, motion.positions[:, twin] * flip_pos, motion.fps
+    )

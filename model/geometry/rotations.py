@@ -81,12 +81,15 @@ def quat_mul(a: Array, b: Array) -> Array:
     _check_last(b, 4, "quaternions")
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return xp.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], -1)
+    return xp.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        -1,
+    )
 
 
 def quat_inv(q: Array) -> Array:
@@ -139,10 +142,22 @@ def _shepperd_map() -> tuple[np.ndarray, np.ndarray]:
     constant: coefficients (9, 16) and offsets (16,)."""
     # entries m00 m01 m02 m10 m11 m12 m20 m21 m22 are 0..8; each cell is the signed sum of a few of them
     cells = [
-        "+0+4+8", "+7-5", "+2-6", "+3-1",
-        "+7-5", "+0-4-8", "+3+1", "+2+6",
-        "+2-6", "+3+1", "-0+4-8", "+7+5",
-        "+3-1", "+2+6", "+7+5", "-0-4+8",
+        "+0+4+8",
+        "+7-5",
+        "+2-6",
+        "+3-1",
+        "+7-5",
+        "+0-4-8",
+        "+3+1",
+        "+2+6",
+        "+2-6",
+        "+3+1",
+        "-0+4-8",
+        "+7+5",
+        "+3-1",
+        "+2+6",
+        "+7+5",
+        "-0-4+8",
     ]
     coefficients = np.zeros((9, 16))
     for cell, terms in enumerate(cells):
@@ -187,11 +202,20 @@ def quat_to_matrix(q: Array) -> Array:
     xx, yy, zz = s * x * x, s * y * y, s * z * z
     xy, xz, yz = s * x * y, s * x * z, s * y * z
     wx, wy, wz = s * w * x, s * w * y, s * w * z
-    m = xp.stack([
-        1.0 - yy - zz, xy - wz, xz + wy,
-        xy + wz, 1.0 - xx - zz, yz - wx,
-        xz - wy, yz + wx, 1.0 - xx - yy,
-    ], -1)
+    m = xp.stack(
+        [
+            1.0 - yy - zz,
+            xy - wz,
+            xz + wy,
+            xy + wz,
+            1.0 - xx - zz,
+            yz - wx,
+            xz - wy,
+            yz + wx,
+            1.0 - xx - yy,
+        ],
+        -1,
+    )
     return m.reshape(tuple(m.shape[:-1]) + (3, 3))
 
 

@@ -272,8 +272,11 @@ def _folded_channels(
     added_rot: tuple[str, ...] = ()
     if not rot_channels and _varies(rot[..., 1:], np.zeros(3)):
         donors = [k for k in chain if any(c not in POSITION_CHANNELS for c in skeleton.channels[k])]
-        added_rot = tuple(c for c in skeleton.channels[donors[0]] if c not in POSITION_CHANNELS) if donors else (
-            "Zrotation", "Yrotation", "Xrotation")
+        added_rot = (
+            tuple(c for c in skeleton.channels[donors[0]] if c not in POSITION_CHANNELS)
+            if donors
+            else ("Zrotation", "Yrotation", "Xrotation")
+        )
     return tuple(added_pos) + own + added_rot
 
 
@@ -408,4 +411,3 @@ def resample(motion: Motion, fps: float) -> Motion:
     rot = quat_normalize(quat_slerp(rotations[lower], rotations[upper], weight))
     pos = motion.positions[lower] * (1.0 - weight[..., None]) + motion.positions[upper] * weight[..., None]
     return Motion(motion.skeleton, rot, pos, fps)
-

@@ -34,8 +34,9 @@ def default_backend(precision: str = "fp32") -> str:
     return "torch" if precision == "int8" else "numpy"
 
 
-def make_step_backend(model: PretrainedModel, backend: str | None = None, precision: str = "fp32",
-                      threads: int = 1) -> StepBackend:
+def make_step_backend(
+    model: PretrainedModel, backend: str | None = None, precision: str = "fp32", threads: int = 1
+) -> StepBackend:
     """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
     (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
     backend = default_backend(precision) if backend is None else backend

@@ -38,15 +38,26 @@ def variation_paths(out: Path, count: int) -> list[Path]:
     return [out.with_name(f"{out.stem}_{i + 1:02d}{out.suffix}") for i in range(count)]
 
 
-def generate_files(model: PretrainedModel, wav: str | Path, style: str, out: str | Path, seed: int = 0,
-                   variations: int = 1, temperature: float = 1.0, blend: list[tuple[str, float]] = ()) -> list[Path]:
+def generate_files(
+    model: PretrainedModel,
+    wav: str | Path,
+    style: str,
+    out: str | Path,
+    seed: int = 0,
+    variations: int = 1,
+    temperature: float = 1.0,
+    blend: list[tuple[str, float]] = (),
+) -> list[Path]:
     """Write one BVH per variation; a single output uses the style's mean (mu), variations sample it."""
     paths = variation_paths(Path(out), variations)
     for path in paths:
         check_writable(path, inputs=[wav, style if style.endswith(".bvh") else None])
     audio = load_audio(wav)
-    embeddings = [model.style_embedding(style, blend)] if variations == 1 else [
-        model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]
+    embeddings = (
+        [model.style_embedding(style, blend)]
+        if variations == 1
+        else [model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]
+    )
     motions = [features_to_full_motion(model, generate_features(model, audio, e)) for e in embeddings]
     for path, motion in zip(paths, motions):
         write_bvh(path, motion)

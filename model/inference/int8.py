@@ -29,15 +29,16 @@ def quantize_model(model: GestureModel) -> GestureModel:
     try:
         from torch.ao.quantization import default_dynamic_qconfig, quantize_dynamic
     except ImportError:
-        raise GesturecastError(f"int8 needs torch.ao.quantization, which torch {torch.__version__} "
-                               "does not have: use --precision fp32") from None
+        raise GesturecastError(
+            f"int8 needs torch.ao.quantization, which torch {torch.__version__} does not have: use --precision fp32"
+        ) from None
     quantized = copy.deepcopy(model).eval()
     with warnings.catch_warnings():
         # torch marks eager-mode quantisation deprecated (in favour of torchao) but still ships it.
         warnings.simplefilter("ignore", (DeprecationWarning, UserWarning))
-        quantized.generator = quantize_dynamic(quantized.generator,
-                                               {name: default_dynamic_qconfig for name in QUANTIZED},
-                                               dtype=torch.qint8)
+        quantized.generator = quantize_dynamic(
+            quantized.generator, {name: default_dynamic_qconfig for name in QUANTIZED}, dtype=torch.qint8
+        )
     return quantized
 
 

@@ -135,8 +135,10 @@ class NumpyStepModel:
         self.torch_model = packed
         self.convs = (NumpyConv(encoder.conv_1), NumpyConv(encoder.conv_2))
         self.speech_out = (_array(encoder.out.weight.t()), _array(encoder.out.bias))
-        self.cells = [(c.weight_ih_t.numpy(), c.weight_hh_t.numpy(), c.bias_ih.numpy(), c.bias_hh.numpy())
-                      for c in generator.cells]
+        self.cells = [
+            (c.weight_ih_t.numpy(), c.weight_hh_t.numpy(), c.bias_ih.numpy(), c.bias_hh.numpy())
+            for c in generator.cells
+        ]
         self.pose_out = (generator.out.weight_t.numpy(), generator.out.bias.numpy())
 
     def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:

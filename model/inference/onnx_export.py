@@ -30,14 +30,18 @@ from torch import Tensor, nn
 
 from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.networks import CausalConv1d, GestureModel
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.networks import CausalConv1d, GestureModel
 
 INPUT_NAMES = ("audio", "style", "speech_hist_1", "speech_hist_2", "hidden", "prev_pose")
 OUTPUT_NAMES = ("pose", "speech_hist_1_out", "speech_hist_2_out", "hidden_out")
 #: The state inputs and the outputs that carry their next value.
-STATE_PAIRS = (("speech_hist_1", "speech_hist_1_out"), ("speech_hist_2", "speech_hist_2_out"),
-               ("hidden", "hidden_out"), ("prev_pose", "pose"))
+STATE_PAIRS = (
+    ("speech_hist_1", "speech_hist_1_out"),
+    ("speech_hist_2", "speech_hist_2_out"),
+    ("hidden", "hidden_out"),
+    ("prev_pose", "pose"),
+)
 OPSET = 17
 
 
@@ -66,8 +70,15 @@ class StepGraph(nn.Module):
         self.model = model
         self.eval()
 
-    def forward(self, audio: Tensor, style: Tensor, speech_hist_1: Tensor, speech_hist_2: Tensor,
-                hidden: Tensor, prev_pose: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def forward(
+        self,
+        audio: Tensor,
+        style: Tensor,
+        speech_hist_1: Tensor,
+        speech_hist_2: Tensor,
+        hidden: Tensor,
+        prev_pose: Tensor,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(inputs as in the module docstring) -> (pose, speech_hist_1_out, speech_hist_2_out, hidden_out)."""
         encoder, generator = self.model.speech_encoder, self.model.generator
         h1, hist_1 = _conv_window(encoder.conv_1, speech_hist_1, audio)
@@ -98,8 +109,9 @@ def state_shapes(model: GestureModel, batch: int) -> dict[str, tuple[int, ...]]:
 def metadata(model: PretrainedModel) -> dict[str, str]:
     """What a consumer needs besides the graph, as ONNX metadata_props (JSON strings)."""
     return {
-        "gesturecast.io": json.dumps({"inputs": list(INPUT_NAMES), "outputs": list(OUTPUT_NAMES),
-                                      "state": [list(p) for p in STATE_PAIRS]}),
+        "gesturecast.io": json.dumps(
+            {"inputs": list(INPUT_NAMES), "outputs": list(OUTPUT_NAMES), "state": [list(p) for p in STATE_PAIRS]}
+        ),
         "gesturecast.fps": json.dumps(model.fps),
         "gesturecast.config": json.dumps(model.config.to_dict()),
         "gesturecast.layout": json.dumps(model.layout.to_dict()),
@@ -127,8 +139,16 @@ def export_step_bytes(model: PretrainedModel) -> bytes:
         # The TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript; this graph is
         # plain tensor math, which the TorchScript exporter handles exactly.
         warnings.simplefilter("ignore", (DeprecationWarning, FutureWarning, UserWarning))
-        torch.onnx.export(graph, example, buffer, input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
-                          dynamic_axes=batch_axis, opset_version=OPSET, dynamo=False)
+        torch.onnx.export(
+            graph,
+            example,
+            buffer,
+            input_names=list(INPUT_NAMES),
+            output_names=list(OUTPUT_NAMES),
+            dynamic_axes=batch_axis,
+            opset_version=OPSET,
+            dynamo=False,
+        )
     model.model.train(was_training)
     proto = onnx.load_from_string(buffer.getvalue())
     inputs = {i.name: i for i in proto.graph.input}

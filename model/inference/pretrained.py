@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gesturecast.model.geometry.bvh import read_bvh
-from gesturecast.model.nets.checkpoint import load_checkpoint
-from gesturecast.model.nets.config import ModelConfig
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, motion_to_features
-from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.inference.numpy_step import NumpyStepModel, pack_model
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
+from gesturecast.model.inference.numpy_step import NumpyStepModel, pack_model
+from gesturecast.model.nets.checkpoint import load_checkpoint
+from gesturecast.model.nets.config import ModelConfig
+from gesturecast.model.nets.networks import GestureModel
 
 DEFAULT_MODEL = "default"
 #: Style temperatures beyond this scale sigma to no use (the WebSocket variation control has the same bound).
@@ -112,26 +112,40 @@ class PretrainedModel:
         """Load a checkpoint file, or the shipped default for "default"; errors name the file."""
         path = default_model_path() if str(path) == DEFAULT_MODEL else Path(path)
         if str(path) == str(default_model_path()) and not path.is_file():
-            raise InputFileError(path, "the default model is not part of this build; train one with "
-                                       "scripts/make_default_model.sh or pass --model CKPT")
+            raise InputFileError(
+                path,
+                "the default model is not part of this build; train one with "
+                "scripts/make_default_model.sh or pass --model CKPT",
+            )
         content = load_checkpoint(path)
         try:
             config = ModelConfig.from_dict(content["config"])
             data = content["data"]
             layout = FeatureLayout.from_dict(data["layout"])
             model = build_model(config, int(content["pose_dim"]), content["state_dict"])
-            loaded = cls(path, config, model.eval(), Skeleton.from_dict(content["skeleton"]),
-                         Skeleton.from_dict(data["full_skeleton"]), layout,
-                         Normalizer.from_dict(content["normalizers"]["audio"]),
-                         Normalizer.from_dict(content["normalizers"]["motion"]),
-                         {name: (torch.tensor(v["mu"], dtype=torch.float32), torch.tensor(v["logvar"], dtype=torch.float32))
-                          for name, v in content["styles"].items()},
-                         float(data["fps"]),
-                         torch.tensor(data.get("rest_pose", [0.0] * layout.dim), dtype=torch.float32))
+            loaded = cls(
+                path,
+                config,
+                model.eval(),
+                Skeleton.from_dict(content["skeleton"]),
+                Skeleton.from_dict(data["full_skeleton"]),
+                layout,
+                Normalizer.from_dict(content["normalizers"]["audio"]),
+                Normalizer.from_dict(content["normalizers"]["motion"]),
+                {
+                    name: (torch.tensor(v["mu"], dtype=torch.float32), torch.tensor(v["logvar"], dtype=torch.float32))
+                    for name, v in content["styles"].items()
+                },
+                float(data["fps"]),
+                torch.tensor(data.get("rest_pose", [0.0] * layout.dim), dtype=torch.float32),
+            )
         except (GesturecastError, RuntimeError, KeyError, TypeError, ValueError) as exc:
             raise InputFileError(path, f"inconsistent checkpoint: {str(exc).splitlines()[0]}") from None
-        if (layout.dim != loaded.model.pose_dim or loaded.skeleton.num_joints != layout.num_joints
-                or loaded.rest_pose.shape != (layout.dim,)):
+        if (
+            layout.dim != loaded.model.pose_dim
+            or loaded.skeleton.num_joints != layout.num_joints
+            or loaded.rest_pose.shape != (layout.dim,)
+        ):
             raise InputFileError(path, "inconsistent checkpoint: feature layout does not match the networks")
         for name, (mu, logvar) in loaded.styles.items():
             problem = style_vector_problem(mu, logvar)
@@ -147,7 +161,8 @@ class PretrainedModel:
 
     @functools.cached_property
     def numpy_model(self) -> NumpyStepModel:
-        """The frame step in numpy on the inference model's weights (model/inference/numpy_step.py): what streams step by default."""
+        """The frame step in numpy on the inference model's weights (model/inference/numpy_step.py): what streams
+        step by default."""
         return NumpyStepModel(self.inference_model)
 
     def style_distribution(self, style: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -182,20 +197,27 @@ class PretrainedModel:
         motion = read_bvh(path)
         missing = [n for n in self.skeleton.names if n not in motion.skeleton.names]
         if missing:
-            raise InputFileError(path, f"style clip skeleton lacks joints the model needs: {', '.join(missing[:6])}"
-                                       + (f" (+{len(missing) - 6} more)" if len(missing) > 6 else ""))
+            raise InputFileError(
+                path,
+                f"style clip skeleton lacks joints the model needs: {', '.join(missing[:6])}"
+                + (f" (+{len(missing) - 6} more)" if len(missing) > 6 else ""),
+            )
         motion = select_joints(resample(motion, self.fps), list(self.skeleton.names))
         if motion.num_frames < 2:
             raise InputFileError(path, "style clip is too short (needs at least 2 frames)")
         features, _ = motion_to_features(motion, self.layout.root_joint, self.layout.forward_axis)
         clip = self.motion_norm.apply(torch.from_numpy(features[:max_frames]).float())
         if not torch.isfinite(clip).all() or float(clip.abs().max()) > MAX_STYLE_Z:
-            raise InputFileError(path, f"style clip values are absurd: beyond {MAX_STYLE_Z:g} standard deviations of "
-                                       "the training motion (positions in the wrong units, or corrupt)")
+            raise InputFileError(
+                path,
+                f"style clip values are absurd: beyond {MAX_STYLE_Z:g} standard deviations of "
+                "the training motion (positions in the wrong units, or corrupt)",
+            )
         return clip
 
-    def style_embedding(self, style: str, blend: list[tuple[str, float]] = (), seed: int | None = None,
-                        temperature: float = 0.0) -> torch.Tensor:
+    def style_embedding(
+        self, style: str, blend: list[tuple[str, float]] = (), seed: int | None = None, temperature: float = 0.0
+    ) -> torch.Tensor:
         """The 64-d embedding: mu of `style` (or a sample scaled by `temperature` when > 0, seeded),
         linearly blended with other styles given as (style, weight) pairs."""
         if not (math.isfinite(temperature) and 0.0 <= temperature <= MAX_TEMPERATURE):

@@ -44,15 +44,21 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         content = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
-        raise InputFileError(path, "refused: the checkpoint holds pickled objects that could run code "
-                                   "(only tensors and plain data are accepted)") from None
+        raise InputFileError(
+            path,
+            "refused: the checkpoint holds pickled objects that could run code "
+            "(only tensors and plain data are accepted)",
+        ) from None
     except Exception:  # damaged pickle bytes escape torch's unpickler as struct.error, IndexError, TypeError, ...
         raise InputFileError(path, "corrupt or not a gesturecast checkpoint") from None
     if not isinstance(content, dict) or content.get("format") != FORMAT:
         raise InputFileError(path, "not a gesturecast checkpoint")
     if content.get("version") != VERSION:
-        raise InputFileError(path, f"checkpoint format version {content.get('version')} is not supported "
-                                   f"(this gesturecast reads version {VERSION})")
+        raise InputFileError(
+            path,
+            f"checkpoint format version {content.get('version')} is not supported "
+            f"(this gesturecast reads version {VERSION})",
+        )
     missing = [key for key in REQUIRED if key not in content]
     if missing:
         raise InputFileError(path, f"checkpoint lacks {', '.join(missing)}")
@@ -92,10 +98,14 @@ def _check_numbers(path: Path, content: dict[str, Any]) -> None:
     if not isinstance(data, dict):
         raise InputFileError(path, "checkpoint data section is not a mapping")
     fps = data.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (
-            math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
-        raise InputFileError(path, f"checkpoint data.fps is {fps!r}: a model's frame rate must be "
-                                   f"{MIN_FPS:g} to {MAX_FPS:g} fps")
+    if (
+        isinstance(fps, bool)
+        or not isinstance(fps, (int, float))
+        or not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS)
+    ):
+        raise InputFileError(
+            path, f"checkpoint data.fps is {fps!r}: a model's frame rate must be {MIN_FPS:g} to {MAX_FPS:g} fps"
+        )
     if isinstance(pose_dim, bool) or not isinstance(pose_dim, int) or not 1 <= pose_dim <= MAX_POSE_DIM:
         raise InputFileError(path, f"checkpoint pose_dim is {pose_dim!r}: expected a whole number 1..{MAX_POSE_DIM}")
     if not isinstance(content["state_dict"], dict):

@@ -42,8 +42,10 @@ class SpeechEncoderConfig:
     dropout: float = 0.2
 
     def __post_init__(self) -> None:
-        _require(min(self.in_dim, self.channels, self.kernel_1, self.kernel_2, self.out_dim) >= 1,
-                 "speech_encoder sizes and kernels must be >= 1")
+        _require(
+            min(self.in_dim, self.channels, self.kernel_1, self.kernel_2, self.out_dim) >= 1,
+            "speech_encoder sizes and kernels must be >= 1",
+        )
         _require(0.0 <= self.dropout < 1.0, "speech_encoder.dropout must be in [0, 1)")
 
     @property
@@ -134,10 +136,14 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _require(self.lr > 0.0 and 0.0 < self.lr_decay <= 1.0, "train.lr must be > 0 and train.lr_decay in (0, 1]")
-        _require(min(self.decay_every, self.batch, self.window, self.steps, self.log_every,
-                     self.checkpoint_every) >= 1, "train counts and sizes must be >= 1")
-        _require(self.window <= self.style_min <= self.style_max,
-                 "train needs window <= style_min <= style_max (a style clip can contain the target window)")
+        _require(
+            min(self.decay_every, self.batch, self.window, self.steps, self.log_every, self.checkpoint_every) >= 1,
+            "train counts and sizes must be >= 1",
+        )
+        _require(
+            self.window <= self.style_min <= self.style_max,
+            "train needs window <= style_min <= style_max (a style clip can contain the target window)",
+        )
         _require(self.style_clip in STYLE_CLIPS, f"train.style_clip must be one of {', '.join(STYLE_CLIPS)}")
         _require(self.grad_clip > 0.0, "train.grad_clip must be > 0")
 
@@ -263,8 +269,9 @@ def _base(value: Any, where: str | Path, text: str, chain: tuple[str, ...]) -> M
     if _is_name(value):
         shipped = _shipped_text(value)
         if shipped is None:
-            raise InputFileError(where, f"'{EXTENDS_KEY}' names no config '{value}' "
-                                        f"(shipped: {', '.join(shipped_configs())})", line)
+            raise InputFileError(
+                where, f"'{EXTENDS_KEY}' names no config '{value}' (shipped: {', '.join(shipped_configs())})", line
+            )
         base_where, base_text = shipped
     else:
         base_path = Path(where).parent / value

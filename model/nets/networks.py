@@ -13,8 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.nets.streaming import StreamingModule, StreamState, new_zeros
 
 
@@ -26,7 +26,8 @@ def _rows(x: Tensor, batch: int, dim: int, what: str) -> Tensor:
 
 
 def _check_features(x: Tensor, dim: int, what: str) -> None:
-    """Require a (B, T, dim) tensor with T >= 1 (a feature dimension that does not match the model is a user mistake)."""
+    """Require a (B, T, dim) tensor with T >= 1 (a feature dimension that does not match the model is a user
+    mistake)."""
     if x.dim() != 3 or x.shape[-1] != dim or x.shape[1] < 1:
         raise GesturecastError(f"{what} must have shape (batch, frames>=1, {dim}), got {tuple(x.shape)}")
 
@@ -138,8 +139,9 @@ class StyleEncoder(nn.Module):
         return mu, logvar
 
     @staticmethod
-    def sample(mu: Tensor, logvar: Tensor, generator: torch.Generator | int | None = None,
-               temperature: float = 1.0) -> Tensor:
+    def sample(
+        mu: Tensor, logvar: Tensor, generator: torch.Generator | int | None = None, temperature: float = 1.0
+    ) -> Tensor:
         """e = mu + temperature * sigma * eps (eps ~ N(0, I)); temperature 1 is the training sample,
         0 returns mu. `generator` is a torch.Generator, a seed (reproducible variations) or None."""
         if isinstance(generator, int):
@@ -179,8 +181,9 @@ class GestureGenerator(StreamingModule[GeneratorState]):
         gamma, beta = torch.stack([film(style) for film in self.film]).chunk(2, dim=-1)
         return gamma, beta
 
-    def _advance(self, speech: Tensor, prev: Tensor, hidden: list[Tensor], gamma: Tensor,
-                 beta: Tensor) -> tuple[Tensor, list[Tensor]]:
+    def _advance(
+        self, speech: Tensor, prev: Tensor, hidden: list[Tensor], gamma: Tensor, beta: Tensor
+    ) -> tuple[Tensor, list[Tensor]]:
         """One frame of the cell math shared by forward and step: returns y_t and the new hiddens."""
         x = torch.cat([speech, prev], dim=-1)
         new_hidden = []
@@ -204,14 +207,18 @@ class GestureGenerator(StreamingModule[GeneratorState]):
         """Zero hiddens, y_{-1} = y0 (the normalised rest pose of `PretrainedModel.initial_pose`) and FiLM
         cached from `style`."""
         gamma, beta = self.film_params(_rows(style, batch, self.latent_dim, "style embedding"))
-        return GeneratorState(hidden=new_zeros(self, len(self.cells), batch, self.gru_size),
-                              prev=_rows(y0, batch, self.pose_dim, "initial pose features").clone(),
-                              gamma=gamma, beta=beta)
+        return GeneratorState(
+            hidden=new_zeros(self, len(self.cells), batch, self.gru_size),
+            prev=_rows(y0, batch, self.pose_dim, "initial pose features").clone(),
+            gamma=gamma,
+            beta=beta,
+        )
 
     def restyle(self, state: GeneratorState, style: Tensor) -> GeneratorState:
         """Replace the cached FiLM with that of a new style (B, latent) or (latent,), keeping the motion state."""
-        state.gamma, state.beta = self.film_params(_rows(style, state.prev.shape[0], self.latent_dim,
-                                                         "style embedding"))
+        state.gamma, state.beta = self.film_params(
+            _rows(style, state.prev.shape[0], self.latent_dim, "style embedding")
+        )
         return state
 
     def step(self, speech: Tensor, state: GeneratorState) -> tuple[Tensor, GeneratorState]:
@@ -239,8 +246,9 @@ class GestureModel(StreamingModule[GestureState]):
         self.cfg, self.pose_dim = cfg, pose_dim
         self.speech_encoder = SpeechEncoder(cfg.speech_encoder)
         self.style_encoder = StyleEncoder(cfg.style_encoder, pose_dim)
-        self.generator = GestureGenerator(cfg.generator, cfg.speech_encoder.out_dim,
-                                          cfg.style_encoder.latent_dim, pose_dim)
+        self.generator = GestureGenerator(
+            cfg.generator, cfg.speech_encoder.out_dim, cfg.style_encoder.latent_dim, pose_dim
+        )
 
     def encode_style(self, style_clip: Tensor) -> tuple[Tensor, Tensor]:
         """Style clip motion features (B, M, D) -> (mu, logvar); at inference mu is the embedding."""
@@ -260,8 +268,10 @@ class GestureModel(StreamingModule[GestureState]):
 
     def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:
         """State of `batch` live streams with the FiLM of `style_embedding` cached and y_{-1} = y0."""
-        return GestureState(speech=self.speech_encoder.init_state(batch),
-                            generator=self.generator.init_state(batch, style_embedding, y0))
+        return GestureState(
+            speech=self.speech_encoder.init_state(batch),
+            generator=self.generator.init_state(batch, style_embedding, y0),
+        )
 
     def restyle(self, state: GestureState, style_embedding: Tensor) -> GestureState:
         """Switch a live stream to another (e.g. crossfaded) style embedding without resetting its motion."""

@@ -51,9 +51,11 @@ class StreamState:
 
     def to(self: T, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> T:
         """The state moved to `device`, with floating tensors cast to `dtype` (like `nn.Module.to`)."""
+
         def move(tensor: Tensor) -> Tensor:
             cast = dtype if dtype is not None and tensor.is_floating_point() else None
             return tensor.to(device=device, dtype=cast)
+
         return self._map(move)
 
 

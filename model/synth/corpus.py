@@ -3,7 +3,8 @@
 Output is the `folder` layout that `gesturecast prepare --format folder` reads: NAME.bvh, NAME.wav, NAME.json,
 styles.json and synth_manifest.json (style vectors, voices, phrases, pauses and gesture events per take).
 Each take has its own seed derived from the corpus seed and is made from a fresh espeak-ng state, so the
-output is byte-identical for the same arguments, whatever the number of workers. Everything is written to a temporary folder renamed at the end.
+output is byte-identical for the same arguments, whatever the number of workers. Everything is written to a
+temporary folder renamed at the end.
 """
 
 from __future__ import annotations
@@ -17,17 +18,18 @@ import shutil
 import tempfile
 import time
 import traceback
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import soundfile as sf
 
-from gesturecast.model.features.audio_io import MODEL_SR
-from gesturecast.model.geometry.bvh import write_bvh
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.progress import Progress
+from gesturecast.model.features.audio_io import MODEL_SR
+from gesturecast.model.geometry.bvh import write_bvh
 from gesturecast.model.synth.motion import FPS, detect_prominences, synthesize_motion
 from gesturecast.model.synth.speech import espeak_engine, sample_voice, synthesize_speech
 from gesturecast.model.synth.style import AXES, PRESETS, RANDOM_LABEL, Style, sample_style
@@ -83,8 +85,9 @@ def make_take(job: _TakeJob) -> dict[str, Any]:
     rng = np.random.default_rng(job.seed)
     voice = sample_voice(rng)
     style = Style.from_vector(np.array(job.style)) if job.style is not None else sample_style(rng, job.label)
-    speech = synthesize_speech(rng, job.seconds * rng.uniform(0.85, 1.15), voice, listening_fraction=job.listening,
-                               library=job.library)
+    speech = synthesize_speech(
+        rng, job.seconds * rng.uniform(0.85, 1.15), voice, listening_fraction=job.listening, library=job.library
+    )
     phrases = [(a, b) for a, b, _ in speech.phrases]
     motion, events, prominences = synthesize_motion(speech.audio, speech.sample_rate, phrases, style, rng)
     folder = Path(job.folder)
@@ -119,28 +122,62 @@ def _shared_styles(count: int, seed: int, labels: Sequence[str], takes_per_style
     return [shared[i // takes_per_style] for i in range(count)]
 
 
-def _jobs(count: int, seed: int, take_seconds: float, labels: Sequence[str], folder: Path, library: str | None,
-          styles: Sequence[Style] | None = None, listening: float = DEFAULT_LISTENING,
-          takes_per_style: int = 1) -> list[_TakeJob]:
+def _jobs(
+    count: int,
+    seed: int,
+    take_seconds: float,
+    labels: Sequence[str],
+    folder: Path,
+    library: str | None,
+    styles: Sequence[Style] | None = None,
+    listening: float = DEFAULT_LISTENING,
+    takes_per_style: int = 1,
+) -> list[_TakeJob]:
     """One job per take: names synth_0000…, seeds spawned from the corpus seed, labels (or explicit styles) in turn;
     with `takes_per_style` > 1 consecutive takes share one sampled style (a take's own seed then varies only its
     speech and gestures)."""
     seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(count)]
     if styles:
         return [
-            _TakeJob(f"synth_{i:04d}", i, seeds[i], CUSTOM_LABEL, take_seconds, str(folder), library,
-                     tuple(float(v) for v in styles[i % len(styles)].vector()), listening)
+            _TakeJob(
+                f"synth_{i:04d}",
+                i,
+                seeds[i],
+                CUSTOM_LABEL,
+                take_seconds,
+                str(folder),
+                library,
+                tuple(float(v) for v in styles[i % len(styles)].vector()),
+                listening,
+            )
             for i in range(count)
         ]
     if takes_per_style > 1:
         return [
-            _TakeJob(f"synth_{i:04d}", i, seeds[i], label, take_seconds, str(folder), library,
-                     tuple(float(v) for v in style.vector()), listening)
+            _TakeJob(
+                f"synth_{i:04d}",
+                i,
+                seeds[i],
+                label,
+                take_seconds,
+                str(folder),
+                library,
+                tuple(float(v) for v in style.vector()),
+                listening,
+            )
             for i, (label, style) in enumerate(_shared_styles(count, seed, labels, takes_per_style))
         ]
     return [
-        _TakeJob(f"synth_{i:04d}", i, seeds[i], labels[i % len(labels)], take_seconds, str(folder), library,
-                 listening=listening)
+        _TakeJob(
+            f"synth_{i:04d}",
+            i,
+            seeds[i],
+            labels[i % len(labels)],
+            take_seconds,
+            str(folder),
+            library,
+            listening=listening,
+        )
         for i in range(count)
     ]
 
@@ -253,9 +290,18 @@ def synthesize_corpus(
         entries = _run(jobs, workers, library, progress)
         takes = {job.name: entry for job, entry in zip(jobs, entries)}
         (temporary / STYLES).write_text(json.dumps({n: e["style_label"] for n, e in takes.items()}, indent=1) + "\n")
-        manifest = {"format": FORMAT, "version": VERSION, "seed": seed, "fps": FPS, "sample_rate": MODEL_SR,
-                    "take_seconds": take_seconds, "listening": listening, "takes_per_style": takes_per_style,
-                    "axes": list(AXES), "takes": takes}
+        manifest = {
+            "format": FORMAT,
+            "version": VERSION,
+            "seed": seed,
+            "fps": FPS,
+            "sample_rate": MODEL_SR,
+            "take_seconds": take_seconds,
+            "listening": listening,
+            "takes_per_style": takes_per_style,
+            "axes": list(AXES),
+            "takes": takes,
+        }
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if progress:
             progress.close()

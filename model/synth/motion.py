@@ -89,8 +89,11 @@ def _choose_kind(rng: np.random.Generator, two_handed: bool, in_unit: bool) -> s
     """Gesture kind: mostly beats inside a unit; presentation/point (one hand) or container (two hands) to open."""
     if in_unit and rng.random() < 0.6:
         return "beat"
-    kinds, weights = (("beat", "presentation", "container"), (0.4, 0.3, 0.3)) if two_handed else (
-        ("beat", "presentation", "point"), (0.45, 0.35, 0.2))
+    kinds, weights = (
+        (("beat", "presentation", "container"), (0.4, 0.3, 0.3))
+        if two_handed
+        else (("beat", "presentation", "point"), (0.45, 0.35, 0.2))
+    )
     return kinds[int(rng.choice(len(kinds), p=weights))]
 
 
@@ -132,7 +135,11 @@ def plan_gestures(
 
     for index, (p0, p1) in enumerate(phrases):
         following = phrases[index + 1][0] if index + 1 < len(phrases) else duration
-        inside = prominences[(prominences[:, 0] >= p0) & (prominences[:, 0] <= p1 + 0.05)] if len(prominences) else prominences
+        inside = (
+            prominences[(prominences[:, 0] >= p0) & (prominences[:, 0] <= p1 + 0.05)]
+            if len(prominences)
+            else prominences
+        )
         shrug_at = len(inside) - 1 if len(inside) and rng.random() < 0.2 else -1
         for k, (t, strength) in enumerate(inside):
             if unit and t - unit[-1].hold_end > _MAX_HOLD_GAP:
@@ -155,7 +162,9 @@ def plan_gestures(
             if stroke_start - prep_start < (_MIN_REST_PREP if from_rest else _MIN_PREP):
                 continue
             hold = rng.uniform(0.04, 0.12) if kind == "beat" else rng.uniform(0.15, 0.4) * (1.5 if shrug else 1.0)
-            event = GestureEvent(kind, hands, prep_start, stroke_start, float(t), float(t) + hold, None, float(strength))
+            event = GestureEvent(
+                kind, hands, prep_start, stroke_start, float(t), float(t) + hold, None, float(strength)
+            )
             events.append(event)
             unit.append(event)
             last_use.update({h: event.hold_end for h in involved})
@@ -190,7 +199,9 @@ def _gesture_poses(kind: str, side: float, style: Style, rng: np.random.Generato
     return (prep + jitter) * mirror, (stroke + jitter) * mirror
 
 
-def _hand_keys(events: list[GestureEvent], hand: str, style: Style, rng: np.random.Generator, duration: float) -> tuple[np.ndarray, np.ndarray]:
+def _hand_keys(
+    events: list[GestureEvent], hand: str, style: Style, rng: np.random.Generator, duration: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Keyframe times (K,) and pose vectors (K, 6) of one hand over the take."""
     side = 1.0 if hand == "left" else -1.0
     rest = _REST * np.array([side, 1, 1, 1, 1, 1])
@@ -204,7 +215,12 @@ def _hand_keys(events: list[GestureEvent], hand: str, style: Style, rng: np.rand
                 poses.append(rest)
             prep, stroke = _gesture_poses(event.kind, side, style, rng)
             hold = stroke + np.array([0.0, -1.0, -1.0, 0.0, 0.0, 0.0]) * rng.uniform(0.5, 1.5)
-            for t, pose in ((event.prep_start, poses[-1]), (event.stroke_start, prep), (event.stroke_end, stroke), (event.hold_end, hold)):
+            for t, pose in (
+                (event.prep_start, poses[-1]),
+                (event.stroke_start, prep),
+                (event.stroke_end, stroke),
+                (event.hold_end, hold),
+            ):
                 if t > times[-1] + 1e-3:
                     times.append(t)
                     poses.append(pose)
@@ -229,7 +245,9 @@ def minimum_jerk(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.nda
     return values[i] + (values[i + 1] - values[i]) * s[:, None]
 
 
-def smooth_noise(rng: np.random.Generator, t: np.ndarray, dims: int, low: float, high: float, terms: int = 5) -> np.ndarray:
+def smooth_noise(
+    rng: np.random.Generator, t: np.ndarray, dims: int, low: float, high: float, terms: int = 5
+) -> np.ndarray:
     """Band-limited noise (T, dims) of unit RMS: random sinusoids with frequencies in [low, high] Hz."""
     freq = rng.uniform(low, high, (terms, dims))
     phase = rng.uniform(0.0, 2.0 * np.pi, (terms, dims))
@@ -247,8 +265,13 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def two_bone_ik(
-    root: np.ndarray, target: np.ndarray, lengths: tuple[float, float], pole: np.ndarray,
-    rest_dir: np.ndarray, rest_hinge: np.ndarray, reach: float = _REACH,
+    root: np.ndarray,
+    target: np.ndarray,
+    lengths: tuple[float, float],
+    pole: np.ndarray,
+    rest_dir: np.ndarray,
+    rest_hinge: np.ndarray,
+    reach: float = _REACH,
 ) -> tuple[np.ndarray, np.ndarray]:
     """World rotation matrices (T, 3, 3) of the upper and lower bone reaching from root toward target.
 
@@ -285,7 +308,10 @@ def _weight_shift(rng: np.random.Generator, t: np.ndarray, duration: float) -> n
         start = keys_t[-1] + rng.uniform(5.0, 12.0)
         keys_t += [start, start + rng.uniform(1.0, 2.0)]
         keys_v += [keys_v[-1], rng.uniform(-2.5, 2.5)]
-    return minimum_jerk(np.array(keys_t), np.array(keys_v)[:, None], t)[:, 0] + 0.4 * smooth_noise(rng, t, 1, 0.05, 0.2)[:, 0]
+    return (
+        minimum_jerk(np.array(keys_t), np.array(keys_v)[:, None], t)[:, 0]
+        + 0.4 * smooth_noise(rng, t, 1, 0.05, 0.2)[:, 0]
+    )
 
 
 def _euler(z: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -293,7 +319,9 @@ def _euler(z: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return euler_to_quat(np.radians(np.stack([z, x, y], axis=-1)), ROTATION_ORDER)
 
 
-def _body(style: Style, prominences: np.ndarray, rng: np.random.Generator, t: np.ndarray, duration: float, skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+def _body(
+    style: Style, prominences: np.ndarray, rng: np.random.Generator, t: np.ndarray, duration: float, skeleton: Skeleton
+) -> tuple[np.ndarray, np.ndarray]:
     """Local rotations (T, J, 4) and translations (T, J, 3) of torso, head, shoulders at rest, legs to come."""
     count, joints = len(t), skeleton.num_joints
     rotations = np.zeros((count, joints, 4))
@@ -304,15 +332,27 @@ def _body(style: Style, prominences: np.ndarray, rng: np.random.Generator, t: np
     sway = smooth_noise(rng, t, 3, 0.05, 0.3)
     shift = _weight_shift(rng, t, duration)
     index = skeleton.index
-    positions[:, index("Hips")] = np.stack([shift, _HIPS_HEIGHT + 0.2 * breath, -0.15 * lean + 0.5 * sway[:, 2]], axis=-1)
+    positions[:, index("Hips")] = np.stack(
+        [shift, _HIPS_HEIGHT + 0.2 * breath, -0.15 * lean + 0.5 * sway[:, 2]], axis=-1
+    )
     rotations[:, index("Hips")] = _euler(0.6 * shift, 0.0 * t, 1.5 * sway[:, 0])
     for name, share in (("Spine", 0.4), ("Chest", 0.35), ("UpperChest", 0.25)):
-        rotations[:, index(name)] = _euler(-0.4 * shift * share + 0.6 * sway[:, 1] * share, lean * share - 0.8 * breath * share, -1.2 * sway[:, 0] * share)
+        rotations[:, index(name)] = _euler(
+            -0.4 * shift * share + 0.6 * sway[:, 1] * share,
+            lean * share - 0.8 * breath * share,
+            -1.2 * sway[:, 0] * share,
+        )
     head_amp = _lerp(0.5, 5.0, style.head)
-    drift = head_amp * smooth_noise(rng, t, 3, 0.08, 0.4) + _lerp(0.0, 2.0, style.head) * smooth_noise(rng, t, 3, 0.5, 1.2)
+    drift = head_amp * smooth_noise(rng, t, 3, 0.08, 0.4) + _lerp(0.0, 2.0, style.head) * smooth_noise(
+        rng, t, 3, 0.5, 1.2
+    )
     strong = prominences[prominences[:, 1] > 0.35] if len(prominences) else prominences
     chosen = strong[rng.random(len(strong)) < _lerp(0.05, 0.85, style.head)] if len(strong) else strong
-    nods = (_events_pulse(chosen[:, 0], t, 0.2, 0.3) * (_lerp(2.0, 11.0, style.head) * chosen[:, 1])[None]).sum(axis=1) if len(chosen) else 0.0 * t
+    nods = (
+        (_events_pulse(chosen[:, 0], t, 0.2, 0.3) * (_lerp(2.0, 11.0, style.head) * chosen[:, 1])[None]).sum(axis=1)
+        if len(chosen)
+        else 0.0 * t
+    )
     rotations[:, index("Neck")] = _euler(0.4 * drift[:, 2], -0.45 * lean + 0.4 * drift[:, 1], 0.4 * drift[:, 0])
     rotations[:, index("Head")] = _euler(0.6 * drift[:, 2], 0.6 * drift[:, 1] + nods, 0.6 * drift[:, 0])
     return rotations, positions
@@ -321,15 +361,26 @@ def _body(style: Style, prominences: np.ndarray, rng: np.random.Generator, t: np
 def _solve_legs(rotations: np.ndarray, world_rot: np.ndarray, world_pos: np.ndarray, skeleton: Skeleton) -> None:
     """Keep both feet planted at their rest positions: leg IK from the hips, feet flat (in place)."""
     index = skeleton.index
-    rest_rot, rest_pos = forward_kinematics(np.tile([1.0, 0.0, 0.0, 0.0], (skeleton.num_joints, 1)), skeleton.offsets, skeleton.parents)
+    rest_rot, rest_pos = forward_kinematics(
+        np.tile([1.0, 0.0, 0.0, 0.0], (skeleton.num_joints, 1)), skeleton.offsets, skeleton.parents
+    )
     hips_inv = quat_inv(world_rot[:, index("Hips")])
     for side in ("Left", "Right"):
         upper_j, lower_j, foot_j = index(side + "UpperLeg"), index(side + "LowerLeg"), index(side + "Foot")
         foot = rest_pos[foot_j]
         lengths = (float(np.linalg.norm(skeleton.offsets[lower_j])), float(np.linalg.norm(skeleton.offsets[foot_j])))
-        pole = np.broadcast_to(_LEG_POLE * np.array([1.0 if side == "Left" else -1.0, 1.0, 1.0]), world_pos[:, upper_j].shape)
-        upper, lower = two_bone_ik(world_pos[:, upper_j], np.broadcast_to(foot, world_pos[:, upper_j].shape), lengths, pole,
-                                   np.array([0.0, -1.0, 0.0]), np.array([1.0, 0.0, 0.0]), _LEG_REACH)
+        pole = np.broadcast_to(
+            _LEG_POLE * np.array([1.0 if side == "Left" else -1.0, 1.0, 1.0]), world_pos[:, upper_j].shape
+        )
+        upper, lower = two_bone_ik(
+            world_pos[:, upper_j],
+            np.broadcast_to(foot, world_pos[:, upper_j].shape),
+            lengths,
+            pole,
+            np.array([0.0, -1.0, 0.0]),
+            np.array([1.0, 0.0, 0.0]),
+            _LEG_REACH,
+        )
         upper_q, lower_q = quat_from_matrix(upper), quat_from_matrix(lower)
         rotations[:, upper_j] = quat_mul(hips_inv, upper_q)
         rotations[:, lower_j] = quat_mul(quat_inv(upper_q), lower_q)
@@ -344,7 +395,9 @@ def _chest_targets(pose: np.ndarray, chest_pos: np.ndarray, facing: np.ndarray) 
     return chest_pos + quat_apply(facing, np.stack([x, y, z], axis=-1))
 
 
-def _solve_arm(side: str, pose: np.ndarray, rotations: np.ndarray, world_rot: np.ndarray, world_pos: np.ndarray, skeleton: Skeleton) -> None:
+def _solve_arm(
+    side: str, pose: np.ndarray, rotations: np.ndarray, world_rot: np.ndarray, world_pos: np.ndarray, skeleton: Skeleton
+) -> None:
     """Arm rotations of one side (in place) reaching the hand track, with forearm twist and wrist extension."""
     index = skeleton.index
     sign = 1.0 if side == "Left" else -1.0
@@ -352,7 +405,9 @@ def _solve_arm(side: str, pose: np.ndarray, rotations: np.ndarray, world_rot: np
     raise_q = quat_from_axis_angle(np.array([0.0, 0.0, sign]), pose[:, 5])
     rotations[:, shoulder_j] = raise_q
     shoulder_world = quat_mul(world_rot[:, index("UpperChest")], raise_q)
-    root = world_pos[:, index("UpperChest")] + quat_apply(world_rot[:, index("UpperChest")], skeleton.offsets[shoulder_j])
+    root = world_pos[:, index("UpperChest")] + quat_apply(
+        world_rot[:, index("UpperChest")], skeleton.offsets[shoulder_j]
+    )
     root = root + quat_apply(shoulder_world, skeleton.offsets[upper_j])
     hips_yaw = world_rot[:, index("Hips")] * np.array([1.0, 0.0, 1.0, 0.0])
     facing = quat_normalize(hips_yaw)
@@ -369,7 +424,11 @@ def _solve_arm(side: str, pose: np.ndarray, rotations: np.ndarray, world_rot: np
 
 
 def render_motion(
-    events: list[GestureEvent], prominences: np.ndarray, style: Style, duration: float, rng: np.random.Generator,
+    events: list[GestureEvent],
+    prominences: np.ndarray,
+    style: Style,
+    duration: float,
+    rng: np.random.Generator,
     skeleton: Skeleton | None = None,
 ) -> Motion:
     """The take's motion at 30 fps on the humanoid: body, nods, and both arms following their gesture tracks."""
@@ -388,7 +447,11 @@ def render_motion(
 
 
 def synthesize_motion(
-    audio: np.ndarray, sr: int, phrases: list[tuple[float, float]], style: Style, rng: np.random.Generator,
+    audio: np.ndarray,
+    sr: int,
+    phrases: list[tuple[float, float]],
+    style: Style,
+    rng: np.random.Generator,
 ) -> tuple[Motion, list[GestureEvent], np.ndarray]:
     """Motion for a take's audio: prominences from the audio, gestures planned per phrase, then rendered."""
     duration = len(audio) / sr

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from gesturecast.model.features.audio_io import MODEL_SR, resample
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.audio_io import MODEL_SR, resample
 
 #: Environment variable naming the espeak-ng shared library (default: the system's libespeak-ng.so.1).
 LIBRARY_ENV = "GESTURECAST_ESPEAK_LIB"
@@ -23,8 +23,18 @@ DEFAULT_LIBRARY = "libespeak-ng.so.1"
 MISSING_MESSAGE = "espeak-ng not found: apt-get install espeak-ng"
 #: Voice + variant names the corpus draws from (all ship with espeak-ng's English data).
 VOICES = (
-    "en", "en-us", "en-gb-x-rp", "en-gb-scotland", "en+m1", "en+m3", "en+m4", "en+f1", "en+f2", "en+f4",
-    "en-us+m2", "en-us+f3",
+    "en",
+    "en-us",
+    "en-gb-x-rp",
+    "en-gb-scotland",
+    "en+m1",
+    "en+m3",
+    "en+m4",
+    "en+f1",
+    "en+f2",
+    "en+f4",
+    "en-us+m2",
+    "en-us+f3",
 )
 
 _AUDIO_OUTPUT_SYNCHRONOUS = 2
@@ -114,8 +124,14 @@ class Espeak:
         lib.espeak_SetVoiceByName.argtypes = [ctypes.c_char_p]
         lib.espeak_SetParameter.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
         lib.espeak_Synth.argtypes = [
-            ctypes.c_char_p, ctypes.c_size_t, ctypes.c_uint, ctypes.c_int, ctypes.c_uint, ctypes.c_uint,
-            ctypes.c_void_p, ctypes.c_void_p,
+            ctypes.c_char_p,
+            ctypes.c_size_t,
+            ctypes.c_uint,
+            ctypes.c_int,
+            ctypes.c_uint,
+            ctypes.c_uint,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
         ]
         self.sample_rate = int(lib.espeak_Initialize(_AUDIO_OUTPUT_SYNCHRONOUS, 0, None, _INITIALIZE_DONT_EXIT))
         if self.sample_rate <= 0:
@@ -140,7 +156,12 @@ class Espeak:
         """Select the voice and set rate, pitch and range (GesturecastError for an unknown voice)."""
         if self._lib.espeak_SetVoiceByName(params.voice.encode()) != 0:
             raise GesturecastError(f"espeak-ng has no voice {params.voice!r}")
-        for parameter, value in ((_RATE, params.rate), (_PITCH, params.pitch), (_RANGE, params.pitch_range), (_VOLUME, 100)):
+        for parameter, value in (
+            (_RATE, params.rate),
+            (_PITCH, params.pitch),
+            (_RANGE, params.pitch_range),
+            (_VOLUME, 100),
+        ):
             self._lib.espeak_SetParameter(parameter, int(value), 0)
 
     def synth(self, text: str) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
@@ -167,28 +188,133 @@ def espeak_engine(library: str | None = None) -> Espeak:
 
 
 _SUBJECTS = (
-    "the teacher", "my brother", "our team", "the old man", "a young doctor", "the engineers", "my neighbour",
-    "the children", "the manager", "everyone here", "the pilot", "her sister", "the farmer", "this company",
-    "the students", "my friend", "the driver", "a stranger", "the committee", "the artist", "you", "we", "they",
+    "the teacher",
+    "my brother",
+    "our team",
+    "the old man",
+    "a young doctor",
+    "the engineers",
+    "my neighbour",
+    "the children",
+    "the manager",
+    "everyone here",
+    "the pilot",
+    "her sister",
+    "the farmer",
+    "this company",
+    "the students",
+    "my friend",
+    "the driver",
+    "a stranger",
+    "the committee",
+    "the artist",
+    "you",
+    "we",
+    "they",
 )
 _VERBS = (
-    "found", "built", "sold", "painted", "explained", "carried", "opened", "fixed", "forgot", "described",
-    "wanted", "bought", "moved", "cleaned", "planned", "finished", "changed", "followed", "measured", "shared",
-    "lost", "watched", "tested", "visited", "ordered", "answered", "remembered", "borrowed", "delivered",
+    "found",
+    "built",
+    "sold",
+    "painted",
+    "explained",
+    "carried",
+    "opened",
+    "fixed",
+    "forgot",
+    "described",
+    "wanted",
+    "bought",
+    "moved",
+    "cleaned",
+    "planned",
+    "finished",
+    "changed",
+    "followed",
+    "measured",
+    "shared",
+    "lost",
+    "watched",
+    "tested",
+    "visited",
+    "ordered",
+    "answered",
+    "remembered",
+    "borrowed",
+    "delivered",
 )
 _ADJECTIVES = (
-    "small", "heavy", "strange", "beautiful", "old", "bright", "simple", "enormous", "quiet", "broken",
-    "wonderful", "expensive", "tiny", "green", "difficult", "important", "famous", "careful", "wooden",
+    "small",
+    "heavy",
+    "strange",
+    "beautiful",
+    "old",
+    "bright",
+    "simple",
+    "enormous",
+    "quiet",
+    "broken",
+    "wonderful",
+    "expensive",
+    "tiny",
+    "green",
+    "difficult",
+    "important",
+    "famous",
+    "careful",
+    "wooden",
 )
 _NOUNS = (
-    "house", "bridge", "letter", "garden", "machine", "problem", "boat", "picture", "story", "window",
-    "market", "plan", "road", "song", "table", "mountain", "engine", "report", "river", "kitchen", "idea",
-    "computer", "village", "map", "book", "door", "camera", "question", "message", "bicycle",
+    "house",
+    "bridge",
+    "letter",
+    "garden",
+    "machine",
+    "problem",
+    "boat",
+    "picture",
+    "story",
+    "window",
+    "market",
+    "plan",
+    "road",
+    "song",
+    "table",
+    "mountain",
+    "engine",
+    "report",
+    "river",
+    "kitchen",
+    "idea",
+    "computer",
+    "village",
+    "map",
+    "book",
+    "door",
+    "camera",
+    "question",
+    "message",
+    "bicycle",
 )
 _ADVERBIALS = (
-    "yesterday", "last summer", "every morning", "after lunch", "in the evening", "before the storm",
-    "near the station", "on the other side", "without any help", "very slowly", "right away", "at night",
-    "in the city", "by the river", "with great care", "for a long time", "twice a week", "again",
+    "yesterday",
+    "last summer",
+    "every morning",
+    "after lunch",
+    "in the evening",
+    "before the storm",
+    "near the station",
+    "on the other side",
+    "without any help",
+    "very slowly",
+    "right away",
+    "at night",
+    "in the city",
+    "by the river",
+    "with great care",
+    "for a long time",
+    "twice a week",
+    "again",
 )
 _OPENERS = ("well", "so", "honestly", "you know", "actually", "and then", "but", "of course", "look")
 _QUESTION_STARTS = ("did", "why did", "when did", "how did", "where did")
@@ -220,12 +346,15 @@ def make_sentence(rng: np.random.Generator) -> str:
         if rng.random() < 0.6:
             text += f" {_pick(rng, _ADVERBIALS)}"
     elif kind < 0.7:
-        return _capitalised(f"{_pick(rng, _QUESTION_STARTS)} {_pick(rng, _SUBJECTS)} {_pick(rng, _QUESTION_VERBS)} {_object(rng)}?")
+        return _capitalised(
+            f"{_pick(rng, _QUESTION_STARTS)} {_pick(rng, _SUBJECTS)} {_pick(rng, _QUESTION_VERBS)} {_object(rng)}?"
+        )
     elif kind < 0.85:
         items = [_object(rng) for _ in range(int(rng.integers(3, 5)))]
         text = f"{_pick(rng, _SUBJECTS)} {_pick(rng, _VERBS)} {', '.join(items[:-1])}, and {items[-1]}"
     else:
-        text = f"{_pick(rng, _SUBJECTS)} {_pick(rng, _VERBS)} {_object(rng)}, and {_pick(rng, _SUBJECTS)} {_pick(rng, _VERBS)} {_object(rng)}"
+        first = f"{_pick(rng, _SUBJECTS)} {_pick(rng, _VERBS)} {_object(rng)}"
+        text = f"{first}, and {_pick(rng, _SUBJECTS)} {_pick(rng, _VERBS)} {_object(rng)}"
     if rng.random() < 0.3:
         text = f"{_pick(rng, _OPENERS)}, {text}"
     if rng.random() < 0.15:
@@ -256,7 +385,9 @@ def _voiced_extent(levels: np.ndarray, threshold: float) -> tuple[int, int]:
     return (int(voiced[0]), int(voiced[-1]) + 1) if len(voiced) else (0, 0)
 
 
-def _phrase_words(text: str, audio: np.ndarray, events: list[tuple[int, int, int, int]], rate: int) -> list[tuple[float, float, str]]:
+def _phrase_words(
+    text: str, audio: np.ndarray, events: list[tuple[int, int, int, int]], rate: int
+) -> list[tuple[float, float, str]]:
     """Words of one phrase as (start s, end s, word): starts at the word events, ends trimmed to voiced audio."""
     data = text.encode("utf-8")
     frame = int(round(_FRAME_S * rate))
@@ -266,10 +397,10 @@ def _phrase_words(text: str, audio: np.ndarray, events: list[tuple[int, int, int
     ends = sorted(s for kind, _, n, s in events if kind == _EVENT_END or (kind == _EVENT_WORD and n > 0))
     words = []
     for start, position, length in marks:
-        word = data[position - 1: position - 1 + length].decode("utf-8", "replace").strip(".,?!;: ").lower()
+        word = data[position - 1 : position - 1 + length].decode("utf-8", "replace").strip(".,?!;: ").lower()
         following = [s for s in ends if s > start]
         stop = min(following[0] if following else len(audio), len(audio))
-        _, b = _voiced_extent(levels[start // frame: max(stop // frame, start // frame + 1)], threshold)
+        _, b = _voiced_extent(levels[start // frame : max(stop // frame, start // frame + 1)], threshold)
         end = start + b * frame if b > 0 else stop
         if word and stop > start:
             words.append((max(start, 0) / rate, max(min(end, stop), start + frame) / rate, word))

@@ -40,11 +40,21 @@ STATISTICS = {
 }
 
 PRESETS: dict[str, dict[str, float]] = {
-    "neutral": dict(extent=0.5, height=0.5, rate=0.5, stroke_speed=0.5, handedness=0.6, symmetry=0.35, posture=0.4, head=0.5),
-    "calm": dict(extent=0.3, height=0.35, rate=0.3, stroke_speed=0.25, handedness=0.6, symmetry=0.5, posture=0.35, head=0.3),
-    "energetic": dict(extent=0.85, height=0.7, rate=0.9, stroke_speed=0.9, handedness=0.55, symmetry=0.45, posture=0.6, head=0.85),
-    "orator": dict(extent=0.95, height=0.8, rate=0.6, stroke_speed=0.55, handedness=0.5, symmetry=0.85, posture=0.2, head=0.6),
-    "tired": dict(extent=0.2, height=0.15, rate=0.2, stroke_speed=0.15, handedness=0.65, symmetry=0.2, posture=0.95, head=0.15),
+    "neutral": dict(
+        extent=0.5, height=0.5, rate=0.5, stroke_speed=0.5, handedness=0.6, symmetry=0.35, posture=0.4, head=0.5
+    ),
+    "calm": dict(
+        extent=0.3, height=0.35, rate=0.3, stroke_speed=0.25, handedness=0.6, symmetry=0.5, posture=0.35, head=0.3
+    ),
+    "energetic": dict(
+        extent=0.85, height=0.7, rate=0.9, stroke_speed=0.9, handedness=0.55, symmetry=0.45, posture=0.6, head=0.85
+    ),
+    "orator": dict(
+        extent=0.95, height=0.8, rate=0.6, stroke_speed=0.55, handedness=0.5, symmetry=0.85, posture=0.2, head=0.6
+    ),
+    "tired": dict(
+        extent=0.2, height=0.15, rate=0.2, stroke_speed=0.15, handedness=0.65, symmetry=0.2, posture=0.95, head=0.15
+    ),
 }
 #: The label of styles drawn uniformly rather than around a preset.
 RANDOM_LABEL = "random"
@@ -87,7 +97,9 @@ class Style:
         """Inverse of `vector` (values are clipped into [0, 1])."""
         values = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0)
         if values.shape != (len(AXES),):
-            raise GesturecastError(f"a style vector has {len(AXES)} values ({', '.join(AXES)}), got shape {values.shape}")
+            raise GesturecastError(
+                f"a style vector has {len(AXES)} values ({', '.join(AXES)}), got shape {values.shape}"
+            )
         return cls(**{a: float(v) for a, v in zip(AXES, values)})
 
 
@@ -137,7 +149,9 @@ def measure_style(motion: Motion) -> dict[str, float]:
     velocity = np.diff(hands, axis=0) * motion.fps
     speed = np.linalg.norm(velocity, axis=-1)
     peaks, props = find_peaks(
-        speed.sum(axis=1), height=_PEAK_HEIGHT, prominence=_PEAK_PROMINENCE,
+        speed.sum(axis=1),
+        height=_PEAK_HEIGHT,
+        prominence=_PEAK_PROMINENCE,
         distance=max(1, int(round(_PEAK_DISTANCE_S * motion.fps))),
     )
     path = speed.sum(axis=0)
@@ -151,7 +165,9 @@ def measure_style(motion: Motion) -> dict[str, float]:
         "extent": float(np.mean(np.percentile(np.hypot(hands[..., 0], hands[..., 2]), 95, axis=0))),
         "height": float(np.mean(np.percentile(hands[..., 1], 90, axis=0))),
         "rate": float(len(peaks) / motion.duration),
-        "stroke_speed": float(np.median(props["peak_heights"])) if len(peaks) else float(np.percentile(speed.sum(axis=1), 90)),
+        "stroke_speed": float(np.median(props["peak_heights"]))
+        if len(peaks)
+        else float(np.percentile(speed.sum(axis=1), 90)),
         "handedness": float(path[1] / max(path.sum(), 1e-9)),
         "symmetry": float(np.sum(mirrored * velocity[:, 1]) / norms) if norms > 0 else 0.0,
         "posture": float(np.degrees(np.mean(np.arctan2(neck[:, 2], neck[:, 1])))),

@@ -105,8 +105,9 @@ def _check_manifest(path: Path, manifest: dict[str, Any]) -> tuple[int, int]:
     if joints[0] != layout.num_joints:
         raise InputFileError(path, f"layout has {layout.num_joints} joints, the skeleton {joints[0]}")
     scales = manifest["world_scales"]
-    if not (isinstance(scales, dict) and all(_is_number(scales.get(k)) and scales[k] > 0
-                                             for k in ("position", "velocity"))):
+    if not (
+        isinstance(scales, dict) and all(_is_number(scales.get(k)) and scales[k] > 0 for k in ("position", "velocity"))
+    ):
         raise InputFileError(path, "world_scales needs positive position and velocity numbers")
     normalizers = manifest["normalizers"]
     if not isinstance(normalizers, dict):
@@ -120,8 +121,11 @@ def _check_manifest(path: Path, manifest: dict[str, Any]) -> tuple[int, int]:
 def _load_take(root: Path, manifest: Path, index: int, entry: Any, widths: tuple[int, int]) -> Take:
     """One take of the manifest: its entry's fields, its shard's arrays (finite, of the manifest's widths,
     equally long) and its segments (non-empty, inside the shard's frames)."""
-    if not (isinstance(entry, dict) and all(isinstance(entry.get(k), str) for k in ("name", "style", "shard"))
-            and isinstance(entry.get("segments"), list)):
+    if not (
+        isinstance(entry, dict)
+        and all(isinstance(entry.get(k), str) for k in ("name", "style", "shard"))
+        and isinstance(entry.get("segments"), list)
+    ):
         raise InputFileError(manifest, f"takes[{index}] needs name, style, shard (text) and segments (a list)")
     name, shard = entry["name"], root / entry["shard"]
     if not shard.resolve().is_relative_to(root.resolve()):
@@ -135,18 +139,26 @@ def _load_take(root: Path, manifest: Path, index: int, entry: Any, widths: tuple
         raise InputFileError(shard, f"unreadable shard (truncated or damaged?): {exc}") from None
     for array, width, what in ((audio, widths[0], "audio"), (motion, widths[1], "motion")):
         if array.ndim != 2 or array.shape[1] != width or not np.issubdtype(array.dtype, np.floating):
-            raise InputFileError(shard, f"{what} is {array.dtype} {list(array.shape)}, expected (frames, {width}) "
-                                        "floats")
+            raise InputFileError(
+                shard, f"{what} is {array.dtype} {list(array.shape)}, expected (frames, {width}) floats"
+            )
         if not np.isfinite(array).all():
             raise InputFileError(shard, f"{what} holds NaN or infinite values")
     if len(audio) != len(motion):
         raise InputFileError(shard, f"audio has {len(audio)} frames, motion {len(motion)}")
     segments = entry["segments"]
     for segment in segments:
-        if not (isinstance(segment, list) and len(segment) == 2 and all(type(v) is int for v in segment)
-                and 0 <= segment[0] < segment[1] <= len(motion)):
-            raise InputFileError(manifest, f"take {name!r}: segment {segment!r} is not [start, end) whole frames "
-                                           f"with 0 <= start < end <= {len(motion)}")
+        if not (
+            isinstance(segment, list)
+            and len(segment) == 2
+            and all(type(v) is int for v in segment)
+            and 0 <= segment[0] < segment[1] <= len(motion)
+        ):
+            raise InputFileError(
+                manifest,
+                f"take {name!r}: segment {segment!r} is not [start, end) whole frames "
+                f"with 0 <= start < end <= {len(motion)}",
+            )
     if not segments:
         raise InputFileError(manifest, f"take {name!r} has no segments")
     return Take(name, entry["style"], audio, motion, tuple((a, b) for a, b in segments))
@@ -164,8 +176,17 @@ class WindowSampler:
     has no room): then the style code can only carry what the whole take shares, its style, not the
     window's content, as with an exemplar from another take at inference."""
 
-    def __init__(self, data: PreparedData, window: int, style_min: int, style_max: int,
-                 audio_norm: Any, motion_norm: Any, seed: int, style_clip: str = "containing") -> None:
+    def __init__(
+        self,
+        data: PreparedData,
+        window: int,
+        style_min: int,
+        style_max: int,
+        audio_norm: Any,
+        motion_norm: Any,
+        seed: int,
+        style_clip: str = "containing",
+    ) -> None:
         self.window, self.style_min, self.style_max = window, style_min, style_max
         self.elsewhere = style_clip == "elsewhere"
         self.data = data
@@ -214,7 +235,8 @@ class WindowSampler:
             audio.append(take.audio[start:end])
             motion.append(take.motion[start:end])
             prev.append(take.motion[start - 1])
-            style.append(take.motion[clip:clip + m])
+            style.append(take.motion[clip : clip + m])
+
         def stack(xs: list[np.ndarray]) -> torch.Tensor:
             return torch.from_numpy(np.stack(xs)).float()
 

@@ -16,13 +16,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from gesturecast.model.nets.config import LossConfig
-from gesturecast.model.geometry.mirror import mirror_pairs
 from gesturecast.model.features.motion_decoding import features_to_world, integrate_root
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, axis_vector
+from gesturecast.model.geometry.mirror import mirror_pairs
 from gesturecast.model.geometry.rotations import quat_apply, sixd_to_matrix
 from gesturecast.model.geometry.skeleton import Skeleton
-
+from gesturecast.model.nets.config import LossConfig
 
 #: Floor of a joint's turning-speed scale in the turn profile, as a share of the mean over joints (joints that
 #: barely turn, such as the toes, would otherwise weigh their noise up without bound).
@@ -60,17 +59,22 @@ def motion_profiles(pred_world: Tensor, target_world: Tensor, fps: float) -> tup
     holding still is no longer free, and the acceleration profile keeps that motion from being jitter
     (which has speed at little positional cost). The speed profile is the GENEA statistic the
     evaluation reports."""
+
     def profile(world: Tensor, order: int) -> Tensor:
         change = world
         for _ in range(order):
             change = _diff(change, fps)
         return torch.sqrt(change.square().sum(dim=-1) + 1e-8).sort(dim=1).values
-    return (_mae(profile(pred_world, 1), profile(target_world, 1)),
-            _mae(profile(pred_world, 2), profile(target_world, 2)))
+
+    return (
+        _mae(profile(pred_world, 1), profile(target_world, 1)),
+        _mae(profile(pred_world, 2), profile(target_world, 2)),
+    )
 
 
-def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor,
-                  target_turn: Tensor) -> tuple[Tensor, Tensor]:
+def pose_profiles(
+    pred_world: Tensor, target_world: Tensor, pred_turn: Tensor, target_turn: Tensor
+) -> tuple[Tensor, Tensor]:
     """MAE between the sorted coordinates of each joint's world position over each window (B, T, J, 3), and
     between the sorted turning speeds of each joint's local rotation (B, T', J): where each joint is held and how
     much it turns, whenever it does.
@@ -78,8 +82,10 @@ def pose_profiles(pred_world: Tensor, target_world: Tensor, pred_turn: Tensor,
     These carry the spatial style that the MAE terms average away (a model unsure of a gesture's timing
     shrinks it towards the mean pose, so its reach and gesture space shrink with it) and the head's activity,
     which moves no joint position the speed profile sees (the head is a leaf once its end joints are dropped)."""
-    return (_mae(pred_world.sort(dim=1).values, target_world.sort(dim=1).values),
-            _mae(pred_turn.sort(dim=1).values, target_turn.sort(dim=1).values))
+    return (
+        _mae(pred_world.sort(dim=1).values, target_world.sort(dim=1).values),
+        _mae(pred_turn.sort(dim=1).values, target_turn.sort(dim=1).values),
+    )
 
 
 def mirror_agreement(world: Tensor, left: list[int], right: list[int], fps: float, lateral_axis: int = 0) -> Tensor:
@@ -155,7 +161,9 @@ class GestureLoss:
             "local_ang_vel": _mae(pred[..., self.local_ang_dims], target[..., self.local_ang_dims]),
         }
         pose_dims = np.r_[lay.positions, lay.rotations].tolist()
-        terms["fd_vel"] = _mae(_diff(pred[..., pose_dims], self.fps), _diff(target[..., pose_dims], self.fps)) / self.fps
+        terms["fd_vel"] = (
+            _mae(_diff(pred[..., pose_dims], self.fps), _diff(target[..., pose_dims], self.fps)) / self.fps
+        )
         pred_raw, target_raw = self.normalizer.invert(pred), self.normalizer.invert(target)
         _, pred_world = features_to_world(pred_raw, lay, self.skeleton, self.fps)
         _, target_world = features_to_world(target_raw, lay, self.skeleton, self.fps)
@@ -165,13 +173,22 @@ class GestureLoss:
         terms["speed_profile"] = speed / self.scales.velocity
         terms["accel_profile"] = acceleration / (self.scales.velocity * self.fps)
         scale = self.turn_scale.to(pred)
-        place, turn = pose_profiles(pred_world, target_world, turn_speeds(pred_raw, lay, self.fps) / scale,
-                                    turn_speeds(target_raw, lay, self.fps) / scale)
+        place, turn = pose_profiles(
+            pred_world,
+            target_world,
+            turn_speeds(pred_raw, lay, self.fps) / scale,
+            turn_speeds(target_raw, lay, self.fps) / scale,
+        )
         terms["place_profile"] = place / self.scales.position
         terms["turn_profile"] = turn
-        terms["mirror_profile"] = (_mae(mirror_agreement(pred_world, self.left, self.right, self.fps, self.lateral),
-                                        mirror_agreement(target_world, self.left, self.right, self.fps, self.lateral))
-                                   if self.left else pred.new_zeros(()))
+        terms["mirror_profile"] = (
+            _mae(
+                mirror_agreement(pred_world, self.left, self.right, self.fps, self.lateral),
+                mirror_agreement(target_world, self.left, self.right, self.fps, self.lateral),
+            )
+            if self.left
+            else pred.new_zeros(())
+        )
         pred_root, _ = integrate_root(pred_raw, lay, self.fps)
         target_root, _ = integrate_root(target_raw, lay, self.fps)
         forward = self.forward.to(pred.dtype)

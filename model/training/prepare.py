@@ -107,8 +107,9 @@ def _pairs(bvh_dir: Path, wav_dir: Path, words_dir: Path | None, style_of) -> li
         wav = wav_dir / f"{bvh.stem}.wav"
         words = None
         if words_dir is not None:
-            words = next((p for ext in (".TextGrid", ".tsv", ".json")
-                          if (p := words_dir / f"{bvh.stem}{ext}").is_file()), None)
+            words = next(
+                (p for ext in (".TextGrid", ".tsv", ".json") if (p := words_dir / f"{bvh.stem}{ext}").is_file()), None
+            )
         takes.append(TakeSource(bvh.stem, bvh, wav, words, style_of(bvh.stem)))
     if not takes:
         raise InputFileError(bvh_dir, "no .bvh files found")
@@ -147,8 +148,9 @@ def _frame_ranges(segments: list[tuple[float, float]], fps: float, frames: int) 
     return [(a, b) for a, b in ranges if b > a]
 
 
-def _hand_speed(features: np.ndarray, layout: FeatureLayout, skeleton: Skeleton, fps: float,
-                hands: list[int]) -> np.ndarray:
+def _hand_speed(
+    features: np.ndarray, layout: FeatureLayout, skeleton: Skeleton, fps: float, hands: list[int]
+) -> np.ndarray:
     """Per-frame mean speed of the hand joints in root space (skeleton units per second)."""
     _, world = features_to_world(features, layout, skeleton, fps, root_space=True)
     speed = np.linalg.norm(np.diff(world[:, hands], axis=0), axis=-1).mean(axis=-1) * fps
@@ -188,10 +190,22 @@ def prepare_take(take: TakeSource, data: DataConfig, options: PrepareOptions) ->
         feats = feats[:frames].astype(np.float32)
         speed = _hand_speed(feats.astype(np.float64), layout, variant.skeleton, data.fps, hands)
         kept = [(a, b) for a, b in segments if speed[a:b].mean() >= min_speed]
-        results.append(TakeResult(
-            name=name, style=take.style, audio=speech[:frames], motion=feats, segments=kept, timing=timing,
-            frames_total=frames, frames_silence=frames - speech_frames, static_dropped=len(segments) - len(kept),
-            skeleton=variant.skeleton.to_dict(), full_skeleton=full.skeleton.to_dict(), layout=layout.to_dict()))
+        results.append(
+            TakeResult(
+                name=name,
+                style=take.style,
+                audio=speech[:frames],
+                motion=feats,
+                segments=kept,
+                timing=timing,
+                frames_total=frames,
+                frames_silence=frames - speech_frames,
+                static_dropped=len(segments) - len(kept),
+                skeleton=variant.skeleton.to_dict(),
+                full_skeleton=full.skeleton.to_dict(),
+                layout=layout.to_dict(),
+            )
+        )
     return results
 
 
@@ -225,16 +239,21 @@ class Summary:
 
     def table(self) -> str:
         """The summary table shown to the user."""
-        rows = [("takes kept", f"{self.takes_kept}"), ("minutes kept", f"{self.minutes_kept:.2f}"),
-                ("minutes cut as silence", f"{self.minutes_silence:.2f}"),
-                ("segments dropped as static", f"{self.segments_static}"), ("takes skipped", f"{len(self.skipped)}")]
+        rows = [
+            ("takes kept", f"{self.takes_kept}"),
+            ("minutes kept", f"{self.minutes_kept:.2f}"),
+            ("minutes cut as silence", f"{self.minutes_silence:.2f}"),
+            ("segments dropped as static", f"{self.segments_static}"),
+            ("takes skipped", f"{len(self.skipped)}"),
+        ]
         lines = [f"  {k:<28}{v:>10}" for k, v in rows]
         lines += [f"  skipped {name}: {why}" for name, why in self.skipped]
         return "\n".join(lines)
 
 
-def prepare_dataset(fmt: str, src: str | Path, out: str | Path, data: DataConfig, options: PrepareOptions,
-                    force: bool = False) -> Summary:
+def prepare_dataset(
+    fmt: str, src: str | Path, out: str | Path, data: DataConfig, options: PrepareOptions, force: bool = False
+) -> Summary:
     """Prepare every take of `src` into `out` (written under a temporary name, renamed at the end). SIGTERM stops
     it like Ctrl-C: the worker processes are ended and the temporary folder removed."""
     with interrupt_on_signals():
@@ -269,12 +288,15 @@ def _prepare(fmt: str, src: Path, out: Path, data: DataConfig, options: PrepareO
     empty = len({r.name for r in results if not r.segments})
     results = [r for r in results if r.segments]
     if not results:
-        raise GesturecastError(f"no usable take in {src}: {len(summary.skipped)} skipped (reasons above), "
-                               f"{empty} without a kept speech segment")
+        raise GesturecastError(
+            f"no usable take in {src}: {len(summary.skipped)} skipped (reasons above), "
+            f"{empty} without a kept speech segment"
+        )
     skeletons = {str(r.skeleton) for r in results}
     if len(skeletons) > 1:
-        raise GesturecastError(f"takes in {src} have different skeletons after dropping joints; "
-                               "prepare them separately")
+        raise GesturecastError(
+            f"takes in {src} have different skeletons after dropping joints; prepare them separately"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -297,9 +319,18 @@ def _write(root: Path, results: list[TakeResult], data: DataConfig, options: Pre
         shard = f"shards/{re.sub(r'[^A-Za-z0-9_.-]', '_', r.name)}.npz"
         np.savez_compressed(root / shard, audio=r.audio, motion=r.motion)
         kept = sum(b - a for a, b in r.segments)
-        entries.append({"name": r.name, "style": r.style, "shard": shard, "frames": r.frames_total,
-                        "segments": [list(s) for s in r.segments], "timing": r.timing,
-                        "minutes_kept": kept / data.fps / 60, "static_dropped": r.static_dropped})
+        entries.append(
+            {
+                "name": r.name,
+                "style": r.style,
+                "shard": shard,
+                "frames": r.frames_total,
+                "segments": [list(s) for s in r.segments],
+                "timing": r.timing,
+                "minutes_kept": kept / data.fps / 60,
+                "static_dropped": r.static_dropped,
+            }
+        )
         kept_audio += [r.audio[a:b] for a, b in r.segments]
         kept_motion += [r.motion[a:b] for a, b in r.segments]
         summary.takes_kept += 1
@@ -311,17 +342,30 @@ def _write(root: Path, results: list[TakeResult], data: DataConfig, options: Pre
     skeleton = Skeleton.from_dict(first.skeleton)
     layout = FeatureLayout.from_dict(first.layout)
     scales = WorldScales.from_features(motion, layout, skeleton, data.fps)
-    write_manifest(root, {
-        "fps": data.fps, "skeleton": first.skeleton, "full_skeleton": first.full_skeleton, "layout": first.layout,
-        "normalizers": {"audio": Normalizer.from_data(np.concatenate(kept_audio)).to_dict(),
-                        "motion": Normalizer.from_data(motion).to_dict()},
-        "world_scales": {"position": scales.position, "velocity": scales.velocity},
-        "options": {"max_silence": options.max_silence if math.isfinite(options.max_silence) else None,
-                    "min_hand_speed": options.min_hand_speed,
-                    "hand_joints": list(options.hand_joints), "mirror": options.mirror, "drop": list(data.drop),
-                    "root_joint": data.root_joint},
-        "takes": entries, "skipped": [{"name": n, "reason": w} for n, w in summary.skipped],
-    })
+    write_manifest(
+        root,
+        {
+            "fps": data.fps,
+            "skeleton": first.skeleton,
+            "full_skeleton": first.full_skeleton,
+            "layout": first.layout,
+            "normalizers": {
+                "audio": Normalizer.from_data(np.concatenate(kept_audio)).to_dict(),
+                "motion": Normalizer.from_data(motion).to_dict(),
+            },
+            "world_scales": {"position": scales.position, "velocity": scales.velocity},
+            "options": {
+                "max_silence": options.max_silence if math.isfinite(options.max_silence) else None,
+                "min_hand_speed": options.min_hand_speed,
+                "hand_joints": list(options.hand_joints),
+                "mirror": options.mirror,
+                "drop": list(data.drop),
+                "root_joint": data.root_joint,
+            },
+            "takes": entries,
+            "skipped": [{"name": n, "reason": w} for n, w in summary.skipped],
+        },
+    )
 
 
 def _worker_signals() -> None:

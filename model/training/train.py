@@ -62,8 +62,15 @@ class TrainingSetup:
         layout, motion_norm = FeatureLayout.from_dict(m["layout"]), Normalizer.from_dict(m["normalizers"]["motion"])
         frames = np.concatenate([take.motion[a:b:REST_POSE_STRIDE] for take in data.takes for a, b in take.segments])
         rest = torch.from_numpy(motion_norm.apply(rest_pose(frames, layout))).float()
-        return cls(data, Skeleton.from_dict(m["skeleton"]), layout, Normalizer.from_dict(m["normalizers"]["audio"]),
-                   motion_norm, WorldScales(**m["world_scales"]), rest)
+        return cls(
+            data,
+            Skeleton.from_dict(m["skeleton"]),
+            layout,
+            Normalizer.from_dict(m["normalizers"]["audio"]),
+            motion_norm,
+            WorldScales(**m["world_scales"]),
+            rest,
+        )
 
 
 def style_embeddings(model: GestureModel, setup: TrainingSetup) -> dict[str, dict[str, list[float]]]:
@@ -79,25 +86,38 @@ def style_embeddings(model: GestureModel, setup: TrainingSetup) -> dict[str, dic
                 for a, b in take.segments:
                     if b - a >= setup.data.manifest.get("min_style_frames", 64):
                         start = int(rng.integers(a, max(a + 1, b - STYLE_CLIP_FRAMES)))
-                        clips.append(take.motion[start:min(b, start + STYLE_CLIP_FRAMES)])
-            stats = [model.encode_style(setup.motion_norm.apply(torch.from_numpy(c).float()[None]))
-                     for c in clips[:STYLE_CLIPS]]
+                        clips.append(take.motion[start : min(b, start + STYLE_CLIP_FRAMES)])
+            stats = [
+                model.encode_style(setup.motion_norm.apply(torch.from_numpy(c).float()[None]))
+                for c in clips[:STYLE_CLIPS]
+            ]
             if stats:
-                out[style] = {"mu": torch.cat([mu for mu, _ in stats]).mean(0).tolist(),
-                              "logvar": torch.cat([lv for _, lv in stats]).mean(0).tolist()}
+                out[style] = {
+                    "mu": torch.cat([mu for mu, _ in stats]).mean(0).tolist(),
+                    "logvar": torch.cat([lv for _, lv in stats]).mean(0).tolist(),
+                }
     return out
 
 
-def checkpoint_content(model: GestureModel, cfg: ModelConfig, setup: TrainingSetup,
-                       styles: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
+def checkpoint_content(
+    model: GestureModel, cfg: ModelConfig, setup: TrainingSetup, styles: dict[str, dict[str, list[float]]]
+) -> dict[str, Any]:
     """The inference part of a checkpoint (see gesturecast.model.nets.checkpoint)."""
     m = setup.data.manifest
-    return {"config": cfg.to_dict(), "pose_dim": setup.layout.dim,
-            "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-            "normalizers": m["normalizers"], "skeleton": m["skeleton"],
-            "data": {"full_skeleton": m["full_skeleton"], "layout": m["layout"], "fps": m["fps"],
-                     "rest_pose": setup.rest.tolist()},
-            "styles": styles}
+    return {
+        "config": cfg.to_dict(),
+        "pose_dim": setup.layout.dim,
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "normalizers": m["normalizers"],
+        "skeleton": m["skeleton"],
+        "data": {
+            "full_skeleton": m["full_skeleton"],
+            "layout": m["layout"],
+            "fps": m["fps"],
+            "rest_pose": setup.rest.tolist(),
+        },
+        "styles": styles,
+    }
 
 
 def _distributed() -> tuple[int, int, torch.device]:
@@ -125,9 +145,16 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps: int | None = None,
-          resume: bool = False, device: str | None = None, init: str | Path | None = None,
-          on_log: Callable[[dict[str, float]], None] | None = None) -> Path:
+def train(
+    cfg: ModelConfig,
+    data_dir: str | Path,
+    run_dir: str | Path,
+    max_steps: int | None = None,
+    resume: bool = False,
+    device: str | None = None,
+    init: str | Path | None = None,
+    on_log: Callable[[dict[str, float]], None] | None = None,
+) -> Path:
     """Train (or resume) a model; returns the path of the final checkpoint RUN/model.pt. `init` starts
     from another checkpoint's weights (fine-tuning: same networks, fresh optimiser and schedule).
     SIGTERM stops it like Ctrl-C (KeyboardInterrupt); a checkpoint being written is finished first."""
@@ -135,8 +162,16 @@ def train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps
         return _train(cfg, data_dir, run_dir, max_steps, resume, device, init, on_log)
 
 
-def _train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_steps: int | None, resume: bool,
-           device: str | None, init: str | Path | None, on_log: Callable[[dict[str, float]], None] | None) -> Path:
+def _train(
+    cfg: ModelConfig,
+    data_dir: str | Path,
+    run_dir: str | Path,
+    max_steps: int | None,
+    resume: bool,
+    device: str | None,
+    init: str | Path | None,
+    on_log: Callable[[dict[str, float]], None] | None,
+) -> Path:
     """The body of `train`."""
     run = Path(run_dir)
     rank, world, dev = _distributed()
@@ -154,11 +189,20 @@ def _train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_step
     model = model.to(dev)
     optimizer = torch.optim.RAdam(model.parameters(), lr=tc.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
-    sampler = WindowSampler(setup.data, tc.window, tc.style_min, tc.style_max, setup.audio_norm,
-                            setup.motion_norm, seed=tc.seed + rank, style_clip=tc.style_clip)
+    sampler = WindowSampler(
+        setup.data,
+        tc.window,
+        tc.style_min,
+        tc.style_max,
+        setup.audio_norm,
+        setup.motion_norm,
+        seed=tc.seed + rank,
+        style_clip=tc.style_clip,
+    )
     rest = setup.rest.to(dev)
-    loss_fn = GestureLoss(cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales,
-                          float(setup.data.manifest["fps"]))
+    loss_fn = GestureLoss(
+        cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales, float(setup.data.manifest["fps"])
+    )
     step = 0
     if resume:
         step = _restore(run / LAST, cfg, model, optimizer, schedule, sampler)
@@ -188,8 +232,13 @@ def _train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_step
             rate = progress.count / max(time.perf_counter() - started, 1e-9)
             progress.update(1, f"loss {terms['loss'].item():.4f}")
             if step % tc.log_every == 0 or step == steps:
-                record = {"step": step, **{k: v.item() for k, v in terms.items()},
-                          "lr": schedule.get_last_lr()[0], "grad_norm": float(grad_norm), "steps_per_s": rate}
+                record = {
+                    "step": step,
+                    **{k: v.item() for k, v in terms.items()},
+                    "lr": schedule.get_last_lr()[0],
+                    "grad_norm": float(grad_norm),
+                    "steps_per_s": rate,
+                }
                 with open(run / METRICS, "a") as handle:
                     handle.write(json.dumps(record) + "\n")
                 if on_log is not None:
@@ -205,15 +254,28 @@ def _train(cfg: ModelConfig, data_dir: str | Path, run_dir: str | Path, max_step
     return run / FINAL
 
 
-def _save(run: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.optim.Optimizer,
-          schedule: Any, sampler: WindowSampler, setup: TrainingSetup, step: int) -> None:
+def _save(
+    run: Path,
+    cfg: ModelConfig,
+    model: GestureModel,
+    optimizer: torch.optim.Optimizer,
+    schedule: Any,
+    sampler: WindowSampler,
+    setup: TrainingSetup,
+    step: int,
+) -> None:
     """Write RUN/model.pt (inference) and RUN/last.pt (the same plus everything --resume needs)."""
     torch_rng = torch.get_rng_state()
     content = checkpoint_content(model, cfg, setup, style_embeddings(model, setup))
     torch.set_rng_state(torch_rng)
     _write_checkpoint(run / FINAL, content)
-    training = {"step": step, "optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
-                "sampler": sampler.state(), "torch_rng": torch_rng}
+    training = {
+        "step": step,
+        "optimizer": optimizer.state_dict(),
+        "schedule": schedule.state_dict(),
+        "sampler": sampler.state(),
+        "torch_rng": torch_rng,
+    }
     _write_checkpoint(run / LAST, {**content, "training": training})
 
 
@@ -244,12 +306,19 @@ def _without_cadence(config: dict[str, Any]) -> dict[str, Any]:
     return {**config, "train": train}
 
 
-def _restore(path: Path, cfg: ModelConfig, model: GestureModel, optimizer: torch.optim.Optimizer,
-             schedule: Any, sampler: WindowSampler) -> int:
+def _restore(
+    path: Path,
+    cfg: ModelConfig,
+    model: GestureModel,
+    optimizer: torch.optim.Optimizer,
+    schedule: Any,
+    sampler: WindowSampler,
+) -> int:
     """Load RUN/last.pt into the live objects; returns the step it was written at."""
     if not path.is_file() and (path.parent / METRICS).is_file():
-        raise InputFileError(path, "checkpoint not found: the run stopped before its first checkpoint "
-                                   "(start it again without --resume)")
+        raise InputFileError(
+            path, "checkpoint not found: the run stopped before its first checkpoint (start it again without --resume)"
+        )
     content = load_checkpoint(path)
     if "training" not in content:
         raise InputFileError(path, "holds no training state (resume needs last.pt)")

@@ -55,9 +55,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="paper",
         help="small, paper or a model config TOML (random weights), or a checkpoint .pt (default: paper)",
     )
-    p.add_argument("--skeleton", choices=("zeggs",),
-                   help="instead: the whole `stream --fast` command (WAV in, OSC, VMC, WebSocket, --record) on a "
-                        "ZEGGS-shaped model with random weights, with and without the recorder, and the recorder alone")
+    p.add_argument(
+        "--skeleton",
+        choices=("zeggs",),
+        help="instead: the whole `stream --fast` command (WAV in, OSC, VMC, WebSocket, --record) on a "
+        "ZEGGS-shaped model with random weights, with and without the recorder, and the recorder alone",
+    )
     p.add_argument("--wav", help="with --skeleton: the speech to stream (default: 60 s of synthetic speech)")
     p.add_argument("--json", metavar="OUT", help="also write every figure to this JSON file")
     p.add_argument("--quick", action="store_true", help="few iterations: a smoke test, not figures to report")

@@ -18,9 +18,17 @@ def run(args: argparse.Namespace) -> int:
     from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.live.session import SessionOptions, build_engine
 
-    options = SessionOptions(model=args.model, style=args.style, mic=args.mic, device=args.device,
-                             wav=None if args.mic else str(asset_path("demo_speech.wav")), loop=True,
-                             osc=args.osc, vmc=args.vmc, ws=args.ws)
+    options = SessionOptions(
+        model=args.model,
+        style=args.style,
+        mic=args.mic,
+        device=args.device,
+        wav=None if args.mic else str(asset_path("demo_speech.wav")),
+        loop=True,
+        osc=args.osc,
+        vmc=args.vmc,
+        ws=args.ws,
+    )
     engine, endpoints = build_engine(options)
     stop = stop_on_signals()
     for line in endpoints.lines():
@@ -44,7 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", help="microphone: device index or name substring")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--open", action="store_true", help="open the viewer in a browser")
-    p.add_argument("--ws", default="", metavar="HOST:PORT", help=f"viewer and WebSocket address (default {DEFAULT_HOST}:{WS_PORT})")
-    p.add_argument("--osc", default="", metavar="HOST:PORT", help=f"raw OSC destination (default {DEFAULT_HOST}:{OSC_PORT})")
-    p.add_argument("--vmc", default="", metavar="HOST:PORT", help=f"VMC destination (default {DEFAULT_HOST}:{VMC_PORT})")
+    p.add_argument(
+        "--ws", default="", metavar="HOST:PORT", help=f"viewer and WebSocket address (default {DEFAULT_HOST}:{WS_PORT})"
+    )
+    p.add_argument(
+        "--osc", default="", metavar="HOST:PORT", help=f"raw OSC destination (default {DEFAULT_HOST}:{OSC_PORT})"
+    )
+    p.add_argument(
+        "--vmc", default="", metavar="HOST:PORT", help=f"VMC destination (default {DEFAULT_HOST}:{VMC_PORT})"
+    )
     p.set_defaults(handler=run)

@@ -36,8 +36,16 @@ def run(args: argparse.Namespace) -> int:
     style = args.style or next(iter(model.styles), None)
     if style is None:
         raise GesturecastError(f"{args.model} has no named styles: give --style CLIP.bvh")
-    paths = generate_files(model, args.wav, style, args.out, seed=args.seed, variations=args.variations,
-                           temperature=args.temperature, blend=blend_pairs(args.blend))
+    paths = generate_files(
+        model,
+        args.wav,
+        style,
+        args.out,
+        seed=args.seed,
+        variations=args.variations,
+        temperature=args.temperature,
+        blend=blend_pairs(args.blend),
+    )
     for path in paths:
         print(f"wrote {path}")
     return 0
@@ -53,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the style samples for --variations")
     p.add_argument("--variations", type=int, default=1, help="write K files with different style samples")
     p.add_argument("--temperature", type=float, default=1.0, help="scales the style's sigma when sampling variations")
-    p.add_argument("--blend", action="append", default=[], metavar="STYLE:W",
-                   help="blend in another style with weight W")
+    p.add_argument(
+        "--blend", action="append", default=[], metavar="STYLE:W", help="blend in another style with weight W"
+    )
     p.set_defaults(handler=run)

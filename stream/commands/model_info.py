@@ -24,6 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
     p = sub.add_parser("model-info", help="print a model config's parameter counts per module")
     p.add_argument("--config", default="paper", help="config file or shipped name (paper, small, default)")
-    p.add_argument("--pose-dim", type=int, default=366,
-                   help="pose feature dim (default 366: 24 joints x 15 + 6 root, the ZEGGS body without fingers)")
+    p.add_argument(
+        "--pose-dim",
+        type=int,
+        default=366,
+        help="pose feature dim (default 366: 24 joints x 15 + 6 root, the ZEGGS body without fingers)",
+    )
     p.set_defaults(handler=run)

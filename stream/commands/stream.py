@@ -23,12 +23,28 @@ def run(args: argparse.Namespace) -> int:
 
     check_temperature(args.temperature)
 
-    options = SessionOptions(model=args.model, style=args.style, wav=args.wav, mic=args.mic, device=args.device,
-                             fast=args.fast, loop=args.loop, osc=args.osc, vmc=args.vmc, ws=args.ws,
-                             record=args.record, root=args.root, seed=check_seed(args.seed),
-                             temperature=args.temperature, skeleton_map=args.skeleton_map, style_dir=args.style_dir,
-                             vmc_root=not args.no_vmc_root, backend=args.backend, precision=args.precision,
-                             token=args.token or os.environ.get(TOKEN_VARIABLE))
+    options = SessionOptions(
+        model=args.model,
+        style=args.style,
+        wav=args.wav,
+        mic=args.mic,
+        device=args.device,
+        fast=args.fast,
+        loop=args.loop,
+        osc=args.osc,
+        vmc=args.vmc,
+        ws=args.ws,
+        record=args.record,
+        root=args.root,
+        seed=check_seed(args.seed),
+        temperature=args.temperature,
+        skeleton_map=args.skeleton_map,
+        style_dir=args.style_dir,
+        vmc_root=not args.no_vmc_root,
+        backend=args.backend,
+        precision=args.precision,
+        token=args.token or os.environ.get(TOKEN_VARIABLE),
+    )
     engine, endpoints = build_engine(options)
     stop = stop_on_signals()
     for line in endpoints.lines():
@@ -58,8 +74,14 @@ def _run_avatars(args: argparse.Namespace) -> int:
     given = [flag for flag in SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
-    runner = AvatarRunner(args.avatars, model=args.model, fast=args.fast, duration=args.duration,
-                          backend=args.backend, precision=args.precision)
+    runner = AvatarRunner(
+        args.avatars,
+        model=args.model,
+        fast=args.fast,
+        duration=args.duration,
+        backend=args.backend,
+        precision=args.precision,
+    )
     stop = stop_on_signals()
     for line in runner.lines:
         print(line, flush=True)
@@ -70,41 +92,72 @@ def _run_avatars(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
-    p = sub.add_parser("stream", help="stream poses live from a microphone or a WAV replay",
-                       description=f"A bare --osc, --vmc or --ws uses {DEFAULT_HOST} and the default port "
-                                   f"(OSC {OSC_PORT}, VMC {VMC_PORT}, WebSocket {WS_PORT}).")
+    p = sub.add_parser(
+        "stream",
+        help="stream poses live from a microphone or a WAV replay",
+        description=f"A bare --osc, --vmc or --ws uses {DEFAULT_HOST} and the default port "
+        f"(OSC {OSC_PORT}, VMC {VMC_PORT}, WebSocket {WS_PORT}).",
+    )
     p.add_argument("--model", default="default", help="checkpoint file, or 'default' for the shipped model")
-    p.add_argument("--style", help="style name stored in the model, or a BVH exemplar clip (default: the model's first)")
+    p.add_argument(
+        "--style", help="style name stored in the model, or a BVH exemplar clip (default: the model's first)"
+    )
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--mic", action="store_true", help="capture from a microphone")
     source.add_argument("--wav", help="replay a sound file")
-    source.add_argument("--avatars", metavar="FILE.toml",
-                        help="many avatars in one process, each with its own source, style and publishers "
-                             "(docs/avatars.md); the file is watched: edit it to add or remove avatars")
-    p.add_argument("--style-dir", metavar="DIR",
-                   help="offer the .bvh clips in DIR as styles WebSocket clients may switch to, named by file stem "
-                        "(encoded at start; clients can name no other file)")
+    source.add_argument(
+        "--avatars",
+        metavar="FILE.toml",
+        help="many avatars in one process, each with its own source, style and publishers "
+        "(docs/avatars.md); the file is watched: edit it to add or remove avatars",
+    )
+    p.add_argument(
+        "--style-dir",
+        metavar="DIR",
+        help="offer the .bvh clips in DIR as styles WebSocket clients may switch to, named by file stem "
+        "(encoded at start; clients can name no other file)",
+    )
     p.add_argument("--device", help="microphone: device index or name substring (see `gesturecast devices`)")
     p.add_argument("--fast", action="store_true", help="WAV replay as fast as possible instead of real time")
     p.add_argument("--loop", action="store_true", help="WAV replay: start again at the end")
-    p.add_argument("--osc", nargs="?", const="", metavar="HOST:PORT", help=f"publish raw OSC (default {DEFAULT_HOST}:{OSC_PORT})")
-    p.add_argument("--vmc", nargs="?", const="", metavar="HOST:PORT", help=f"publish VMC (default {DEFAULT_HOST}:{VMC_PORT})")
-    p.add_argument("--ws", nargs="?", const="", metavar="HOST:PORT", help=f"serve WebSocket (default {DEFAULT_HOST}:{WS_PORT})")
-    p.add_argument("--token", help="WebSocket: require this secret from clients (?token= or Authorization: Bearer); "
-                                   f"needed to listen beyond {DEFAULT_HOST} (default: ${TOKEN_VARIABLE}, which keeps it "
-                                   "out of the process list)")
+    p.add_argument(
+        "--osc", nargs="?", const="", metavar="HOST:PORT", help=f"publish raw OSC (default {DEFAULT_HOST}:{OSC_PORT})"
+    )
+    p.add_argument(
+        "--vmc", nargs="?", const="", metavar="HOST:PORT", help=f"publish VMC (default {DEFAULT_HOST}:{VMC_PORT})"
+    )
+    p.add_argument(
+        "--ws", nargs="?", const="", metavar="HOST:PORT", help=f"serve WebSocket (default {DEFAULT_HOST}:{WS_PORT})"
+    )
+    p.add_argument(
+        "--token",
+        help="WebSocket: require this secret from clients (?token= or Authorization: Bearer); "
+        f"needed to listen beyond {DEFAULT_HOST} (default: ${TOKEN_VARIABLE}, which keeps it "
+        "out of the process list)",
+    )
     p.add_argument("--record", metavar="OUT.bvh", help="record the stream as BVH (complete even after Ctrl-C)")
     p.add_argument("--root", default="anchored", choices=("free", "anchored", "locked"), help="root motion mode")
     p.add_argument("--seed", type=int, default=0, help="seed of style sampling (with --temperature)")
-    p.add_argument("--temperature", type=float, default=0.0,
-                   help="start from a sample of the style, mu + T sigma eps (0: its mean, as `generate` without "
-                        "--variations; 1: as one of `generate --variations`)")
+    p.add_argument(
+        "--temperature",
+        type=float,
+        default=0.0,
+        help="start from a sample of the style, mu + T sigma eps (0: its mean, as `generate` without "
+        "--variations; 1: as one of `generate --variations`)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")
     p.add_argument("--no-vmc-root", action="store_true", help="VMC: do not send /VMC/Ext/Root/Pos")
-    p.add_argument("--backend", choices=BACKENDS,
-                   help="what steps the networks: numpy (the default for fp32), torch (the default for int8), or "
-                        "onnxruntime (needs gesturecast[onnx])")
-    p.add_argument("--precision", default="fp32", choices=PRECISIONS,
-                   help="fp32, or int8 dynamic quantisation of the generator (torch backend)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        help="what steps the networks: numpy (the default for fp32), torch (the default for int8), or "
+        "onnxruntime (needs gesturecast[onnx])",
+    )
+    p.add_argument(
+        "--precision",
+        default="fp32",
+        choices=PRECISIONS,
+        help="fp32, or int8 dynamic quantisation of the generator (torch backend)",
+    )
     p.set_defaults(handler=run)

@@ -62,9 +62,22 @@ class AvatarSpec:
 
 
 _TYPES: dict[str, tuple[type, ...]] = {
-    "name": (str,), "wav": (str,), "mic": (bool,), "device": (str, int), "loop": (bool,), "style": (str,),
-    "seed": (int,), "temperature": (int, float), "root": (str,), "osc": (str,), "vmc": (str,), "ws": (str,),
-    "record": (str,), "skeleton_map": (str,), "vmc_root": (bool,), "model": (str,),
+    "name": (str,),
+    "wav": (str,),
+    "mic": (bool,),
+    "device": (str, int),
+    "loop": (bool,),
+    "style": (str,),
+    "seed": (int,),
+    "temperature": (int, float),
+    "root": (str,),
+    "osc": (str,),
+    "vmc": (str,),
+    "ws": (str,),
+    "record": (str,),
+    "skeleton_map": (str,),
+    "vmc_root": (bool,),
+    "model": (str,),
 }
 _TOP_KEYS = ("model", "avatar")
 
@@ -90,7 +103,7 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
         raise InputFileError(path, f"avatar {number} must be a table ([[avatar]])")
     name = entry.get("name")
     if not isinstance(name, str) or not name.strip():
-        raise InputFileError(path, f"avatar {number} needs a non-empty name = \"...\"")
+        raise InputFileError(path, f'avatar {number} needs a non-empty name = "..."')
     where, line = f"avatar {name!r}", _line_of(text, name)
     unknown = sorted(set(entry) - set(_TYPES))
     if unknown:
@@ -98,17 +111,18 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
     for key, value in entry.items():
         types = _TYPES[key]
         if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
-            raise InputFileError(path, f"{where}: {key} must be {' or '.join(t.__name__ for t in types)}, "
-                                       f"got {value!r}", line)
+            raise InputFileError(
+                path, f"{where}: {key} must be {' or '.join(t.__name__ for t in types)}, got {value!r}", line
+            )
     if entry.get("mic", False) == ("wav" in entry):
-        raise InputFileError(path, f"{where}: give exactly one source: wav = \"FILE\" or mic = true", line)
+        raise InputFileError(path, f'{where}: give exactly one source: wav = "FILE" or mic = true', line)
     if entry.get("root", "anchored") not in ROOT_MODES:
-        raise InputFileError(path, f"{where}: root must be one of {', '.join(ROOT_MODES)}, got {entry['root']!r}",
-                             line)
+        raise InputFileError(path, f"{where}: root must be one of {', '.join(ROOT_MODES)}, got {entry['root']!r}", line)
     temperature = entry.get("temperature", 0.0)
     if not (math.isfinite(temperature) and 0 <= temperature <= MAX_TEMPERATURE):
-        raise InputFileError(path, f"{where}: temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got "
-                                   f"{temperature}", line)
+        raise InputFileError(
+            path, f"{where}: temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got {temperature}", line
+        )
     for key in DEFAULT_PORTS:
         if key in entry:
             try:
@@ -116,19 +130,26 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
             except GesturecastError as exc:
                 raise InputFileError(path, f"{where}: {key}: {exc}", line) from None
     folder = path.parent
-    values = dict(entry, device=str(entry["device"]) if "device" in entry else None,
-                  temperature=float(entry.get("temperature", 0.0)),
-                  wav=_resolve(entry.get("wav"), folder), record=_resolve(entry.get("record"), folder),
-                  style=_resolve(entry.get("style"), folder, (".bvh",)),
-                  skeleton_map=_resolve(entry.get("skeleton_map"), folder, (".toml",)),
-                  model=_resolve(entry.get("model", default_model), folder, (".pt",)))
+    values = dict(
+        entry,
+        device=str(entry["device"]) if "device" in entry else None,
+        temperature=float(entry.get("temperature", 0.0)),
+        wav=_resolve(entry.get("wav"), folder),
+        record=_resolve(entry.get("record"), folder),
+        style=_resolve(entry.get("style"), folder, (".bvh",)),
+        skeleton_map=_resolve(entry.get("skeleton_map"), folder, (".toml",)),
+        model=_resolve(entry.get("model", default_model), folder, (".pt",)),
+    )
     return AvatarSpec(**values)
 
 
 def _destinations(spec: AvatarSpec) -> list[tuple[str, tuple[str, int]]]:
     """The (protocol, (host, port)) pairs an avatar publishes to."""
-    return [(key, parse_hostport(getattr(spec, key), DEFAULT_HOST, port))
-            for key, port in DEFAULT_PORTS.items() if getattr(spec, key) is not None]
+    return [
+        (key, parse_hostport(getattr(spec, key), DEFAULT_HOST, port))
+        for key, port in DEFAULT_PORTS.items()
+        if getattr(spec, key) is not None
+    ]
 
 
 def _addresses(host: str, port: int) -> set[str]:
@@ -169,9 +190,12 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
     if len(entries) > MAX_AVATARS:
         extra = entries[MAX_AVATARS]
         name = extra.get("name") if isinstance(extra, dict) else None
-        raise InputFileError(path, f"avatar {MAX_AVATARS + 1} {name!r} is one too many: a file holds at most "
-                                   f"{MAX_AVATARS} avatars ({len(entries)} given)",
-                             _line_of(text, name) if isinstance(name, str) else None)
+        raise InputFileError(
+            path,
+            f"avatar {MAX_AVATARS + 1} {name!r} is one too many: a file holds at most "
+            f"{MAX_AVATARS} avatars ({len(entries)} given)",
+            _line_of(text, name) if isinstance(name, str) else None,
+        )
     specs = [_spec(entry, number, path, text, model) for number, entry in enumerate(entries, 1)]
     seen: dict[Any, tuple[str, str]] = {}
     names: set[str] = set()
@@ -187,9 +211,13 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
             if key in seen and seen[key][0] != spec.name:
                 other, said = seen[key]
                 reach = f": both reach {key[1]} port {key[2]} over {key[0].upper()}" if key[0] != "record" else ""
-                raise InputFileError(path, f"avatars {other!r} and {spec.name!r} have the same {said}"
-                                     + ("" if said == what else f" ({spec.name!r}: {what})") + reach,
-                                     _line_of(text, spec.name))
+                raise InputFileError(
+                    path,
+                    f"avatars {other!r} and {spec.name!r} have the same {said}"
+                    + ("" if said == what else f" ({spec.name!r}: {what})")
+                    + reach,
+                    _line_of(text, spec.name),
+                )
             seen.setdefault(key, (spec.name, what))
     return specs
 
@@ -203,12 +231,22 @@ class AvatarRunner:
     mistakes and recording failures are reported on `status`.
     """
 
-    def __init__(self, path: str | Path, *, model: str = "default", fast: bool = False,
-                 duration: float | None = None, backend: str | None = None, precision: str = "fp32",
-                 watch: bool = True, status: TextIO | None = sys.stderr) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        model: str = "default",
+        fast: bool = False,
+        duration: float | None = None,
+        backend: str | None = None,
+        precision: str = "fp32",
+        watch: bool = True,
+        status: TextIO | None = sys.stderr,
+    ) -> None:
         if backend == "onnx":
-            raise GesturecastError("--avatars steps the numpy or torch backend in batches; --backend onnx is for one "
-                                   "avatar")
+            raise GesturecastError(
+                "--avatars steps the numpy or torch backend in batches; --backend onnx is for one avatar"
+            )
         self.path, self.default_model, self.fast = Path(path), model, fast
         self.backend, self.precision, self.watch, self.status = backend, precision, watch, status
         self.loop = FrameLoop(duration)
@@ -255,14 +293,30 @@ class AvatarRunner:
         shared = self._shared(spec)
         style = spec.style or next(iter(shared.model.styles), None)
         if style is None:
-            raise GesturecastError(f"{shared.model.path} has no named styles: give avatar {spec.name!r} a "
-                                   "style = \"CLIP.bvh\"")
-        options = SessionOptions(model=str(shared.model.path), style=style, wav=spec.wav, mic=spec.mic,
-                                 device=spec.device, fast=self.fast, loop=spec.loop, osc=spec.osc, vmc=spec.vmc,
-                                 ws=spec.ws, record=spec.record, root=spec.root, seed=spec.seed,
-                                 temperature=spec.temperature, skeleton_map=spec.skeleton_map,
-                                 vmc_root=spec.vmc_root, backend=self.backend, precision=self.precision,
-                                 token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None)
+            raise GesturecastError(
+                f'{shared.model.path} has no named styles: give avatar {spec.name!r} a style = "CLIP.bvh"'
+            )
+        options = SessionOptions(
+            model=str(shared.model.path),
+            style=style,
+            wav=spec.wav,
+            mic=spec.mic,
+            device=spec.device,
+            fast=self.fast,
+            loop=spec.loop,
+            osc=spec.osc,
+            vmc=spec.vmc,
+            ws=spec.ws,
+            record=spec.record,
+            root=spec.root,
+            seed=spec.seed,
+            temperature=spec.temperature,
+            skeleton_map=spec.skeleton_map,
+            vmc_root=spec.vmc_root,
+            backend=self.backend,
+            precision=self.precision,
+            token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None,
+        )
         engine, endpoints = build_engine(options, shared, status=self.status, progress=False)
         self.loop.join(spec.name, engine)
         self._specs[spec.name] = spec

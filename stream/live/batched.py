@@ -42,19 +42,25 @@ def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
     if isinstance(first, torch.Tensor):
         return fn(dims, *states)
     if isinstance(first, StreamState):
-        return type(first)(**{f.name: _zip_leaves(fn, getattr(dims, f.name, None), *(getattr(s, f.name) for s in states))
-                              for f in dataclasses.fields(first)})
+        return type(first)(
+            **{
+                f.name: _zip_leaves(fn, getattr(dims, f.name, None), *(getattr(s, f.name) for s in states))
+                for f in dataclasses.fields(first)
+            }
+        )
     return first
 
 
 def batch_dims(one: StreamState, two: StreamState) -> Any:
     """The batch dimension of every tensor of a state, found by comparing the same state at batch 1 and 2
     (so it holds for any StreamState: the conv rings are batch-first, the GRU hiddens batch-second)."""
+
     def dim(_: Any, a: torch.Tensor, b: torch.Tensor) -> int:
         differing = [d for d in range(a.dim()) if a.shape[d] != b.shape[d]]
         if len(differing) != 1:
             raise GesturecastError(f"cannot find the batch dimension of a state tensor of shape {tuple(a.shape)}")
         return differing[0]
+
     return _zip_leaves(dim, None, one, two)
 
 
@@ -203,8 +209,12 @@ class BatchedGenerator:
         rows = [row for row, lane in enumerate(lanes) if lane.pending]
         frames = [lanes[row].pending.popleft() for row in rows]
         outputs = y if len(rows) == len(lanes) else y[rows]  # indexing by a list copies: only when some are held
-        decoded = decode_streams([lanes[row].generator for row in rows], [index for index, _, _ in frames], outputs,
-                                 [level for _, _, level in frames])
+        decoded = decode_streams(
+            [lanes[row].generator for row in rows],
+            [index for index, _, _ in frames],
+            outputs,
+            [level for _, _, level in frames],
+        )
         names = list(self._lanes)
         poses = {names[row]: pose for row, pose in zip(rows, decoded)}
         self.step_seconds.append(time.perf_counter() - started)

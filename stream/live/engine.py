@@ -120,8 +120,10 @@ class RunSummary:
     def text(self) -> str:
         """The summary printed when the stream ends."""
         fps = self.frames / self.wall_seconds if self.wall_seconds > 0 else 0.0
-        lines = [f"streamed {self.frames} frames ({self.audio_seconds:.1f} s of audio) in {self.wall_seconds:.1f} s "
-                 f"({fps:.1f} fps); latency p50 {self.latency_p50_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms"]
+        lines = [
+            f"streamed {self.frames} frames ({self.audio_seconds:.1f} s of audio) in {self.wall_seconds:.1f} s "
+            f"({fps:.1f} fps); latency p50 {self.latency_p50_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms"
+        ]
         if self.controls_ignored > NOTED_CONTROL_ERRORS:
             lines.append(f"ignored {self.controls_ignored} control messages in all")
         if self.nonfinite_frames:
@@ -132,11 +134,19 @@ class RunSummary:
 class Engine:
     """One avatar: source -> generator -> frame -> publishers (+ recorder); stepped by a FrameLoop."""
 
-    def __init__(self, source: AudioSource, generator: StreamingGenerator, info: StreamInfo,
-                 publishers: list[Publisher], retargeter: Retargeter | None = None,
-                 recorder: BvhRecorder | None = None, inbox: ControlInbox | None = None,
-                 status: TextIO | None | Literal["stderr"] = "stderr", pace: bool = False,
-                 progress: bool = True) -> None:
+    def __init__(
+        self,
+        source: AudioSource,
+        generator: StreamingGenerator,
+        info: StreamInfo,
+        publishers: list[Publisher],
+        retargeter: Retargeter | None = None,
+        recorder: BvhRecorder | None = None,
+        inbox: ControlInbox | None = None,
+        status: TextIO | None | Literal["stderr"] = "stderr",
+        pace: bool = False,
+        progress: bool = True,
+    ) -> None:
         """`status`: where the progress line and a recording failure go ("stderr": sys.stderr as it is when the
         engine is made); `progress`: whether the progress line is printed there (one avatar of many: not).
         `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S."""
@@ -261,8 +271,10 @@ class Engine:
         the first time, one line on `status`; each time counted and the generator's motion restarted."""
         self.summary.nonfinite_frames += 1
         if self.summary.nonfinite_frames == 1 and self.status is not None:
-            self.status.write(f"\nframe {bad.index}: the model produced NaN or infinite values; holding the last "
-                              "good pose and restarting the motion (later ones are only counted)\n")
+            self.status.write(
+                f"\nframe {bad.index}: the model produced NaN or infinite values; holding the last "
+                "good pose and restarting the motion (later ones are only counted)\n"
+            )
             self.status.flush()
         self.generator.restart_motion(self._good)
         good = self._good if self._good is not None else self.generator.held_pose(bad.index, bad.audio_level)
@@ -305,8 +317,10 @@ class Engine:
     def _print_status(self, elapsed: float) -> None:
         p50, p99 = self.latency.percentiles()
         fps = self.summary.frames / elapsed if elapsed > 0 else 0.0
-        line = (f"frame {self.summary.frames}  {fps:5.1f} fps  latency p50 {p50:5.1f} ms p99 {p99:5.1f} ms  "
-                f"style {self.frame.style}")
+        line = (
+            f"frame {self.summary.frames}  {fps:5.1f} fps  latency p50 {p50:5.1f} ms p99 {p99:5.1f} ms  "
+            f"style {self.frame.style}"
+        )
         extra = [getattr(p, "status_text", lambda: "")() for p in self.publishers]
         line += "".join(f"  {e}" for e in extra if e)
         if self.status.isatty():
@@ -335,8 +349,14 @@ class Engine:
 
 def _finite(pose: Pose, frame: Frame) -> bool:
     """Whether everything published or recorded of a frame is finite (a sum is NaN or inf if any element is)."""
-    arrays = (frame.root_position, frame.root_rotation, frame.local_rotations, frame.world_positions,
-              frame.humanoid_rotations, pose.local_positions)
+    arrays = (
+        frame.root_position,
+        frame.root_rotation,
+        frame.local_rotations,
+        frame.world_positions,
+        frame.humanoid_rotations,
+        pose.local_positions,
+    )
     return all(np.isfinite(np.sum(array)) for array in arrays) and np.isfinite(pose.audio_level)
 
 

@@ -94,8 +94,9 @@ class FrameLoop:
         for name in list(self._members):
             self.leave(name)
 
-    def run(self, stop: threading.Event | None = None,
-            between: Callable[[], None] | None = None) -> dict[str, RunSummary]:
+    def run(
+        self, stop: threading.Event | None = None, between: Callable[[], None] | None = None
+    ) -> dict[str, RunSummary]:
         """Pass after pass until the run ends; `between` runs before each pass (it may join and leave).
         Returns each avatar's summary; every avatar has left when it returns."""
         stop = stop or threading.Event()

@@ -61,8 +61,9 @@ class BlockRows:
         """The MOTION lines of the first `frames` buffered poses."""
         data = self._data[:frames]
         if len(self._position_joints):
-            data[:, self._position_columns] = (self.positions[:frames, self._position_joints]
-                                               - self._chains[self._position_joints])
+            data[:, self._position_columns] = (
+                self.positions[:frames, self._position_joints] - self._chains[self._position_joints]
+            )
         for order, joints, columns in self._orders:
             data[:, columns] = np.degrees(quat_to_euler(self.rotations[:frames, joints], order))
         return format_rows(data, self.precision)
@@ -73,8 +74,9 @@ class BvhRecorder:
     `frames` counts the rows written so far (up to BLOCK poses may wait in the buffer until the next write or
     `close`); `error` says why the recording is incomplete (None while it is whole); `complete` is its negation."""
 
-    def __init__(self, path: str | os.PathLike[str], skeleton: Skeleton, full_skeleton: Skeleton, fps: float,
-                 precision: int = 5) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], skeleton: Skeleton, full_skeleton: Skeleton, fps: float, precision: int = 5
+    ) -> None:
         self.path = Path(path)
         check_writable(self.path)
         self.skeleton, self.full_skeleton, self.fps, self.precision = skeleton, full_skeleton, fps, precision
@@ -82,8 +84,9 @@ class BvhRecorder:
         target = Path(os.path.realpath(self.path)) if self.path.is_symlink() else self.path
         self._room = len(bvh_header(full_skeleton, 0, fps, precision).encode()) + COUNT_DIGITS
         try:
-            self._fd, self._temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                                         dir=None if self._stream else target.parent)
+            self._fd, self._temporary = tempfile.mkstemp(
+                prefix=f".{target.name}.", suffix=".tmp", dir=None if self._stream else target.parent
+            )
         except OSError as exc:
             raise GesturecastError(f"{self.path}: cannot record: {exc.strerror}") from None
         self._target, self._end = target, self._room  # rows start after the header's room (a hole until closing)
@@ -141,8 +144,10 @@ class BvhRecorder:
             if self.error is not None and self.frames:
                 self.error += f"; the {self.frames} frames before it are saved in {self.path}"
         except OSError as exc:
-            self.error = (f"{self.path}: could not finish the recording: {exc.strerror}; what was captured "
-                          f"({self.frames} frames) is left in {self._temporary}")
+            self.error = (
+                f"{self.path}: could not finish the recording: {exc.strerror}; what was captured "
+                f"({self.frames} frames) is left in {self._temporary}"
+            )
             self._temporary = ""
         finally:
             os.close(self._fd)

@@ -10,8 +10,9 @@ The map format and its reading are in skeleton_maps.py.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -34,18 +35,33 @@ _MIN_LENGTH = 1e-9
 
 # The bone whose start is this bone's tip, for T-poses derived from bone directions.
 _NEXT: Mapping[str, str] = {
-    "Spine": "Chest", "Chest": "UpperChest", "UpperChest": "Neck", "Neck": "Head",
-    **{side + a: side + b for side in SIDES for a, b in (
-        ("UpperArm", "LowerArm"), ("LowerArm", "Hand"), ("Hand", "MiddleProximal"),
-        ("UpperLeg", "LowerLeg"), ("LowerLeg", "Foot"))},
+    "Spine": "Chest",
+    "Chest": "UpperChest",
+    "UpperChest": "Neck",
+    "Neck": "Head",
+    **{
+        side + a: side + b
+        for side in SIDES
+        for a, b in (
+            ("UpperArm", "LowerArm"),
+            ("LowerArm", "Hand"),
+            ("Hand", "MiddleProximal"),
+            ("UpperLeg", "LowerLeg"),
+            ("LowerLeg", "Foot"),
+        )
+    },
 }
 # T-pose bone directions in the humanoid frame (X = the character's left, Y up, Z forward).
 _TPOSE_DIRECTIONS: Mapping[str, tuple[float, float, float]] = {
     **{bone: (0.0, 1.0, 0.0) for bone in ("Spine", "Chest", "UpperChest", "Neck", "Head")},
-    **{side + part: (1.0 if side == "Left" else -1.0, 0.0, 0.0) for side in SIDES
-       for part in ("UpperArm", "LowerArm", "Hand")},
+    **{
+        side + part: (1.0 if side == "Left" else -1.0, 0.0, 0.0)
+        for side in SIDES
+        for part in ("UpperArm", "LowerArm", "Hand")
+    },
     **{side + part: (0.0, -1.0, 0.0) for side in SIDES for part in ("UpperLeg", "LowerLeg")},
 }
+
 
 def _axes_rotation(up: str, forward: str) -> np.ndarray:
     """Quaternion taking source coordinates to the humanoid's (Y-up, +Z forward, +X the character's left)."""
@@ -70,15 +86,19 @@ def _resolve_chains(skeleton: Skeleton, skeleton_map: SkeletonMap) -> dict[str, 
             if joint not in names:
                 similar = [n for n in skeleton.names if joint.lower() in n.lower() or n.lower() in joint.lower()]
                 hint = f"; similar: {', '.join(similar[:5])}" if similar else ""
-                raise InputFileError(skeleton_map.where,
-                                     f"bone {bone}: source joint {joint!r} is not in the skeleton{hint}")
+                raise InputFileError(
+                    skeleton_map.where, f"bone {bone}: source joint {joint!r} is not in the skeleton{hint}"
+                )
     chains.update((bone, chain) for bone, chain in skeleton_map.optional_bones if all(j in names for j in chain))
     resolved = {bone: tuple(skeleton.index(j) for j in chains[bone]) for bone, _ in HUMANOID_TREE if bone in chains}
     for bone, chain in resolved.items():
         for upper, lower in zip(chain, chain[1:]):
             if not _is_ancestor(skeleton, upper, lower):
-                raise InputFileError(skeleton_map.where, f"bone {bone}: joint {skeleton.names[upper]!r} is not above "
-                                     f"{skeleton.names[lower]!r}; list a chain from the root side down")
+                raise InputFileError(
+                    skeleton_map.where,
+                    f"bone {bone}: joint {skeleton.names[upper]!r} is not above "
+                    f"{skeleton.names[lower]!r}; list a chain from the root side down",
+                )
     return resolved
 
 
@@ -104,8 +124,10 @@ def _channel_order(skeleton: Skeleton, joint: int, where: str) -> str:
     """Euler order of a joint's BVH rotation channels (for explicit T-pose angles)."""
     order = "".join(c[0] for c in skeleton.channels[joint] if c.endswith("rotation"))
     if len(order) != 3:
-        raise InputFileError(where, f"[tpose.rotations] {skeleton.names[joint]}: the joint has no three rotation "
-                             "channels; give [tpose] order")
+        raise InputFileError(
+            where,
+            f"[tpose.rotations] {skeleton.names[joint]}: the joint has no three rotation channels; give [tpose] order",
+        )
     return order
 
 
@@ -114,16 +136,18 @@ def _explicit_tpose(skeleton: Skeleton, skeleton_map: SkeletonMap) -> np.ndarray
     local = quat_identity((skeleton.num_joints,))
     for joint, angles in skeleton_map.tpose_rotations:
         if joint not in skeleton.names:
-            raise InputFileError(skeleton_map.where,
-                                 f"[tpose.rotations]: source joint {joint!r} is not in the skeleton")
+            raise InputFileError(
+                skeleton_map.where, f"[tpose.rotations]: source joint {joint!r} is not in the skeleton"
+            )
         j = skeleton.index(joint)
         order = skeleton_map.tpose_order or _channel_order(skeleton, j, skeleton_map.where)
         local[j] = euler_to_quat(np.radians(np.array(angles)), order)
     return local
 
 
-def _bone_tip(skeleton: Skeleton, chains: Mapping[str, tuple[int, ...]], bone: str, world_rot: np.ndarray,
-              world_pos: np.ndarray) -> np.ndarray | None:
+def _bone_tip(
+    skeleton: Skeleton, chains: Mapping[str, tuple[int, ...]], bone: str, world_rot: np.ndarray, world_pos: np.ndarray
+) -> np.ndarray | None:
     """Where a bone ends: the start of the next mapped bone along the limb, else its longest child offset."""
     following = _NEXT.get(bone)
     while following is not None and following not in chains:
@@ -162,8 +186,9 @@ def _directions_tpose(skeleton: Skeleton, chains: Mapping[str, tuple[int, ...]],
     return local
 
 
-def tpose_local_rotations(skeleton: Skeleton, skeleton_map: SkeletonMap,
-                          chains: Mapping[str, tuple[int, ...]] | None = None) -> np.ndarray:
+def tpose_local_rotations(
+    skeleton: Skeleton, skeleton_map: SkeletonMap, chains: Mapping[str, tuple[int, ...]] | None = None
+) -> np.ndarray:
     """The source's T-pose as local rotations (J, 4), by the map's T-pose mode."""
     if skeleton_map.tpose == "explicit":
         return _explicit_tpose(skeleton, skeleton_map)
@@ -188,8 +213,14 @@ def _right_matrix(q: np.ndarray) -> np.ndarray:
     return quat_mul(_BASIS, q).T
 
 
-def _bone_terms(skeleton: Skeleton, where: str, chains: Mapping[str, tuple[int, ...]], parents: list[str | None],
-                tpose: np.ndarray, axes: np.ndarray) -> tuple[list[tuple[int, ...]], np.ndarray, np.ndarray]:
+def _bone_terms(
+    skeleton: Skeleton,
+    where: str,
+    chains: Mapping[str, tuple[int, ...]],
+    parents: list[str | None],
+    tpose: np.ndarray,
+    axes: np.ndarray,
+) -> tuple[list[tuple[int, ...]], np.ndarray, np.ndarray]:
     """Per bone: source joints from below its parent bone's last joint to its own, the constant 4x4 matrix
     K = left(A W_t(parent's last)) right(W_t(own last)^-1 A^-1), and its T-pose offset from the parent bone.
     """
@@ -199,8 +230,11 @@ def _bone_terms(skeleton: Skeleton, where: str, chains: Mapping[str, tuple[int, 
         first, last = chain[0], chain[-1]
         above = -1 if parent is None else chains[parent][-1]
         if above >= 0 and not _is_ancestor(skeleton, above, first):
-            raise InputFileError(where, f"bone {bone}: joint {skeleton.names[first]!r} is not below "
-                                 f"the joint {skeleton.names[above]!r} of its parent bone {parent}")
+            raise InputFileError(
+                where,
+                f"bone {bone}: joint {skeleton.names[first]!r} is not below "
+                f"the joint {skeleton.names[above]!r} of its parent bone {parent}",
+            )
         paths.append(_joint_path(skeleton, above, last))
         before = quat_mul(axes, tpose_world[above]) if above >= 0 else axes
         after = quat_mul(quat_inv(tpose_world[last]), quat_inv(axes))
@@ -241,8 +275,9 @@ class Retargeter:
         self.tpose_rotations = tpose_local_rotations(skeleton, skeleton_map, chains)
         self.tpose_rotations.setflags(write=False)
         self._axes_scaled = skeleton_map.scale * quat_to_matrix(axes)
-        paths, constants, rest = _bone_terms(skeleton, skeleton_map.where, chains, parent_names, self.tpose_rotations,
-                                             axes)
+        paths, constants, rest = _bone_terms(
+            skeleton, skeleton_map.where, chains, parent_names, self.tpose_rotations, axes
+        )
         self.rest_positions = rest @ self._axes_scaled.T
         self.rest_positions.setflags(write=False)
         self._path_length = max(len(p) for p in paths)
@@ -265,14 +300,23 @@ class Retargeter:
         bones, joints = self.num_bones, self.skeleton.num_joints
         padded = np.zeros(lead + (joints + 1, 4), dtype=dtype)
         padded[..., joints, 0] = 1.0
-        s = _Scratch(padded, np.empty(lead + (bones, 4), dtype), np.empty(lead + (bones, 4), dtype),
-                     np.empty(lead + (bones, 4, 4), dtype))
+        s = _Scratch(
+            padded,
+            np.empty(lead + (bones, 4), dtype),
+            np.empty(lead + (bones, 4), dtype),
+            np.empty(lead + (bones, 4, 4), dtype),
+        )
         if not lead:
             self._scratch = s
         return s
 
-    def retarget(self, local_rotations: np.ndarray, root_position: np.ndarray, out_rotations: np.ndarray | None = None,
-                 out_hips: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def retarget(
+        self,
+        local_rotations: np.ndarray,
+        root_position: np.ndarray,
+        out_rotations: np.ndarray | None = None,
+        out_hips: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Humanoid local rotations (..., H, 4) wxyz and the Hips position (..., 3) in metres.
 
         Input: the source's local rotations (..., J, 4) and its root joint's position (..., 3) in source

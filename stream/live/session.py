@@ -92,8 +92,9 @@ def load_style_dir(model: PretrainedModel, folder: str) -> tuple[str, ...]:
     for path in paths:
         name = path.stem
         if not name.isprintable() or len(name) > MAX_NAME_LENGTH:
-            raise InputFileError(path, f"a style clip's name (its file stem) must be 1..{MAX_NAME_LENGTH} printable "
-                                       "characters")
+            raise InputFileError(
+                path, f"a style clip's name (its file stem) must be 1..{MAX_NAME_LENGTH} printable characters"
+            )
         if name in names:
             raise InputFileError(path, f"two clips in --style-dir are named {name!r}")
         model.add_style_clip(name, path)
@@ -141,8 +142,11 @@ class Endpoints:
         if self.vmc:
             lines.append(f"VMC       -> udp://{self.vmc[0]}:{self.vmc[1]}")
         if self.ws_url:
-            lines.append(f"WebSocket -> {self.ws_url}" + (f"  (viewer: {self.viewer_url})" if self.viewer_url else "")
-                         + ("  (clients must present the token)" if self.token else ""))
+            lines.append(
+                f"WebSocket -> {self.ws_url}"
+                + (f"  (viewer: {self.viewer_url})" if self.viewer_url else "")
+                + ("  (clients must present the token)" if self.token else "")
+            )
         return lines
 
 
@@ -151,9 +155,14 @@ def stream_info(model: PretrainedModel, retargeter: Retargeter | None, clips: tu
     names a remote control may give."""
     skeleton = model.skeleton
     scale = metres_per_unit(skeleton.units)
-    return StreamInfo(joint_names=skeleton.names, parents=skeleton.parents, rest_offsets=skeleton.offsets * scale,
-                      fps=model.fps, styles=tuple(model.styles) + clips,
-                      humanoid_bones=retargeter.bone_names if retargeter is not None else ())
+    return StreamInfo(
+        joint_names=skeleton.names,
+        parents=skeleton.parents,
+        rest_offsets=skeleton.offsets * scale,
+        fps=model.fps,
+        styles=tuple(model.styles) + clips,
+        humanoid_bones=retargeter.bone_names if retargeter is not None else (),
+    )
 
 
 def open_source(options: SessionOptions) -> AudioSource:
@@ -161,14 +170,20 @@ def open_source(options: SessionOptions) -> AudioSource:
     if options.mic == (options.wav is not None):
         raise GesturecastError("give exactly one audio source: --mic or --wav FILE")
     if options.mic:
-        device: int | str | None = int(options.device) if options.device and options.device.isdigit() else options.device
+        device: int | str | None = (
+            int(options.device) if options.device and options.device.isdigit() else options.device
+        )
         return MicSource(device)
     return WavSource(options.wav, realtime=not options.fast, loop=options.loop)
 
 
-def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
-                 status: TextIO | None | Literal["stderr"] = "stderr",
-                 progress: bool = True) -> tuple[Engine, Endpoints]:
+def build_engine(
+    options: SessionOptions,
+    shared: SharedModel | None = None,
+    *,
+    status: TextIO | None | Literal["stderr"] = "stderr",
+    progress: bool = True,
+) -> tuple[Engine, Endpoints]:
     """Open everything the options ask for; returns the engine and the addresses it publishes to.
     `shared`: an already loaded model with its step backend and retargeters (many avatars), instead of loading
     options.model; `status`, `progress`: see Engine. On any error, whatever was opened is closed again."""
@@ -178,7 +193,7 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
         "ws": parse_hostport(options.ws, DEFAULT_HOST, WS_PORT) if options.ws is not None else None,
     }
     if addresses["ws"] is not None:
-        from gesturecast.stream.wire.ws_server import check_exposure
+        from gesturecast.stream.wire.ws_access import check_exposure
 
         check_exposure(addresses["ws"][0], options.token)
     elif options.token is not None:
@@ -192,12 +207,15 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
     style = options.style or next(iter(model.styles), None)
     if style is None:
         raise GesturecastError(f"{model.path} has no named styles: give --style CLIP.bvh")
-    generator = StreamingGenerator(model, style, seed=options.seed, temperature=options.temperature,
-                                   root_mode=options.root, backend=shared.backend)
+    generator = StreamingGenerator(
+        model, style, seed=options.seed, temperature=options.temperature, root_mode=options.root, backend=shared.backend
+    )
     retargeter = shared.retargeter(options.skeleton_map)
     if addresses["vmc"] is not None and retargeter is None:
-        raise GesturecastError(f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
-                               "give --skeleton-map FILE.toml for VMC")
+        raise GesturecastError(
+            f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
+            "give --skeleton-map FILE.toml for VMC"
+        )
     info = stream_info(model, retargeter, clips)
     inbox = ControlInbox()
     with ExitStack() as opened:
@@ -205,8 +223,9 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
 
         recorder = None
         if options.record:
-            recorder = opened.enter_context(closing(BvhRecorder(options.record, model.skeleton, model.full_skeleton,
-                                                                model.fps)))
+            recorder = opened.enter_context(
+                closing(BvhRecorder(options.record, model.skeleton, model.full_skeleton, model.fps))
+            )
         publishers: list[Publisher] = []
         if addresses["osc"]:
             from gesturecast.stream.wire.osc_publisher import OscPublisher
@@ -215,22 +234,43 @@ def build_engine(options: SessionOptions, shared: SharedModel | None = None, *,
         if addresses["vmc"]:
             from gesturecast.stream.wire.vmc_publisher import VmcPublisher
 
-            publishers.append(opened.enter_context(closing(
-                VmcPublisher(*addresses["vmc"], info=info, send_positions=options.vmc_root))))
+            publishers.append(
+                opened.enter_context(
+                    closing(VmcPublisher(*addresses["vmc"], info=info, send_positions=options.vmc_root))
+                )
+            )
         ws_url = viewer_url = None
         if addresses["ws"]:
             from gesturecast.stream.wire.ws_server import WebSocketServer
 
-            ws_server = opened.enter_context(closing(WebSocketServer(
-                *addresses["ws"], info=info, static_dir=options.static_dir, on_control=inbox.submit,
-                token=options.token)))
+            ws_server = opened.enter_context(
+                closing(
+                    WebSocketServer(
+                        *addresses["ws"],
+                        info=info,
+                        static_dir=options.static_dir,
+                        on_control=inbox.submit,
+                        token=options.token,
+                    )
+                )
+            )
             ws_server.start()
             publishers.append(ws_server)
             ws_url = f"ws://{ws_server.host}:{ws_server.port}/"
             viewer_url = f"http://{ws_server.host}:{ws_server.port}/" if options.static_dir else None
         source = opened.enter_context(open_source(options))
         pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
-        engine = Engine(source, generator, info, publishers, retargeter, recorder, inbox, status=status, pace=pace,
-                        progress=progress)
+        engine = Engine(
+            source,
+            generator,
+            info,
+            publishers,
+            retargeter,
+            recorder,
+            inbox,
+            status=status,
+            pace=pace,
+            progress=progress,
+        )
         opened.pop_all()  # the engine owns them now
     return engine, Endpoints(addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None)

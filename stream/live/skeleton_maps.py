@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.toml_file import parse_toml, read_toml_text
@@ -28,9 +29,12 @@ MAP_PACKAGE = "gesturecast.configs"
 MAP_FOLDER = "skeletons"
 TPOSE_MODES = ("rest", "directions", "explicit")
 AXES: Mapping[str, tuple[float, float, float]] = {
-    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
-    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
-    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+    "+x": (1.0, 0.0, 0.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0),
+    "-z": (0.0, 0.0, -1.0),
 }
 
 Chains = tuple[tuple[str, tuple[str, ...]], ...]
@@ -113,12 +117,12 @@ def _parse_tpose(table: Mapping[str, Any], where: str) -> tuple[str, str | None,
         raise InputFileError(where, f"[tpose] mode must be one of {', '.join(TPOSE_MODES)}; got {mode!r}")
     order = table.get("order")
     if order is not None and not (isinstance(order, str) and re.fullmatch(r"[XYZ]{3}", order) and len(set(order)) == 3):
-        raise InputFileError(where, f"[tpose] order must be three different letters of XYZ (\"ZYX\"); got {order!r}")
+        raise InputFileError(where, f'[tpose] order must be three different letters of XYZ ("ZYX"); got {order!r}')
     rotations = table.get("rotations", {})
     if not isinstance(rotations, dict):
         raise InputFileError(where, "[tpose] rotations must be a table [tpose.rotations]")
     if (mode == "explicit") != bool(rotations):
-        raise InputFileError(where, "[tpose.rotations] is required by mode = \"explicit\" and only allowed with it")
+        raise InputFileError(where, '[tpose.rotations] is required by mode = "explicit" and only allowed with it')
     parsed = []
     for joint, angles in rotations.items():
         if not (isinstance(angles, list) and len(angles) == 3 and all(isinstance(a, (int, float)) for a in angles)):

@@ -21,16 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from gesturecast.model.features.audio_io import MODEL_SR, StreamResampler, load_audio
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.audio_io import MODEL_SR, StreamResampler, load_audio
 from gesturecast.stream.live import devices
+from gesturecast.stream.live.capture import CaptureRing, StreamClock
 
 _log = logging.getLogger(__name__)
 
 #: How often a waiting `MicSource.read` wakes up to check the stream's health (s).
 _POLL_S = 0.05
-#: Capture times further than this before the callback are treated as bogus host-API stamps (s).
-_MAX_CAPTURE_AGE_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,8 +67,9 @@ class AudioSource(ABC):
     def __enter__(self) -> AudioSource:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
 
@@ -90,122 +90,6 @@ class NoAudio(AudioSource):
         return True
 
 
-class StreamClock:
-    """Maps PortAudio stream-clock stamps to time.monotonic(), for one stream.
-
-    The offset between the clocks is estimated as (monotonic now − currentTime) at each callback;
-    a callback that waited (for the GIL, the scheduler) only makes that larger, so the estimate is
-    the running minimum, allowed to rise by `drift` s per s so a slowly drifting clock is followed.
-    Host APIs that report 0 (or stamps outside the last second) fall back to the callback's own
-    time minus the block's duration.
-    """
-
-    def __init__(self, drift: float = 1e-3) -> None:
-        self.drift = drift
-        self._offset = np.inf
-        self._last_now = 0.0
-
-    def capture_time(self, now: float, adc_time: float, current_time: float, frames: int, rate: float) -> float:
-        """Monotonic capture time of a callback block's first sample."""
-        latest = now - frames / rate
-        if adc_time <= 0.0 or current_time <= 0.0:
-            return latest
-        self._offset = min(now - current_time, self._offset + (now - self._last_now) * self.drift)
-        self._last_now = now
-        first = adc_time + self._offset
-        return first if now - _MAX_CAPTURE_AGE_S <= first <= latest else latest
-
-
-@dataclass(frozen=True, slots=True)
-class CapturedChunk:
-    """One callback's samples as popped from the ring: frames lost just before it, samples, first-sample time."""
-
-    gap: int
-    samples: np.ndarray
-    capture_time: float
-
-
-class CaptureRing:
-    """Bounded single-producer/single-consumer ring for the audio callback: preallocated, copy-only pushes.
-
-    A push that does not fit (samples or chunk slots full) is dropped and counted, never blocks; the
-    lock guards only the counter updates, never a copy.
-    """
-
-    def __init__(self, frames: int, chunks: int) -> None:
-        self._data = np.zeros(max(1, frames), dtype=np.float32)
-        self._starts = np.zeros(max(1, chunks), dtype=np.int64)
-        self._lengths = np.zeros(max(1, chunks), dtype=np.int64)
-        self._gaps = np.zeros(max(1, chunks), dtype=np.int64)
-        self._times = np.zeros(max(1, chunks), dtype=np.float64)
-        self._lock = threading.Lock()
-        self._written = self._read = 0
-        self._chunks_written = self._chunks_read = 0
-        self._pending_gap = 0
-        self.overflows = 0
-        self.dropped_frames = 0
-
-    @property
-    def capacity(self) -> int:
-        """How many samples the ring holds."""
-        return self._data.shape[0]
-
-    def note_overflow(self) -> None:
-        """Count an overflow the device itself reported (samples lost before they reached us)."""
-        self.overflows += 1
-
-    def push(self, block: np.ndarray, capture_time: float) -> bool:
-        """Copy a (frames,) or (frames, channels) block in (channels averaged); False if it was dropped."""
-        frames, capacity, slots = block.shape[0], self._data.shape[0], self._starts.shape[0]
-        with self._lock:
-            free = capacity - (self._written - self._read)
-            free_slots = slots - (self._chunks_written - self._chunks_read)
-            start = self._written
-        if frames > free or free_slots == 0:
-            self.overflows += 1
-            self.dropped_frames += frames
-            self._pending_gap += frames
-            return False
-        offset = start % capacity
-        head = min(frames, capacity - offset)
-        _mix_into(block[:head], self._data[offset:offset + head])
-        _mix_into(block[head:], self._data[:frames - head])
-        slot = self._chunks_written % slots
-        self._starts[slot], self._lengths[slot] = start, frames
-        self._gaps[slot], self._times[slot] = self._pending_gap, capture_time
-        self._pending_gap = 0
-        with self._lock:
-            self._written += frames
-            self._chunks_written += 1
-        return True
-
-    def pop(self) -> list[CapturedChunk]:
-        """Take every complete chunk out of the ring, oldest first (consumer side; allocates copies)."""
-        with self._lock:
-            first, last = self._chunks_read, self._chunks_written
-        capacity, slots = self._data.shape[0], self._starts.shape[0]
-        chunks = []
-        for k in range(first, last):
-            slot = k % slots
-            offsets = (self._starts[slot] + np.arange(self._lengths[slot])) % capacity
-            chunks.append(CapturedChunk(int(self._gaps[slot]), self._data[offsets], float(self._times[slot])))
-        consumed = sum(len(c.samples) for c in chunks)
-        with self._lock:
-            self._read += consumed
-            self._chunks_read = last
-        return chunks
-
-
-def _mix_into(block: np.ndarray, out: np.ndarray) -> None:
-    """Write a block's mono mix into `out` without allocating (first channel copied when mono)."""
-    if block.ndim == 1:
-        out[:] = block
-    elif block.shape[1] == 1:
-        out[:] = block[:, 0]
-    else:
-        np.mean(block, axis=1, out=out)
-
-
 class MicSource(AudioSource):
     """A microphone through sounddevice.InputStream at the device's own rate, resampled to 16 kHz on read.
 
@@ -217,10 +101,18 @@ class MicSource(AudioSource):
     dtype, device, callback); it then requires `samplerate` and skips the device lookup.
     """
 
-    def __init__(self, device: int | str | None = None, block_ms: float = 10.0, ring_seconds: float = 2.0,
-                 stream_factory: Callable[..., Any] | None = None, *, samplerate: float | None = None,
-                 retry_seconds: float = 2.0, stall_seconds: float = 1.0,
-                 on_status: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        device: int | str | None = None,
+        block_ms: float = 10.0,
+        ring_seconds: float = 2.0,
+        stream_factory: Callable[..., Any] | None = None,
+        *,
+        samplerate: float | None = None,
+        retry_seconds: float = 2.0,
+        stall_seconds: float = 1.0,
+        on_status: Callable[[str], None] | None = None,
+    ) -> None:
         if block_ms <= 0 or ring_seconds <= 0 or retry_seconds <= 0 or stall_seconds <= 0:
             raise GesturecastError("block_ms, ring_seconds, retry_seconds and stall_seconds must be positive")
         if stream_factory is not None and samplerate is None:
@@ -286,8 +178,14 @@ class MicSource(AudioSource):
         """Open and start a stream; (re)build the ring and resampler when the rate changes."""
         factory, device, rate = self._factory_and_rate()
         self._generation += 1
-        stream = factory(samplerate=rate, blocksize=max(1, round(rate * self._block_ms / 1000.0)), channels=1,
-                         dtype="float32", device=device, callback=self._make_callback(self._generation))
+        stream = factory(
+            samplerate=rate,
+            blocksize=max(1, round(rate * self._block_ms / 1000.0)),
+            channels=1,
+            dtype="float32",
+            device=device,
+            callback=self._make_callback(self._generation),
+        )
         actual = int(round(float(getattr(stream, "samplerate", rate))))
         if actual != self.input_rate:
             self._new_segment(actual)
@@ -323,8 +221,9 @@ class MicSource(AudioSource):
                 return
             if getattr(status, "input_overflow", False):
                 self._ring.note_overflow()
-            capture = clock.capture_time(now, float(time_info.inputBufferAdcTime), float(time_info.currentTime),
-                                         frames, self.input_rate)
+            capture = clock.capture_time(
+                now, float(time_info.inputBufferAdcTime), float(time_info.currentTime), frames, self.input_rate
+            )
             self._ring.push(indata, capture)
             self._last_callback = now
             self._wake.set()

@@ -73,8 +73,9 @@ def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: flo
     return moved * (radius / norm) if norm > radius else moved
 
 
-def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor,
-                   levels: Sequence[float]) -> list[Pose]:
+def decode_streams(
+    generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor, levels: Sequence[float]
+) -> list[Pose]:
     """The Poses of one frame of several streams of one model from their normalised outputs (B, D),
     decoded in one batch (`StreamingGenerator.decode` for each, in one go); paused streams hold."""
     poses: list[Pose | None] = [None] * len(generators)
@@ -90,13 +91,20 @@ def decode_streams(generators: Sequence[StreamingGenerator], indices: Sequence[i
         streams = [generators[k] for k in active]
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
-            root_rotations[row], root_positions[row] = generator.apply_root_mode(root_rotations[row],
-                                                                                 root_positions[row])
+            root_rotations[row], root_positions[row] = generator.apply_root_mode(
+                root_rotations[row], root_positions[row]
+            )
         transforms = pose_transforms(features, model.layout, model.skeleton, root_rotations, root_positions)
         _read_only(features, root_rotations, root_positions, *transforms)  # and so every row view handed out
         for row, k in enumerate(active):
-            poses[k] = generators[k].finish_pose(indices[k], features[row], root_rotations[row], root_positions[row],
-                                                 *(t[row] for t in transforms), levels[k])
+            poses[k] = generators[k].finish_pose(
+                indices[k],
+                features[row],
+                root_rotations[row],
+                root_positions[row],
+                *(t[row] for t in transforms),
+                levels[k],
+            )
     return poses
 
 
@@ -110,8 +118,9 @@ def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np
     return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
 
 
-def listen_many(generators: Sequence[StreamingGenerator],
-                chunks: Sequence[np.ndarray]) -> list[tuple[int, torch.Tensor, np.ndarray]]:
+def listen_many(
+    generators: Sequence[StreamingGenerator], chunks: Sequence[np.ndarray]
+) -> list[tuple[int, torch.Tensor, np.ndarray]]:
     """`StreamingGenerator.listen` of one chunk for each of several streams of one model, with one FFT and one
     normalisation for all of them (the per-stream audio work of many avatars in one process)."""
     if not generators:
@@ -147,9 +156,18 @@ class StreamingGenerator:
     inputs.
     """
 
-    def __init__(self, model: PretrainedModel, style: str, *, seed: int = 0, temperature: float = 0.0,
-                 root_mode: str = "anchored", crossfade_frames: int = 15, threads: int = 1,
-                 backend: StepBackend | None = None) -> None:
+    def __init__(
+        self,
+        model: PretrainedModel,
+        style: str,
+        *,
+        seed: int = 0,
+        temperature: float = 0.0,
+        root_mode: str = "anchored",
+        crossfade_frames: int = 15,
+        threads: int = 1,
+        backend: StepBackend | None = None,
+    ) -> None:
         if root_mode not in ROOT_MODES:
             raise GesturecastError(f"unknown root mode {root_mode!r}: use one of {', '.join(ROOT_MODES)}")
         if crossfade_frames < 0:
@@ -221,8 +239,7 @@ class StreamingGenerator:
 
     def vary(self, seed: int, temperature: float = 1.0) -> None:
         """Crossfade to a new sample of the current style (mu + temperature * sigma * eps, seeded)."""
-        self._fade(self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature),
-                   None)
+        self._fade(self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature), None)
 
     def set_paused(self, paused: bool) -> None:
         """Hold the pose (audio is still consumed and the model still steps, so time runs on and the
@@ -261,8 +278,8 @@ class StreamingGenerator:
         if chunk.shape[0] >= window:
             self._tail[:] = chunk[-window:]
         elif chunk.shape[0] > 0:
-            self._tail[:-chunk.shape[0]] = self._tail[chunk.shape[0]:]
-            self._tail[-chunk.shape[0]:] = chunk
+            self._tail[: -chunk.shape[0]] = self._tail[chunk.shape[0] :]
+            self._tail[-chunk.shape[0] :] = chunk
         self._received += chunk.shape[0]
 
     def _fade(self, target: torch.Tensor, frames: int | None) -> None:
@@ -298,14 +315,37 @@ class StreamingGenerator:
             return rotation, self._anchor.copy()
         return quat_identity(()), np.zeros(3)
 
-    def finish_pose(self, index: int, features: np.ndarray, root_rotation: np.ndarray, root_position: np.ndarray,
-                    rotations: np.ndarray, positions: np.ndarray, world_matrices: np.ndarray,
-                    world_positions: np.ndarray, base_rotation: np.ndarray, base_position: np.ndarray,
-                    level: float) -> Pose:
+    def finish_pose(
+        self,
+        index: int,
+        features: np.ndarray,
+        root_rotation: np.ndarray,
+        root_position: np.ndarray,
+        rotations: np.ndarray,
+        positions: np.ndarray,
+        world_matrices: np.ndarray,
+        world_positions: np.ndarray,
+        base_rotation: np.ndarray,
+        base_position: np.ndarray,
+        level: float,
+    ) -> Pose:
         """Wrap one frame's decoded arrays (see `pose_transforms`; read-only views of its batch) in a Pose and
         remember it as the last."""
-        self._last = Pose(index, index / self.fps, features, rotations, positions, root_rotation, root_position,
-                          world_matrices, world_positions, base_rotation, base_position, level, self._label)
+        self._last = Pose(
+            index,
+            index / self.fps,
+            features,
+            rotations,
+            positions,
+            root_rotation,
+            root_position,
+            world_matrices,
+            world_positions,
+            base_rotation,
+            base_position,
+            level,
+            self._label,
+        )
         return self._last
 
     def held_pose(self, index: int, level: float) -> Pose:

@@ -11,9 +11,29 @@ FINGER_SEGMENTS = ("Proximal", "Intermediate", "Distal")
 
 # Unity's HumanBodyBones enum, in enum order (0..54, LastBone excluded), exact spelling.
 HUMAN_BODY_BONES: tuple[str, ...] = (
-    "Hips", "LeftUpperLeg", "RightUpperLeg", "LeftLowerLeg", "RightLowerLeg", "LeftFoot", "RightFoot",
-    "Spine", "Chest", "Neck", "Head", "LeftShoulder", "RightShoulder", "LeftUpperArm", "RightUpperArm",
-    "LeftLowerArm", "RightLowerArm", "LeftHand", "RightHand", "LeftToes", "RightToes", "LeftEye", "RightEye",
+    "Hips",
+    "LeftUpperLeg",
+    "RightUpperLeg",
+    "LeftLowerLeg",
+    "RightLowerLeg",
+    "LeftFoot",
+    "RightFoot",
+    "Spine",
+    "Chest",
+    "Neck",
+    "Head",
+    "LeftShoulder",
+    "RightShoulder",
+    "LeftUpperArm",
+    "RightUpperArm",
+    "LeftLowerArm",
+    "RightLowerArm",
+    "LeftHand",
+    "RightHand",
+    "LeftToes",
+    "RightToes",
+    "LeftEye",
+    "RightEye",
     "Jaw",
     *(side + finger + segment for side in SIDES for finger in FINGERS for segment in FINGER_SEGMENTS),
     "UpperChest",
@@ -28,15 +48,30 @@ def is_finger_bone(name: str) -> bool:
 def _humanoid_tree() -> tuple[tuple[str, str | None], ...]:
     """Unity's humanoid hierarchy as (bone, parent) pairs, parents first: body, then the fingers."""
     tree: list[tuple[str, str | None]] = [
-        ("Hips", None), ("Spine", "Hips"), ("Chest", "Spine"), ("UpperChest", "Chest"), ("Neck", "UpperChest"),
-        ("Head", "Neck"), ("LeftEye", "Head"), ("RightEye", "Head"), ("Jaw", "Head"),
+        ("Hips", None),
+        ("Spine", "Hips"),
+        ("Chest", "Spine"),
+        ("UpperChest", "Chest"),
+        ("Neck", "UpperChest"),
+        ("Head", "Neck"),
+        ("LeftEye", "Head"),
+        ("RightEye", "Head"),
+        ("Jaw", "Head"),
     ]
     for side in SIDES:
-        tree += [(side + "Shoulder", "UpperChest"), (side + "UpperArm", side + "Shoulder"),
-                 (side + "LowerArm", side + "UpperArm"), (side + "Hand", side + "LowerArm")]
+        tree += [
+            (side + "Shoulder", "UpperChest"),
+            (side + "UpperArm", side + "Shoulder"),
+            (side + "LowerArm", side + "UpperArm"),
+            (side + "Hand", side + "LowerArm"),
+        ]
     for side in SIDES:
-        tree += [(side + "UpperLeg", "Hips"), (side + "LowerLeg", side + "UpperLeg"),
-                 (side + "Foot", side + "LowerLeg"), (side + "Toes", side + "Foot")]
+        tree += [
+            (side + "UpperLeg", "Hips"),
+            (side + "LowerLeg", side + "UpperLeg"),
+            (side + "Foot", side + "LowerLeg"),
+            (side + "Toes", side + "Foot"),
+        ]
     for side in SIDES:
         for finger in FINGERS:
             parent = side + "Hand"

@@ -12,8 +12,13 @@ from collections.abc import Callable
 class RateLimitedLog:
     """Warnings to `logger`, at most `lines` per `interval` s; not thread-safe (one event loop calls it)."""
 
-    def __init__(self, logger: logging.Logger, lines: int = 10, interval: float = 10.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        logger: logging.Logger,
+        lines: int = 10,
+        interval: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.logger, self.lines, self.interval, self._clock = logger, int(lines), float(interval), clock
         self._started = float("-inf")
         self._logged = 0
@@ -34,6 +39,10 @@ class RateLimitedLog:
     def flush(self) -> None:
         """Log how many messages were suppressed since the last such line, if any."""
         if self.suppressed:
-            self.logger.warning("suppressed %d similar messages (at most %d are logged per %g s)", self.suppressed,
-                                self.lines, self.interval)
+            self.logger.warning(
+                "suppressed %d similar messages (at most %d are logged per %g s)",
+                self.suppressed,
+                self.lines,
+                self.interval,
+            )
             self.suppressed = 0

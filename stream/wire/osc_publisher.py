@@ -19,7 +19,13 @@ from functools import lru_cache
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.wire.frame import Frame, StreamInfo
-from gesturecast.stream.wire.osc_codec import encode_fixed_message, encode_message, message_size, osc_string, padded_size
+from gesturecast.stream.wire.osc_codec import (
+    encode_fixed_message,
+    encode_message,
+    message_size,
+    osc_string,
+    padded_size,
+)
 
 MAX_DATAGRAM = 1400  # larger datagrams fragment on Ethernet; a lost fragment loses the whole datagram
 REFUSED_REPORT_S = 10.0  # while a receiver refuses datagrams, one line at the start and one this often after
@@ -52,8 +58,7 @@ class UdpSender:
     `label` names the stream in the refusal notices (e.g. "OSC"); `report` receives each notice line.
     """
 
-    def __init__(self, host: str, port: int, label: str = "UDP",
-                 report: Callable[[str], None] = _stderr_line) -> None:
+    def __init__(self, host: str, port: int, label: str = "UDP", report: Callable[[str], None] = _stderr_line) -> None:
         family, address = _resolve(host, port)
         self.stats = SendStats()
         self._target, self._report = f"{label} receiver {host}:{port}", report
@@ -88,11 +93,13 @@ class UdpSender:
         if now - self._reported_at < REFUSED_REPORT_S:
             return
         if self._reported_at == -float("inf") or now - self._reported_at > 2 * REFUSED_REPORT_S:
-            self._report(f"{self._target} refuses datagrams (ICMP port unreachable: nothing listens there); "
-                         "the stream goes on")
+            self._report(
+                f"{self._target} refuses datagrams (ICMP port unreachable: nothing listens there); the stream goes on"
+            )
         else:
-            self._report(f"{self._target} still refuses datagrams: {self._refused} in the last "
-                         f"{now - self._reported_at:.0f} s")
+            self._report(
+                f"{self._target} still refuses datagrams: {self._refused} in the last {now - self._reported_at:.0f} s"
+            )
         self._refused, self._reported_at = 0, now
 
     def close(self) -> None:
@@ -167,7 +174,9 @@ def skeleton_datagrams(info: StreamInfo, chunks: list[range], index: int, time: 
         pairs: list[str | int] = []
         for joint in chunk:
             pairs += [info.joint_names[joint], info.parents[joint]]
-        datagrams.append(encode_message(SKELETON_ADDRESS, int(index), float(time), info.joint_count, chunk.start, *pairs))
+        datagrams.append(
+            encode_message(SKELETON_ADDRESS, int(index), float(time), info.joint_count, chunk.start, *pairs)
+        )
     return datagrams
 
 
@@ -185,8 +194,9 @@ class OscPublisher:
         chunks = skeleton_chunks(info, max_datagram) if info is not None else []
         # the skeleton messages differ from frame to frame only in their first two arguments (index, time)
         self._skeleton = [bytearray(d) for d in skeleton_datagrams(info, chunks, 0, 0.0)] if info is not None else []
-        self._stamp_at = [len(osc_string(SKELETON_ADDRESS)) + len(osc_string(",ifii" + "si" * len(chunk)))
-                          for chunk in chunks]
+        self._stamp_at = [
+            len(osc_string(SKELETON_ADDRESS)) + len(osc_string(",ifii" + "si" * len(chunk))) for chunk in chunks
+        ]
         self._skeleton_every = max(1, skeleton_every)
         self._limit = max_datagram
         self._sender = UdpSender(host, port, "OSC")
@@ -215,4 +225,3 @@ class OscPublisher:
     def close(self) -> None:
         """Close the socket."""
         self._sender.close()
-

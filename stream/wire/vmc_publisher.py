@@ -144,8 +144,10 @@ class VmcPublisher:
         # every message of a frame with zero floats: the templates' bytes (pose floats and the time are overwritten)
         messages = pose_messages(prefixes, np.zeros((len(prefixes), 7), ">f4"))
         messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, 0.0)]
-        self._bundles = [_BundleTemplate(messages, bundle)
-                         for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)]
+        self._bundles = [
+            _BundleTemplate(messages, bundle)
+            for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)
+        ]
         self._gather, self._signs = _conversion_plan(np.array(self._order, dtype=np.intp), len(bones), send_positions)
         self._sender = UdpSender(host, port, "VMC")
 
@@ -156,8 +158,14 @@ class VmcPublisher:
 
     def frame_bundles(self, frame: Frame) -> list[bytes]:
         """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
-        source = np.concatenate((frame.root_position, frame.root_rotation, frame.humanoid_positions.reshape(-1),
-                                 frame.humanoid_rotations.reshape(-1)))
+        source = np.concatenate(
+            (
+                frame.root_position,
+                frame.root_rotation,
+                frame.humanoid_positions.reshape(-1),
+                frame.humanoid_rotations.reshape(-1),
+            )
+        )
         data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
         return [bundle.fill(data, float(frame.time)) for bundle in self._bundles]
 

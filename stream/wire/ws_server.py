@@ -16,16 +16,12 @@ the hello's styles; any other name is refused with an error message to that clie
 from __future__ import annotations
 
 import asyncio
-import email.utils
 import errno
 import hmac
-import ipaddress
 import logging
-import mimetypes
 import socket
 import threading
 import time
-import urllib.parse
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
@@ -33,7 +29,6 @@ from http import HTTPStatus
 from pathlib import Path
 
 from websockets.asyncio.server import Server, ServerConnection, broadcast, serve
-from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
@@ -41,6 +36,15 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, WS_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.log_limit import RateLimitedLog
+from gesturecast.stream.wire.ws_access import (
+    check_exposure,
+    http_response,
+    is_loopback_host,
+    origin_allowed,
+    presented_token,
+    split_host_header,
+    static_response,
+)
 from gesturecast.stream.wire.ws_protocol import (
     BlendControl,
     Control,
@@ -60,8 +64,6 @@ MAX_CLIENTS = 64  # further connection attempts are refused with 503 until a cli
 LOGGED_REJECTIONS = 10  # per client; later rejected control messages are only counted
 START_TIMEOUT = 10.0
 CONTROL_RATE = 20.0  # control messages per second and client; the excess is ignored and counted
-MIN_TOKEN_LENGTH = 16
-LOOPBACK_NAMES = ("localhost",)
 SINGLE_HEADERS = ("Host", "Origin", "Upgrade", "Authorization")  # a request repeating one is refused with 400
 LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL = 10, 10.0  # refused handshakes logged per interval (s); the rest counted
 
@@ -121,109 +123,6 @@ class _Client:
     connection: ServerConnection
     stats: ClientStats
     limit: RateLimit
-
-
-def is_loopback_host(host: str) -> bool:
-    """True when `host` (a name or an address literal) can only mean this machine: "localhost" or 127/8, ::1."""
-    name = host.strip().strip("[]").rstrip(".").lower()
-    if name in LOOPBACK_NAMES:
-        return True
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:
-        return False
-
-
-def check_exposure(host: str, token: str | None) -> None:
-    """Refuse to listen beyond loopback without a token, and refuse a token too weak to protect anything."""
-    if token is not None and (len(token) < MIN_TOKEN_LENGTH or not token.isascii() or not token.isprintable()
-                              or " " in token):
-        raise GesturecastError(f"--token must be at least {MIN_TOKEN_LENGTH} printable ASCII characters without "
-                               "spaces (e.g. python -c 'import secrets; print(secrets.token_urlsafe())')")
-    if token is None and not is_loopback_host(host):
-        raise GesturecastError(f"listening on {host or 'all interfaces'} exposes the stream to the network: "
-                               "give --token SECRET (clients send it as ?token=SECRET or 'Authorization: Bearer "
-                               f"SECRET'), or listen on {DEFAULT_HOST}")
-
-
-def presented_token(request: Request) -> str | None:
-    """The token a client presents: `Authorization: Bearer T`, else the `token` query parameter."""
-    scheme, _, value = request.headers.get("Authorization", "").partition(" ")
-    if scheme.lower() == "bearer" and value.strip():
-        return value.strip()
-    values = urllib.parse.parse_qs(urllib.parse.urlsplit(request.path).query).get("token")
-    return values[0] if values else None
-
-
-def split_host_header(value: str) -> str:
-    """The host name of a Host header value ("name:port", "[v6]:port" or "name"), lower-case."""
-    value = value.strip().lower()
-    if value.startswith("["):
-        return value[1 : value.find("]")] if "]" in value else value
-    return value.rpartition(":")[0] if value.count(":") == 1 else value
-
-
-def origin_allowed(origin: str | None, host_header: str, allowed: tuple[str, ...] = ()) -> bool:
-    """Browsers send Origin: allow none (native clients), the server's own origin, or one listed in `allowed`."""
-    if origin is None:
-        return True
-    origin = origin.strip().lower().rstrip("/")
-    if origin in (o.lower().rstrip("/") for o in allowed):
-        return True
-    host = host_header.strip().lower()
-    return bool(host) and origin in (f"http://{host}", f"https://{host}")
-
-
-def resolve_static(root: Path, request_path: str) -> Path | None:
-    """The file under `root` that a GET for `request_path` names, or None (missing, hidden or outside root)."""
-    try:
-        decoded = urllib.parse.unquote(urllib.parse.urlsplit(request_path).path, errors="strict")
-    except (UnicodeDecodeError, ValueError):
-        return None
-    if any(bad in decoded for bad in ("\\", "\x00", "%")):
-        return None  # a backslash, a NUL or a second layer of %-encoding
-    parts = [part for part in decoded.split("/") if part]
-    if any(part.startswith(".") for part in parts):
-        return None  # "..", "." and hidden files
-    try:
-        base = root.resolve(strict=True)
-        candidate = base.joinpath(*parts).resolve(strict=True)
-        if candidate.is_dir():
-            candidate = (candidate / "index.html").resolve(strict=True)
-    except (OSError, RuntimeError):
-        return None
-    if not candidate.is_relative_to(base) or not candidate.is_file():
-        return None  # a symbolic link pointing out of root
-    return candidate
-
-
-def http_response(status: HTTPStatus, body: bytes, content_type: str) -> Response:
-    """A complete HTTP/1.1 response that closes the connection."""
-    headers = Headers(
-        [
-            ("Date", email.utils.formatdate(usegmt=True)),
-            ("Connection", "close"),
-            ("Content-Length", str(len(body))),
-            ("Content-Type", content_type),
-            ("Cache-Control", "no-cache"),
-            ("X-Content-Type-Options", "nosniff"),
-        ]
-    )
-    return Response(status.value, status.phrase, headers, body)
-
-
-def static_response(root: Path | None, request_path: str) -> Response:
-    """Serve a plain HTTP GET: the file under `root`, or 404 (426 when there are no static files)."""
-    if root is None:
-        return http_response(HTTPStatus.UPGRADE_REQUIRED, b"gesturecast: connect with a WebSocket client\n",
-                             "text/plain; charset=utf-8")
-    path = resolve_static(root, request_path)
-    if path is None:
-        return http_response(HTTPStatus.NOT_FOUND, b"not found\n", "text/plain; charset=utf-8")
-    content_type = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
-    if content_type.startswith("text/") or content_type in ("application/javascript", "application/json"):
-        content_type += "; charset=utf-8"
-    return http_response(HTTPStatus.OK, path.read_bytes(), content_type)
 
 
 class WebSocketServer:
@@ -413,8 +312,10 @@ class WebSocketServer:
     def _capacity_refusal(self) -> tuple[HTTPStatus, str] | None:
         """Refuse a permitted client while `max_clients` are connected."""
         if len(self._clients) >= self._max_clients:
-            return (HTTPStatus.SERVICE_UNAVAILABLE,
-                    f"{self._max_clients} clients are connected, the most this server takes")
+            return (
+                HTTPStatus.SERVICE_UNAVAILABLE,
+                f"{self._max_clients} clients are connected, the most this server takes",
+            )
         return None
 
     async def _handle(self, connection: ServerConnection) -> None:
@@ -438,8 +339,9 @@ class WebSocketServer:
         if not client.limit.allow():
             client.stats.controls_limited += 1
             if client.stats.controls_limited == 1:
-                log.warning("%s sends over %g control messages/s: ignoring the excess", client.stats.address,
-                            self._control_rate)
+                log.warning(
+                    "%s sends over %g control messages/s: ignoring the excess", client.stats.address, self._control_rate
+                )
             return
         try:
             control = parse_control(message)

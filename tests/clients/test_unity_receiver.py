@@ -15,10 +15,18 @@ import pytest
 from helpers.prerequisites import missing
 
 UNITY_DIR = Path(__file__).resolve().parents[2] / "clients" / "unity"
-SOURCES = [UNITY_DIR / "GesturecastOscReceiver.cs", UNITY_DIR / "stubs/UnityEngineStubs.cs",
-           UNITY_DIR / "stubs/OscJackStubs.cs"]
-SECTIONS = ["chunks and retargeting (interpolation off)", "malformed packets", "restart and skeleton change",
-            "interpolation at 144 Hz", "a rest pose that is not a T-pose"]
+SOURCES = [
+    UNITY_DIR / "GesturecastOscReceiver.cs",
+    UNITY_DIR / "stubs/UnityEngineStubs.cs",
+    UNITY_DIR / "stubs/OscJackStubs.cs",
+]
+SECTIONS = [
+    "chunks and retargeting (interpolation off)",
+    "malformed packets",
+    "restart and skeleton change",
+    "interpolation at 144 Hz",
+    "a rest pose that is not a T-pose",
+]
 
 
 @pytest.fixture(scope="module")
@@ -27,12 +35,20 @@ def check_output(tmp_path_factory: pytest.TempPathFactory) -> str:
     if shutil.which("mcs") is None or shutil.which("mono") is None:
         missing("Mono's C# compiler is not installed (Debian: apt-get install mono-mcs)")
     out = tmp_path_factory.mktemp("unity")
-    library = subprocess.run(["mcs", "-target:library", "-warn:4", f"-out:{out / 'receiver.dll'}", *map(str, SOURCES)],
-                             capture_output=True, text=True, timeout=120)
+    library = subprocess.run(
+        ["mcs", "-target:library", "-warn:4", f"-out:{out / 'receiver.dll'}", *map(str, SOURCES)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert library.returncode == 0, library.stdout + library.stderr
     assert "GesturecastOscReceiver.cs" not in library.stdout + library.stderr, library.stdout  # no warnings
-    check = subprocess.run(["mcs", "-warn:4", f"-out:{out / 'check.exe'}", *map(str, SOURCES),
-                            str(UNITY_DIR / "stubs/ReceiverCheck.cs")], capture_output=True, text=True, timeout=120)
+    check = subprocess.run(
+        ["mcs", "-warn:4", f"-out:{out / 'check.exe'}", *map(str, SOURCES), str(UNITY_DIR / "stubs/ReceiverCheck.cs")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert check.returncode == 0, check.stdout + check.stderr
     run = subprocess.run(["mono", str(out / "check.exe")], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -67,8 +83,10 @@ def test_restart_and_skeleton_change_are_followed_and_reported(check_output):
     assert any(line.startswith("ok    and shown at once") for line in lines), lines
     assert sum("a new stream started (frame index 0)" in line for line in lines) == 3, lines
     changed = [line for line in lines if "the skeleton changed" in line]
-    assert changed[0] == ("log: GesturecastOscReceiver: the skeleton changed from 4 to 5 joints (new: LeftShoulder; "
-                          "gone: none); now 4 bones bound"), lines
+    assert changed[0] == (
+        "log: GesturecastOscReceiver: the skeleton changed from 4 to 5 joints (new: LeftShoulder; "
+        "gone: none); now 4 bones bound"
+    ), lines
     assert len(changed) == 2 and "now 0 bones bound" in changed[1], lines
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from helpers.browser import VIEWPORT, Browser, StreamProcess, frame_client, free_port, region, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
@@ -97,8 +98,12 @@ def test_viewer_counts_frames_and_draws_a_moving_skeleton(live: Live, tmp_path: 
     assert box["x"] > 0 and box["y"] >= 0 and box["x"] + box["width"] < VIEWPORT[0] - 250, boxes
     diff = browser.call("pixel_diff", a=str(shots[0]), b=str(shots[1]), clip=box)
     assert diff["changed"] > 30, f"the skeleton did not move on screen in 1 s: {diff}"
-    outside = browser.call("pixel_diff", a=str(shots[0]), b=str(shots[1]),
-                           clip={"x": 0, "y": 0, "width": max(1, box["x"] - 1), "height": 200})
+    outside = browser.call(
+        "pixel_diff",
+        a=str(shots[0]),
+        b=str(shots[1]),
+        clip={"x": 0, "y": 0, "width": max(1, box["x"] - 1), "height": 200},
+    )
     assert outside["changed"] < diff["changed"], "changes belong in the skeleton's region"
 
     fetched = browser.js("performance.getEntriesByType('resource').map(entry => entry.name)")
@@ -133,8 +138,10 @@ def test_style_controls_reach_the_server(live: Live) -> None:
         wait_until(lambda: not _still(client.positions(4)), 10, "moving frames after resume")
 
         browser.call("select", selector="#blend-select", value=styles[0])
-        browser.js("(() => { const s = document.getElementById('blend-weight'); s.value = '0.4';"
-                   " s.dispatchEvent(new Event('change')); })()")
+        browser.js(
+            "(() => { const s = document.getElementById('blend-weight'); s.value = '0.4';"
+            " s.dispatchEvent(new Event('change')); })()"
+        )
         browser.call("click", selector="#variation")
         time.sleep(0.5)
     assert "ignored control" not in live.server.output, live.server.output  # rejected by the server's parser
@@ -153,7 +160,10 @@ def test_viewer_reconnects_after_the_server_restarts(live: Live) -> None:
     browser.wait_for("document.getElementById('status').dataset.state === 'reconnecting'", timeout=10)
     old_index = frame_counter(browser)
     live.server = StreamProcess(live.model, live.wav, live.port)
-    browser.wait_for("window.__gesturecast.connection.connections === 2 && window.__gesturecast.state.connected"
-                     " && window.__gesturecast.stats.frames > 10", timeout=20)
+    browser.wait_for(
+        "window.__gesturecast.connection.connections === 2 && window.__gesturecast.state.connected"
+        " && window.__gesturecast.stats.frames > 10",
+        timeout=20,
+    )
     assert browser.js("document.getElementById('status').dataset.state") == "connected"
     assert frame_counter(browser) < old_index, "the counter shows the restarted stream's frames"

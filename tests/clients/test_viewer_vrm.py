@@ -17,37 +17,67 @@ from helpers.browser import Browser
 
 REPO = Path(__file__).resolve().parents[2]
 # Screenshots of the test's avatars for the docs: written when missing or with GESTURECAST_UPDATE_SCREENSHOT=1.
-SCREENSHOTS = {"apose-vrm1": REPO / "docs" / "screenshot-vrm-apose.png",
-               "tall-apose-vrm1": REPO / "docs" / "screenshot-vrm-tall.png"}
+SCREENSHOTS = {
+    "apose-vrm1": REPO / "docs" / "screenshot-vrm-apose.png",
+    "tall-apose-vrm1": REPO / "docs" / "screenshot-vrm-tall.png",
+}
 
 # ---------------------------------------------------------------- the VRM preview, on a known pose
 
 # A small humanoid in the T-pose of VRM 1.0 (character faces +Z, its left on +X), metres: bone, parent, offset.
 AVATAR: tuple[tuple[str, str | None, tuple[float, float, float]], ...] = (
-    ("Hips", None, (0.0, 0.95, 0.0)), ("Spine", "Hips", (0.0, 0.1, 0.0)), ("Chest", "Spine", (0.0, 0.12, 0.0)),
-    ("UpperChest", "Chest", (0.0, 0.12, 0.0)), ("Neck", "UpperChest", (0.0, 0.12, 0.0)),
+    ("Hips", None, (0.0, 0.95, 0.0)),
+    ("Spine", "Hips", (0.0, 0.1, 0.0)),
+    ("Chest", "Spine", (0.0, 0.12, 0.0)),
+    ("UpperChest", "Chest", (0.0, 0.12, 0.0)),
+    ("Neck", "UpperChest", (0.0, 0.12, 0.0)),
     ("Head", "Neck", (0.0, 0.1, 0.0)),
-    *((f"{side}{name}", f"{side}{parent}" if parent != "UpperChest" else parent, (sign * x, y, z))
-      for side, sign in (("Left", 1.0), ("Right", -1.0))
-      for name, parent, (x, y, z) in (
-          ("Shoulder", "UpperChest", (0.04, 0.08, 0.0)), ("UpperArm", "Shoulder", (0.1, 0.0, 0.0)),
-          ("LowerArm", "UpperArm", (0.26, 0.0, 0.0)), ("Hand", "LowerArm", (0.24, 0.0, 0.0)),
-          ("ThumbProximal", "Hand", (0.02, 0.0, 0.02)), ("ThumbIntermediate", "ThumbProximal", (0.03, 0.0, 0.01)),
-          ("ThumbDistal", "ThumbIntermediate", (0.025, 0.0, 0.0)))),
-    *((f"{side}{name}", f"{side}{parent}" if parent != "Hips" else parent, (sign * x, y, z))
-      for side, sign in (("Left", 1.0), ("Right", -1.0))
-      for name, parent, (x, y, z) in (
-          ("UpperLeg", "Hips", (0.09, -0.05, 0.0)), ("LowerLeg", "UpperLeg", (0.0, -0.42, 0.0)),
-          ("Foot", "LowerLeg", (0.0, -0.42, 0.0)), ("Toes", "Foot", (0.0, -0.05, 0.12)))),
+    *(
+        (f"{side}{name}", f"{side}{parent}" if parent != "UpperChest" else parent, (sign * x, y, z))
+        for side, sign in (("Left", 1.0), ("Right", -1.0))
+        for name, parent, (x, y, z) in (
+            ("Shoulder", "UpperChest", (0.04, 0.08, 0.0)),
+            ("UpperArm", "Shoulder", (0.1, 0.0, 0.0)),
+            ("LowerArm", "UpperArm", (0.26, 0.0, 0.0)),
+            ("Hand", "LowerArm", (0.24, 0.0, 0.0)),
+            ("ThumbProximal", "Hand", (0.02, 0.0, 0.02)),
+            ("ThumbIntermediate", "ThumbProximal", (0.03, 0.0, 0.01)),
+            ("ThumbDistal", "ThumbIntermediate", (0.025, 0.0, 0.0)),
+        )
+    ),
+    *(
+        (f"{side}{name}", f"{side}{parent}" if parent != "Hips" else parent, (sign * x, y, z))
+        for side, sign in (("Left", 1.0), ("Right", -1.0))
+        for name, parent, (x, y, z) in (
+            ("UpperLeg", "Hips", (0.09, -0.05, 0.0)),
+            ("LowerLeg", "UpperLeg", (0.0, -0.42, 0.0)),
+            ("Foot", "LowerLeg", (0.0, -0.42, 0.0)),
+            ("Toes", "Foot", (0.0, -0.05, 0.12)),
+        )
+    ),
 )
 # The known pose: local rotations (axis, degrees) of some bones, the rest at identity, and the root.
-POSE = {"Spine": ((1, 0, 0), 12.0), "LeftShoulder": ((0, 0, 1), 15.0), "LeftUpperArm": ((0.3, 0.2, -0.9), 60.0),
-        "LeftLowerArm": ((0, 1, 0.2), 70.0), "LeftThumbIntermediate": ((0, 0.4, 1), 40.0),
-        "RightUpperArm": ((0.1, -0.5, 1), 50.0), "Head": ((0.2, 1, 0), -25.0), "LeftUpperLeg": ((1, 0, 0), -30.0)}
+POSE = {
+    "Spine": ((1, 0, 0), 12.0),
+    "LeftShoulder": ((0, 0, 1), 15.0),
+    "LeftUpperArm": ((0.3, 0.2, -0.9), 60.0),
+    "LeftLowerArm": ((0, 1, 0.2), 70.0),
+    "LeftThumbIntermediate": ((0, 0.4, 1), 40.0),
+    "RightUpperArm": ((0.1, -0.5, 1), 50.0),
+    "Head": ((0.2, 1, 0), -25.0),
+    "LeftUpperLeg": ((1, 0, 0), -30.0),
+}
 ROOT_YAW_DEGREES = 30.0
 ROOT_POSITION = (0.4, 0.0, -0.3)
-CHECKED_BONES = ("LeftUpperArm", "LeftLowerArm", "LeftThumbIntermediate", "RightUpperArm", "Head", "LeftUpperLeg",
-                 "Spine")
+CHECKED_BONES = (
+    "LeftUpperArm",
+    "LeftLowerArm",
+    "LeftThumbIntermediate",
+    "RightUpperArm",
+    "Head",
+    "LeftUpperLeg",
+    "Spine",
+)
 
 
 def axis_angle(axis: tuple[float, ...], degrees: float) -> np.ndarray:
@@ -79,16 +109,33 @@ def segment_box(end: np.ndarray, radius: float) -> np.ndarray:
     side = np.cross(along, (0.0, 0.0, 1.0) if abs(along[2]) < 0.9 else (1.0, 0.0, 0.0))
     side /= np.linalg.norm(side)
     other = np.cross(along, side)
-    return np.array([t * end + a * radius * side + b * radius * other
-                     for t in (0.0, 1.0) for a in (-1.0, 1.0) for b in (-1.0, 1.0)])
+    return np.array(
+        [t * end + a * radius * side + b * radius * other for t in (0.0, 1.0) for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
+    )
 
 
-BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], dtype=np.uint16)
+BOX_TRIANGLES = np.array(
+    [
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 6, 7],
+        [4, 7, 5],
+        [0, 4, 5],
+        [0, 5, 1],
+        [2, 3, 7],
+        [2, 7, 6],
+        [0, 2, 6],
+        [0, 6, 4],
+        [1, 5, 7],
+        [1, 7, 3],
+    ],
+    dtype=np.uint16,
+)
 
 
-def build_vrm(version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, np.ndarray] | None = None,
-              meshes: bool = False) -> bytes:
+def build_vrm(
+    version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, np.ndarray] | None = None, meshes: bool = False
+) -> bytes:
     """A glTF 2.0 binary (.vrm) of `avatar` with the VRMC_vrm 1.0 or the VRM 0.x extension; nodes carry the
     Unity names. `node_rotations` (w, x, y, z) go on the bones' nodes (offsets stay in each parent's frame).
     VRM 0.x models face -Z, so their offsets (and rotations) are the avatar's turned 180 degrees about Y. With
@@ -96,18 +143,39 @@ def build_vrm(version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, n
     index = {bone: i for i, (bone, _, _) in enumerate(avatar)}
     turn = np.array([1.0, 1.0, 1.0]) if version == "1.0" else np.array([-1.0, 1.0, -1.0])
     nodes: list[dict[str, Any]] = [
-        {"name": bone, "translation": (np.asarray(offset) * turn).tolist(),
-         "children": [index[child] for child, parent, _ in avatar if parent == bone]}
-        for bone, _, offset in avatar]
+        {
+            "name": bone,
+            "translation": (np.asarray(offset) * turn).tolist(),
+            "children": [index[child] for child, parent, _ in avatar if parent == bone],
+        }
+        for bone, _, offset in avatar
+    ]
     for bone, (w, x, y, z) in (node_rotations or {}).items():
         nodes[index[bone]]["rotation"] = [x, y, z, w] if version == "1.0" else [-x, y, -z, w]
-    document: dict[str, Any] = {"asset": {"version": "2.0", "generator": "gesturecast tests"}, "scene": 0,
-                                "scenes": [{"nodes": [index["Hips"]]}], "nodes": nodes}
+    document: dict[str, Any] = {
+        "asset": {"version": "2.0", "generator": "gesturecast tests"},
+        "scene": 0,
+        "scenes": [{"nodes": [index["Hips"]]}],
+        "nodes": nodes,
+    }
     binary = b""
     if meshes:
-        document.update(materials=[{"name": name or "Middle", "pbrMetallicRoughness": {
-            "baseColorFactor": list(colour), "metallicFactor": 0.0, "roughnessFactor": 0.8}}
-            for name, colour in COLOURS.items()], meshes=[], accessors=[], bufferViews=[])
+        document.update(
+            materials=[
+                {
+                    "name": name or "Middle",
+                    "pbrMetallicRoughness": {
+                        "baseColorFactor": list(colour),
+                        "metallicFactor": 0.0,
+                        "roughnessFactor": 0.8,
+                    },
+                }
+                for name, colour in COLOURS.items()
+            ],
+            meshes=[],
+            accessors=[],
+            bufferViews=[],
+        )
         scale = float(np.linalg.norm(dict((b, o) for b, _, o in avatar)["Spine"])) / 0.1  # the avatar's size
         pieces = [(bone, np.asarray(offset) * turn, 0.025 * scale) for child, bone, offset in avatar if bone]
         pieces += [("Head", np.array([0.0, 0.22, 0.0]) * scale, 0.09 * scale)]
@@ -115,17 +183,28 @@ def build_vrm(version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, n
             corners = segment_box(end, radius).astype(np.float32)
             side = next((s for s in ("Left", "Right") if bone.startswith(s)), "")
             for data, target in ((corners.tobytes(), 34962), (BOX_TRIANGLES.tobytes(), 34963)):
-                document["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(data),
-                                                "target": target})
+                document["bufferViews"].append(
+                    {"buffer": 0, "byteOffset": len(binary), "byteLength": len(data), "target": target}
+                )
                 binary += data + b"\0" * (-len(data) % 4)
             views = len(document["bufferViews"])
             document["accessors"] += [
-                {"bufferView": views - 2, "componentType": 5126, "count": 8, "type": "VEC3",
-                 "min": corners.min(axis=0).tolist(), "max": corners.max(axis=0).tolist()},
-                {"bufferView": views - 1, "componentType": 5123, "count": BOX_TRIANGLES.size, "type": "SCALAR"}]
+                {
+                    "bufferView": views - 2,
+                    "componentType": 5126,
+                    "count": 8,
+                    "type": "VEC3",
+                    "min": corners.min(axis=0).tolist(),
+                    "max": corners.max(axis=0).tolist(),
+                },
+                {"bufferView": views - 1, "componentType": 5123, "count": BOX_TRIANGLES.size, "type": "SCALAR"},
+            ]
             accessors = len(document["accessors"])
-            primitive = {"attributes": {"POSITION": accessors - 2}, "indices": accessors - 1,
-                         "material": list(COLOURS).index(side)}
+            primitive = {
+                "attributes": {"POSITION": accessors - 2},
+                "indices": accessors - 1,
+                "material": list(COLOURS).index(side),
+            }
             document["meshes"].append({"primitives": [primitive]})
             nodes[index[bone]]["children"].append(len(nodes))
             nodes.append({"name": f"{bone} mesh {len(document['meshes'])}", "mesh": len(document["meshes"]) - 1})
@@ -134,19 +213,33 @@ def build_vrm(version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, n
         if "children" in node and not node["children"]:
             del node["children"]
     if version == "1.0":
-        extension = {"VRMC_vrm": {
-            "specVersion": "1.0",
-            "meta": {"name": "gesturecast test avatar", "version": "1", "authors": ["gesturecast tests"],
-                     "licenseUrl": "https://vrm.dev/licenses/1.0/"},
-            "humanoid": {"humanBones": {vrm_name(bone, version): {"node": i} for i, (bone, _, _) in enumerate(avatar)}},
-        }}
+        extension = {
+            "VRMC_vrm": {
+                "specVersion": "1.0",
+                "meta": {
+                    "name": "gesturecast test avatar",
+                    "version": "1",
+                    "authors": ["gesturecast tests"],
+                    "licenseUrl": "https://vrm.dev/licenses/1.0/",
+                },
+                "humanoid": {
+                    "humanBones": {vrm_name(bone, version): {"node": i} for i, (bone, _, _) in enumerate(avatar)}
+                },
+            }
+        }
     else:
-        extension = {"VRM": {
-            "specVersion": "0.0",
-            "meta": {"title": "gesturecast test avatar", "version": "1", "author": "gesturecast tests"},
-            "humanoid": {"humanBones": [{"bone": vrm_name(bone, version), "node": i, "useDefaultValues": True}
-                                        for i, (bone, _, _) in enumerate(avatar)]},
-        }}
+        extension = {
+            "VRM": {
+                "specVersion": "0.0",
+                "meta": {"title": "gesturecast test avatar", "version": "1", "author": "gesturecast tests"},
+                "humanoid": {
+                    "humanBones": [
+                        {"bone": vrm_name(bone, version), "node": i, "useDefaultValues": True}
+                        for i, (bone, _, _) in enumerate(avatar)
+                    ]
+                },
+            }
+        }
     document.update(extensionsUsed=list(extension), extensions=extension)
     payload = json.dumps(document).encode()
     payload += b" " * (-len(payload) % 4)
@@ -178,8 +271,12 @@ def scaled(avatar: Avatar, factor: float) -> Avatar:
 
 
 # Arms 45 degrees down from the T-pose, legs a little apart: an A-pose.
-A_POSE = {"LeftUpperArm": ((0, 0, 1), -45.0), "RightUpperArm": ((0, 0, 1), 45.0),
-          "LeftUpperLeg": ((0, 0, 1), 6.0), "RightUpperLeg": ((0, 0, 1), -6.0)}
+A_POSE = {
+    "LeftUpperArm": ((0, 0, 1), -45.0),
+    "RightUpperArm": ((0, 0, 1), 45.0),
+    "LeftUpperLeg": ((0, 0, 1), 6.0),
+    "RightUpperLeg": ((0, 0, 1), -6.0),
+}
 
 
 def expected_world(bone_rotations: dict[str, np.ndarray], root: np.ndarray) -> dict[str, np.ndarray]:
@@ -233,8 +330,9 @@ def known_pose_stream() -> tuple[Any, Any, dict[str, np.ndarray]]:
 
     names = tuple(bone for bone, _, _ in AVATAR)
     parents = tuple(names.index(parent) if parent else -1 for _, parent, _ in AVATAR)
-    info = StreamInfo(names, parents, np.array([offset for _, _, offset in AVATAR]), 30.0, styles=("test",),
-                      humanoid_bones=names)
+    info = StreamInfo(
+        names, parents, np.array([offset for _, _, offset in AVATAR]), 30.0, styles=("test",), humanoid_bones=names
+    )
     identity = np.array([1.0, 0.0, 0.0, 0.0])
     rotations = {bone: axis_angle(*POSE[bone]) if bone in POSE else identity for bone in names}
     root = axis_angle((0, 1, 0), ROOT_YAW_DEGREES)
@@ -269,26 +367,38 @@ def test_vrm_preview_follows_the_humanoid_rotations(browser: Browser, tmp_path: 
             path = tmp_path / f"avatar-{version}.vrm"
             path.write_bytes(build_vrm(version))
             browser.call("set_files", selector="#vrm-file", path=str(path))
-            status = browser.wait_for(f"(t => t.startsWith({path.name + ':'!r}) && t)"
-                                      "(document.getElementById('vrm-status').textContent)", timeout=30)
+            status = browser.wait_for(
+                f"(t => t.startsWith({path.name + ':'!r}) && t)(document.getElementById('vrm-status').textContent)",
+                timeout=30,
+            )
             assert label in status and f"{len(AVATAR)} bones driven" in status, status
-            browser.wait_for("window.__gesturecast.overlays.length === 1 && "
-                             "window.__gesturecast.overlays[0].framesApplied > 3", timeout=10)
+            browser.wait_for(
+                "window.__gesturecast.overlays.length === 1 && window.__gesturecast.overlays[0].framesApplied > 3",
+                timeout=10,
+            )
             for bone in CHECKED_BONES:
                 page = browser.js(f"window.__gesturecast.overlays[0].normalizedQuaternion({vrm_name(bone, '1.0')!r})")
                 streamed = rotations[bone] * (np.array([1.0, -1.0, 1.0, -1.0]) if version == "0.0" else 1.0)
                 assert same_rotation(page, streamed), (version, bone, page, rotations[bone])
             for bone in (*(b for b in CHECKED_BONES if b in children), "Hips"):
                 child = children[bone]
-                start, end = (np.array(browser.js(f"window.__gesturecast.overlays[0].nodeWorldPosition({name!r})"))
-                              for name in (bone, child))
-                np.testing.assert_allclose(end - start, expected[child] - expected[bone], atol=2e-5,
-                                           err_msg=f"{version}: {bone}->{child} points the wrong way")
+                start, end = (
+                    np.array(browser.js(f"window.__gesturecast.overlays[0].nodeWorldPosition({name!r})"))
+                    for name in (bone, child)
+                )
+                np.testing.assert_allclose(
+                    end - start,
+                    expected[child] - expected[bone],
+                    atol=2e-5,
+                    err_msg=f"{version}: {bone}->{child} points the wrong way",
+                )
                 np.testing.assert_allclose(start, expected[bone], atol=2e-5, err_msg=f"{version}: {bone} misplaced")
-            drawn = browser.js("(() => { const g = window.__gesturecast, stage = document.getElementById('stage');"
-                               " const p = g.overlays[0].nodeWorldPosition('LeftHand');"
-                               " return [g.overlays[0].screenPosition('LeftHand'),"
-                               " g.camera.view(stage.clientWidth, stage.clientHeight).project(p).slice(0, 2)]; })()")
+            drawn = browser.js(
+                "(() => { const g = window.__gesturecast, stage = document.getElementById('stage');"
+                " const p = g.overlays[0].nodeWorldPosition('LeftHand');"
+                " return [g.overlays[0].screenPosition('LeftHand'),"
+                " g.camera.view(stage.clientWidth, stage.clientHeight).project(p).slice(0, 2)]; })()"
+            )
             np.testing.assert_allclose(drawn[0], drawn[1], atol=0.5, err_msg="avatar and skeleton views disagree")
         assert browser.call("page_errors") == []
 
@@ -300,14 +410,27 @@ def angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # Bones whose direction (bone -> child) must follow the stream, whatever the avatar's rest pose.
-LIMBS = (("Spine", "Chest"), ("UpperChest", "Neck"), ("Neck", "Head"),
-         *((f"{side}{bone}", f"{side}{child}") for side in ("Left", "Right")
-           for bone, child in (("Shoulder", "UpperArm"), ("UpperArm", "LowerArm"), ("LowerArm", "Hand"),
-                               ("UpperLeg", "LowerLeg"), ("LowerLeg", "Foot"))))
+LIMBS = (
+    ("Spine", "Chest"),
+    ("UpperChest", "Neck"),
+    ("Neck", "Head"),
+    *(
+        (f"{side}{bone}", f"{side}{child}")
+        for side in ("Left", "Right")
+        for bone, child in (
+            ("Shoulder", "UpperArm"),
+            ("UpperArm", "LowerArm"),
+            ("LowerArm", "Hand"),
+            ("UpperLeg", "LowerLeg"),
+            ("LowerLeg", "Foot"),
+        )
+    ),
+)
 
 
-def test_vrm_preview_follows_the_stream_from_any_rest_pose_and_frames_the_avatar(browser: Browser,
-                                                                                 tmp_path: Path) -> None:
+def test_vrm_preview_follows_the_stream_from_any_rest_pose_and_frames_the_avatar(
+    browser: Browser, tmp_path: Path
+) -> None:
     """T-pose VRM 0.x and 1.0 avatars, A-pose ones (baked into the offsets, or as node rotations) and a tall one:
     every arm and leg bone points where the streamed skeleton's does (within 5 degrees), and loading an avatar
     frames it, so the tall one is wholly in view."""
@@ -331,22 +454,31 @@ def test_vrm_preview_follows_the_stream_from_any_rest_pose_and_frames_the_avatar
             path = tmp_path / f"{name}.vrm"
             path.write_bytes(data)
             browser.call("set_files", selector="#vrm-file", path=str(path))
-            status = browser.wait_for(f"(t => t.startsWith({path.name + ':'!r}) && t)"
-                                      "(document.getElementById('vrm-status').textContent)", timeout=30)
+            status = browser.wait_for(
+                f"(t => t.startsWith({path.name + ':'!r}) && t)(document.getElementById('vrm-status').textContent)",
+                timeout=30,
+            )
             assert label in status and f"{len(AVATAR)} bones driven" in status, status
-            browser.wait_for("window.__gesturecast.overlays.length === 1 && "
-                             "window.__gesturecast.overlays[0].framesApplied > 3", timeout=10)
+            browser.wait_for(
+                "window.__gesturecast.overlays.length === 1 && window.__gesturecast.overlays[0].framesApplied > 3",
+                timeout=10,
+            )
             for bone, child in LIMBS:
-                start, end = (np.array(browser.js(f"window.__gesturecast.overlays[0].nodeWorldPosition({n!r})"))
-                              for n in (bone, child))
+                start, end = (
+                    np.array(browser.js(f"window.__gesturecast.overlays[0].nodeWorldPosition({n!r})"))
+                    for n in (bone, child)
+                )
                 off = angle_degrees(end - start, expected[child] - expected[bone])
                 assert off < 5.0, f"{name}: {bone}->{child} is {off:.1f} degrees off the stream"
             assert ("calibrated" in status) == ("apose" in name), status  # an A-pose is reported, a T-pose is not
-            box, size = browser.js("[window.__gesturecast.overlays[0].boxOnScreen(),"
-                                   " [document.getElementById('stage').clientWidth,"
-                                   " document.getElementById('stage').clientHeight]]")
-            assert box["left"] >= 0 and box["top"] >= 0 and box["right"] <= size[0] and box["bottom"] <= size[1], \
+            box, size = browser.js(
+                "[window.__gesturecast.overlays[0].boxOnScreen(),"
+                " [document.getElementById('stage').clientWidth,"
+                " document.getElementById('stage').clientHeight]]"
+            )
+            assert box["left"] >= 0 and box["top"] >= 0 and box["right"] <= size[0] and box["bottom"] <= size[1], (
                 f"{name}: the avatar ({box}) is not wholly in the {size} view"
+            )
             assert box["bottom"] - box["top"] > 0.4 * size[1], f"{name}: framed too far away ({box}, view {size})"
             shot = browser.call("screenshot", path=str(tmp_path / f"{name}.png"))
             target = SCREENSHOTS.get(name)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from helpers.prerequisites import missing
 
 BROWSER_DIR = Path(__file__).resolve().parents[1] / "browser"
@@ -43,8 +44,9 @@ def driver_ready() -> None:
         return
     if shutil.which("npm") is None:
         missing("npm is not installed, so tests/browser's playwright-core cannot be installed")
-    done = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=BROWSER_DIR, capture_output=True,
-                          text=True, timeout=300)
+    done = subprocess.run(
+        ["npm", "ci", "--no-audit", "--no-fund"], cwd=BROWSER_DIR, capture_output=True, text=True, timeout=300
+    )
     if done.returncode != 0:
         missing(f"`npm ci` in tests/browser failed: {done.stderr.strip()[-300:]}")
 
@@ -73,8 +75,14 @@ class Browser:
     def __init__(self, executable: str, log_path: Path) -> None:
         self.executable = executable
         self._log = log_path.open("w")
-        self.process = subprocess.Popen(["node", str(BROWSER_DIR / "driver.js")], cwd=BROWSER_DIR,
-                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, text=True)
+        self.process = subprocess.Popen(
+            ["node", str(BROWSER_DIR / "driver.js")],
+            cwd=BROWSER_DIR,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+        )
         self._replies: queue.Queue[str] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -124,14 +132,28 @@ class StreamProcess:
     """`gesturecast stream --wav ... --loop --ws 127.0.0.1:PORT` as a child process, its output collected."""
 
     def __init__(self, model: Path, wav: Path, port: int) -> None:
-        command = [sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model", str(model), "--wav", str(wav),
-                   "--loop", "--ws", f"127.0.0.1:{port}"]
+        command = [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            str(model),
+            "--wav",
+            str(wav),
+            "--loop",
+            "--ws",
+            f"127.0.0.1:{port}",
+        ]
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
         self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         self.lines: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
-        wait_until(lambda: any("WebSocket ->" in line for line in self.lines) or self.process.poll() is not None,
-                   60, "the stream to start listening")
+        wait_until(
+            lambda: any("WebSocket ->" in line for line in self.lines) or self.process.poll() is not None,
+            60,
+            "the stream to start listening",
+        )
         assert self.process.poll() is None, "".join(self.lines)
 
     def _read(self) -> None:
@@ -184,7 +206,6 @@ class FrameClient:
             if isinstance(message, bytes):
                 result.append(decode_frame(message).world_positions.copy())
         return result
-
 
 
 @contextmanager

@@ -17,8 +17,9 @@ def reference_format_rows(data: np.ndarray, precision: int) -> str:
     return "".join(row % tuple(values) + "\n" for values in data)
 
 
-def reference_row(subset: Skeleton, full: Skeleton, rotations: np.ndarray, positions: np.ndarray, fps: float,
-                  precision: int = 5) -> bytes:
+def reference_row(
+    subset: Skeleton, full: Skeleton, rotations: np.ndarray, positions: np.ndarray, fps: float, precision: int = 5
+) -> bytes:
     """The row the per-frame recorder wrote for one pose (J, 4) + (J, 3) of `subset`'s joints."""
     motion = Motion(subset, rotations[None], positions[None], fps)
     return reference_format_rows(channel_data(restore_joints(motion, full)), precision).encode()

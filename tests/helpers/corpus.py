@@ -7,10 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from helpers.prerequisites import missing
-
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.synth.speech import MISSING_MESSAGE
+from helpers.prerequisites import missing
 
 #: The one take of the corpus (`synth` names takes synth_NNNN): about 20 s of speech in three segments.
 TAKE = "synth_0000"
@@ -25,8 +24,24 @@ TRAIN_STEPS = 30
 def synth_corpus(out: Path) -> Path:
     """Write the one-take corpus with the `gesturecast synth` command in its own process; skips (fails under CI)
     when espeak-ng is missing."""
-    argv = [sys.executable, "-m", "gesturecast.stream.cli", "synth", "--out", str(out), "--minutes", "0.3",
-            "--take-seconds", "20", "--listening", "0", "--seed", "0", "--workers", "1"]
+    argv = [
+        sys.executable,
+        "-m",
+        "gesturecast.stream.cli",
+        "synth",
+        "--out",
+        str(out),
+        "--minutes",
+        "0.3",
+        "--take-seconds",
+        "20",
+        "--listening",
+        "0",
+        "--seed",
+        "0",
+        "--workers",
+        "1",
+    ]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     if done.returncode != 0 and MISSING_MESSAGE in done.stderr:
         missing(f"espeak-ng is missing or unusable, so no training take can be synthesised: {done.stderr.strip()}")

@@ -70,8 +70,9 @@ class FakeDevice:
     reached_gate: threading.Event = field(default_factory=threading.Event)
     finished: threading.Event = field(default_factory=threading.Event)
 
-    def factory(self, *, samplerate: float, blocksize: int, channels: int, dtype: str, device: object,
-                callback: object) -> FakeInputStream:
+    def factory(
+        self, *, samplerate: float, blocksize: int, channels: int, dtype: str, device: object, callback: object
+    ) -> FakeInputStream:
         """Stands in for sounddevice.InputStream(...), with the same keywords."""
         assert samplerate == self.rate and channels == 1 and dtype == "float32" and blocksize > 0
         if not self.available:
@@ -135,9 +136,10 @@ class FakeInputStream:
             if not np.isfinite(dev.speed):
                 captured = now - LATENCY - (end - dev.pos) / dev.rate
             adc = 0.0 if dev.zero_adc else captured + CLOCK_OFFSET
-            chunk = dev.signal[dev.pos:end, None]
-            self.callback(chunk, len(chunk), TimeInfo(adc, now + CLOCK_OFFSET),
-                          Flags(dev.blocks_sent in dev.overflow_blocks))
+            chunk = dev.signal[dev.pos : end, None]
+            self.callback(
+                chunk, len(chunk), TimeInfo(adc, now + CLOCK_OFFSET), Flags(dev.blocks_sent in dev.overflow_blocks)
+            )
             dev.pos, dev.blocks_sent = end, dev.blocks_sent + 1
             if dev.fault_at is not None and dev.pos >= dev.fault_at:
                 dev.fault_at = None
@@ -153,7 +155,7 @@ class FakeInputStream:
 def speech_clip(data_dir: Path, seconds: float, pad: float = 0.1) -> np.ndarray:
     """A stretch of real speech at 16 kHz (from 0.3 s into an ARCTIC clip) with `pad` s of silence after it."""
     audio = load_audio(data_dir / "speech" / "arctic_a0007.wav")
-    clip = audio[int(0.3 * SR):int((0.3 + seconds) * SR)]
+    clip = audio[int(0.3 * SR) : int((0.3 + seconds) * SR)]
     return np.concatenate([clip, np.zeros(int(pad * SR), np.float32)])
 
 

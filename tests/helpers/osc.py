@@ -19,7 +19,6 @@ from gesturecast.stream.wire.osc_publisher import OscPublisher
 from gesturecast.stream.wire.vmc_publisher import VmcPublisher
 from helpers.prerequisites import missing
 
-
 NODE_DIR = Path(__file__).resolve().parents[1] / "node"
 
 
@@ -27,8 +26,14 @@ def synthetic_info(joints: int = 30, humanoid: int = 24) -> StreamInfo:
     """A chain skeleton of `joints` joints driving the first `humanoid` HumanBodyBones."""
     names = tuple(f"Joint{index:03d}" for index in range(joints))
     offsets = np.tile([0.0, 0.1, 0.0], (joints, 1))
-    return StreamInfo(names, tuple(range(-1, joints - 1)), offsets, 30.0, styles=("calm", "lively"),
-                      humanoid_bones=HUMAN_BODY_BONES[:humanoid])
+    return StreamInfo(
+        names,
+        tuple(range(-1, joints - 1)),
+        offsets,
+        30.0,
+        styles=("calm", "lively"),
+        humanoid_bones=HUMAN_BODY_BONES[:humanoid],
+    )
 
 
 def random_quaternions(rng: np.random.Generator, count: int) -> np.ndarray:
@@ -63,8 +68,13 @@ def node_decoder_ready() -> None:
         return
     if shutil.which("npm") is None:
         missing("npm is not installed, so tests/node's `osc` package cannot be installed")
-    done = subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--omit=optional"], cwd=NODE_DIR,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        ["npm", "ci", "--no-audit", "--no-fund", "--omit=optional"],
+        cwd=NODE_DIR,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if done.returncode != 0:
         missing(f"`npm ci` in tests/node failed: {done.stderr.strip()[-300:]}")
 
@@ -72,8 +82,13 @@ def node_decoder_ready() -> None:
 def decode_with_node(send: Callable[[int], int]) -> list[dict]:
     """Run tests/node/decode.js, call `send(port) -> datagram count`, and return its JSON lines."""
     node_decoder_ready()
-    process = subprocess.Popen(["node", str(NODE_DIR / "decode.js"), "0"], stdin=subprocess.PIPE,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        ["node", str(NODE_DIR / "decode.js"), "0"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         port = json.loads(process.stdout.readline())["port"]
         count = send(port)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from helpers.data import write_real_speech
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
@@ -32,8 +33,9 @@ def test_two_minutes_of_looped_audio_through_every_publisher(trained_run: Path, 
     torch.set_num_threads(1)
     record = tmp_path / "long.bvh"
     wav = write_real_speech(tmp_path / "speech.wav", 68.8, lead=2.5)  # looped: it ends mid-sentence
-    report = long_run.run_long(str(trained_run / "model.pt"), str(wav),
-                               seconds=120.0, root="anchored", record=str(record))
+    report = long_run.run_long(
+        str(trained_run / "model.pt"), str(wav), seconds=120.0, root="anchored", record=str(record)
+    )
     print(report.text())
     assert report.nan_frames == 0
     assert report.frames >= 3600 and report.index_gaps == 0 and report.dropped == 0
@@ -52,8 +54,19 @@ def test_two_minutes_of_looped_audio_through_every_publisher(trained_run: Path, 
 @pytest.mark.parametrize("growth, ok", [(5.0, True), (25.0, False)])
 def test_long_run_report_judges_rss_growth_after_warm_up(growth: float, ok: bool) -> None:
     report = long_run.LongRunReport(
-        audio_seconds=100.0, wall_seconds=10.0, frames=3001, expected_frames=3000, index_gaps=0, nan_frames=0,
-        root_max_m=0.1, root_mode="anchored", rss=[(0.0, 100.0), (5.0, 180.0), (10.0, 200.0), (100.0, 200.0 + growth)],
-        published={"OscPublisher": 3001}, received={}, controls={"dropped": 0}, latency_p99_ms=5.0)
+        audio_seconds=100.0,
+        wall_seconds=10.0,
+        frames=3001,
+        expected_frames=3000,
+        index_gaps=0,
+        nan_frames=0,
+        root_max_m=0.1,
+        root_mode="anchored",
+        rss=[(0.0, 100.0), (5.0, 180.0), (10.0, 200.0), (100.0, 200.0 + growth)],
+        published={"OscPublisher": 3001},
+        received={},
+        controls={"dropped": 0},
+        latency_p99_ms=5.0,
+    )
     assert report.rss_growth_mb == pytest.approx(growth)  # measured from 10% of the run, not from the start
     assert report.passed() is ok

@@ -48,22 +48,44 @@ def _free_port(kind: int) -> int:
 
 def _stream(checkpoint: Path, wav: Path, record: Path | None) -> dict[str, Any]:
     """Run `gesturecast stream --fast` with every publisher (and `--record`) in a fresh process; time it whole."""
-    command = [sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model", str(checkpoint), "--wav", str(wav),
-               "--fast", "--osc", f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
-               "--vmc", f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
-               "--ws", f"127.0.0.1:{_free_port(socket.SOCK_STREAM)}"]
+    command = [
+        sys.executable,
+        "-m",
+        "gesturecast.stream.cli",
+        "stream",
+        "--model",
+        str(checkpoint),
+        "--wav",
+        str(wav),
+        "--fast",
+        "--osc",
+        f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
+        "--vmc",
+        f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
+        "--ws",
+        f"127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
+    ]
     command += ["--record", str(record)] if record is not None else []
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, timeout=3600)
     wall = time.perf_counter() - start
     found = re.search(r"streamed (\d+) frames .* \(([\d.]+) fps\)", done.stdout)
     if done.returncode != 0 or found is None:
-        raise GesturecastError(f"bench: gesturecast stream failed (exit {done.returncode}): "
-                               f"{(done.stderr or done.stdout).strip()[-400:]}")
+        raise GesturecastError(
+            f"bench: gesturecast stream failed (exit {done.returncode}): {(done.stderr or done.stdout).strip()[-400:]}"
+        )
     frames, audio, loop_fps = int(found[1]), sf.info(str(wav)).duration, float(found[2])
     loop = frames / loop_fps if loop_fps > 0 else float("nan")
-    return {"frames": frames, "audio_s": audio, "command_s": wall, "loop_s": loop, "command_fps": frames / wall,
-            "loop_fps": loop_fps, "command_s_per_audio_s": wall / audio, "loop_s_per_audio_s": loop / audio}
+    return {
+        "frames": frames,
+        "audio_s": audio,
+        "command_s": wall,
+        "loop_s": loop,
+        "command_fps": frames / wall,
+        "loop_fps": loop_fps,
+        "command_s_per_audio_s": wall / audio,
+        "loop_s_per_audio_s": loop / audio,
+    }
 
 
 def recorder_costs(model: PretrainedModel, recorded: Path, workdir: Path, runs: int) -> dict[str, Any]:
@@ -83,24 +105,38 @@ def recorder_costs(model: PretrainedModel, recorded: Path, workdir: Path, runs: 
         amortised.append((time.perf_counter() - start) / len(rotations))
         if not recorder.complete:
             raise GesturecastError(f"bench: {recorder.error}")
-    return {"frames": len(rotations), "runs": runs, "amortised_ms": 1000.0 * float(np.median(amortised)),
-            "add": percentiles(adds)}
+    return {
+        "frames": len(rotations),
+        "runs": runs,
+        "amortised_ms": 1000.0 * float(np.median(amortised)),
+        "add": percentiles(adds),
+    }
 
 
-def run_end_to_end(spec: str, skeleton: str, quick: bool, wav: str | None = None,
-                   progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
+def run_end_to_end(
+    spec: str, skeleton: str, quick: bool, wav: str | None = None, progress: Callable[[str], None] = lambda _: None
+) -> dict[str, Any]:
     """The report of `bench --skeleton NAME`: the whole command with and without the recorder, and the recorder."""
     set_threads(1)
-    report: dict[str, Any] = {"mode": "end_to_end", "spec": spec, "skeleton": skeleton, "quick": quick,
-                              "load_average_start": list(os.getloadavg())}
+    report: dict[str, Any] = {
+        "mode": "end_to_end",
+        "spec": spec,
+        "skeleton": skeleton,
+        "quick": quick,
+        "load_average_start": list(os.getloadavg()),
+    }
     with tempfile.TemporaryDirectory(prefix="gesturecast-bench-") as folder:
         workdir = Path(folder)
         checkpoint = workdir / f"{skeleton}.pt"
         save_checkpoint(checkpoint, random_checkpoint_content(spec, full_skeleton=SKELETONS[skeleton]()))
         model = PretrainedModel.load(checkpoint)
-        report["model"] = {"config": model.config.name, "joints": model.skeleton.num_joints,
-                           "full_joints": model.full_skeleton.num_joints, "pose_dim": model.layout.dim,
-                           "weights": "random (untrained)"}
+        report["model"] = {
+            "config": model.config.name,
+            "joints": model.skeleton.num_joints,
+            "full_joints": model.full_skeleton.num_joints,
+            "pose_dim": model.layout.dim,
+            "weights": "random (untrained)",
+        }
         if wav is None:
             speech = workdir / "speech.wav"
             sf.write(speech, synthetic_speech(QUICK_SECONDS if quick else SECONDS), 16000, subtype="PCM_16")
@@ -115,8 +151,9 @@ def run_end_to_end(spec: str, skeleton: str, quick: bool, wav: str | None = None
             report[name] = sorted(results, key=lambda r: r["command_s"])[len(results) // 2]
             report[name]["runs"] = len(results)
         progress("the recorder alone on the recorded poses")
-        report["recorder"] = recorder_costs(model, workdir / "take.bvh", workdir,
-                                            QUICK_RECORDER_RUNS if quick else RECORDER_RUNS)
+        report["recorder"] = recorder_costs(
+            model, workdir / "take.bvh", workdir, QUICK_RECORDER_RUNS if quick else RECORDER_RUNS
+        )
     report["load_average_end"] = list(os.getloadavg())
     return report
 
@@ -125,20 +162,28 @@ def format_end_to_end(report: dict[str, Any]) -> str:
     """The end-to-end report as `gesturecast bench --skeleton` prints it."""
     m, rec = report["model"], report["recorder"]
     with_rec, without = report["with_recorder"], report["without_recorder"]
-    lines = [f"model: config {m['config']} ({m['weights']} weights) on the {report['skeleton']} skeleton: "
-             f"{m['joints']} joints kept, {m['full_joints']} recorded, pose dim {m['pose_dim']}; "
-             f"audio: {report['wav']}",
-             f"gesturecast stream --fast --osc --vmc --ws, {with_rec['frames']} frames ({with_rec['audio_s']:.1f} s of "
-             f"audio), a fresh process each, the median of {with_rec['runs']} alternating runs; load average "
-             f"{report['load_average_start'][0]:.2f} at start, {report['load_average_end'][0]:.2f} at end", "",
-             f"  {'':<34}{'with --record':>16}{'without':>16}"]
-    rows = (("whole command, frames / s", "command_fps", ".1f"),
-            ("whole command, s per s of audio", "command_s_per_audio_s", ".4f"),
-            ("frame loop, frames / s", "loop_fps", ".1f"),
-            ("frame loop, s per s of audio", "loop_s_per_audio_s", ".4f"))
+    lines = [
+        f"model: config {m['config']} ({m['weights']} weights) on the {report['skeleton']} skeleton: "
+        f"{m['joints']} joints kept, {m['full_joints']} recorded, pose dim {m['pose_dim']}; "
+        f"audio: {report['wav']}",
+        f"gesturecast stream --fast --osc --vmc --ws, {with_rec['frames']} frames ({with_rec['audio_s']:.1f} s of "
+        f"audio), a fresh process each, the median of {with_rec['runs']} alternating runs; load average "
+        f"{report['load_average_start'][0]:.2f} at start, {report['load_average_end'][0]:.2f} at end",
+        "",
+        f"  {'':<34}{'with --record':>16}{'without':>16}",
+    ]
+    rows = (
+        ("whole command, frames / s", "command_fps", ".1f"),
+        ("whole command, s per s of audio", "command_s_per_audio_s", ".4f"),
+        ("frame loop, frames / s", "loop_fps", ".1f"),
+        ("frame loop, s per s of audio", "loop_s_per_audio_s", ".4f"),
+    )
     lines += [f"  {label:<34}{with_rec[key]:>16{fmt}}{without[key]:>16{fmt}}" for label, key, fmt in rows]
-    lines += ["", f"  {'recorder alone, ms per frame':<34}{rec['amortised_ms']:>16.4f}   (amortised over "
-              f"{rec['frames']} frames, median of {rec['runs']})",
-              f"  {'recorder add, ms p50 / p99':<34}{rec['add']['p50_ms']:>8.4f} / {rec['add']['p99_ms']:.4f}",
-              "note: random (untrained) weights: costs do not depend on the weights' values"]
+    lines += [
+        "",
+        f"  {'recorder alone, ms per frame':<34}{rec['amortised_ms']:>16.4f}   (amortised over "
+        f"{rec['frames']} frames, median of {rec['runs']})",
+        f"  {'recorder add, ms p50 / p99':<34}{rec['add']['p50_ms']:>8.4f} / {rec['add']['p99_ms']:.4f}",
+        "note: random (untrained) weights: costs do not depend on the weights' values",
+    ]
     return "\n".join(lines)

@@ -45,12 +45,15 @@ def random_checkpoint_content(config: str, seed: int = 0, full_skeleton: Skeleto
     stay plausible."""
     cfg = load_config(config)
     full = humanoid_skeleton() if full_skeleton is None else full_skeleton
-    rest = drop_joints_matching(Motion(
-        full,
-        np.tile([1.0, 0.0, 0.0, 0.0], (2, full.num_joints, 1)),
-        np.broadcast_to(full.offsets, (2, full.num_joints, 3)).copy(),
-        float(cfg.data.fps),
-    ), cfg.data.drop)
+    rest = drop_joints_matching(
+        Motion(
+            full,
+            np.tile([1.0, 0.0, 0.0, 0.0], (2, full.num_joints, 1)),
+            np.broadcast_to(full.offsets, (2, full.num_joints, 3)).copy(),
+            float(cfg.data.fps),
+        ),
+        cfg.data.drop,
+    )
     skeleton = rest.skeleton
     features, layout = motion_to_features(rest, None)
     torch.manual_seed(seed)

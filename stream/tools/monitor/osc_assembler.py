@@ -33,7 +33,7 @@ def tags_match(tags: str, prefix: str, unit: str) -> bool:
     """True when `tags` is `prefix` followed by whole repetitions of `unit` (nothing more when unit is empty)."""
     if not tags.startswith(prefix):
         return False
-    rest = tags[len(prefix):]
+    rest = tags[len(prefix) :]
     if not unit:
         return not rest
     return len(rest) % len(unit) == 0 and rest == unit * (len(rest) // len(unit))
@@ -150,5 +150,14 @@ class OscAssembler:
                 rows = np.asarray(values, dtype=float).reshape(-1, 3)
                 positions[first : first + len(rows)] = rows[: max(0, pending.joints - first)]
             sample = positions[list(indices)]
-        return FrameArrival(pending.index, pending.time, arrival, pending.datagrams, pending.size, pending.largest,
-                            max(pending.joints, 0), complete, sample)
+        return FrameArrival(
+            pending.index,
+            pending.time,
+            arrival,
+            pending.datagrams,
+            pending.size,
+            pending.largest,
+            max(pending.joints, 0),
+            complete,
+            sample,
+        )

@@ -30,8 +30,12 @@ def plot_height(joints: int) -> int:
 
 def _outline(canvas: Canvas, top: int, left: int, bottom: int, right: int, colour: Colour) -> None:
     """A one-pixel rectangle outline (inclusive corners)."""
-    for x0, y0, x1, y1 in ((left, top, right, top), (left, bottom, right, bottom), (left, top, left, bottom),
-                           (right, top, right, bottom)):
+    for x0, y0, x1, y1 in (
+        (left, top, right, top),
+        (left, bottom, right, bottom),
+        (left, top, left, bottom),
+        (right, top, right, bottom),
+    ):
         canvas.line(x0, y0, x1, y1, colour)
 
 

@@ -128,8 +128,11 @@ class WsReceiver:
         started = time.monotonic()
         stack = contextlib.ExitStack()
         try:
-            self._connection = stack.enter_context(connect(self.url, compression=None, proxy=None,
-                                                           open_timeout=max(timeout, 1.0), max_size=16 * 1024 * 1024))
+            self._connection = stack.enter_context(
+                connect(
+                    self.url, compression=None, proxy=None, open_timeout=max(timeout, 1.0), max_size=16 * 1024 * 1024
+                )
+            )
         except (OSError, TimeoutError, InvalidHandshake) as exc:
             self.last_error = f"cannot connect to {self.url}: {exc}"
             time.sleep(max(0.0, timeout - (time.monotonic() - started)))

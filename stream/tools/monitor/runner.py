@@ -120,8 +120,11 @@ class Monitor:
                         print(f"monitor: {self.selection.note()}", file=out, flush=True)
                 now = time.monotonic()
                 if now - last_line >= 1.0:
-                    print(self.stats.window_line(now - started, now - last_line, self.assembler.transport),
-                          file=out, flush=True)
+                    print(
+                        self.stats.window_line(now - started, now - last_line, self.assembler.transport),
+                        file=out,
+                        flush=True,
+                    )
                     last_line = now
             for payload, arrival in self.receiver.receive(timeout=0.0):  # what arrived while stopping
                 self._take(self.assembler.feed(payload, arrival), started)
@@ -148,8 +151,9 @@ class Monitor:
         if self.selection is None or not self.selection.names:
             wanted = ", ".join(self.selection.requested) if self.selection else ""
             note = self.selection.note() if self.selection is not None else ""
-            raise GesturecastError(f"no plot written: none of the joints {wanted} arrived"
-                                   + (f" ({note})" if note else ""))
+            raise GesturecastError(
+                f"no plot written: none of the joints {wanted} arrived" + (f" ({note})" if note else "")
+            )
         if not self._samples:
             raise GesturecastError(f"no plot written: no complete frame carried {', '.join(self.selection.names)}")
         times = np.array([x for x, _ in self._samples])

@@ -121,8 +121,9 @@ class MonitorStats:
     """Accumulates frames; reports a one-line window (since the previous line) and the whole-run summary."""
 
     def __init__(self) -> None:
-        self._columns: dict[str, list[float]] = {key: [] for key in
-                                                 ("index", "time", "arrival", "datagrams", "size", "largest")}
+        self._columns: dict[str, list[float]] = {
+            key: [] for key in ("index", "time", "arrival", "datagrams", "size", "largest")
+        }
         self.incomplete = self.gaps = self.missing = self.late = self.restarts = 0
         self.joints = 0
         self._expected: int | None = None
@@ -140,8 +141,14 @@ class MonitorStats:
         self._count_index(frame.index)
         self.incomplete += not frame.complete
         self.joints = max(self.joints, frame.joints)
-        for key, value in (("index", frame.index), ("time", frame.time), ("arrival", frame.arrival),
-                           ("datagrams", frame.datagrams), ("size", frame.size), ("largest", frame.largest)):
+        for key, value in (
+            ("index", frame.index),
+            ("time", frame.time),
+            ("arrival", frame.arrival),
+            ("datagrams", frame.datagrams),
+            ("size", frame.size),
+            ("largest", frame.largest),
+        ):
             self._columns[key].append(value)
         if math.isfinite(frame.time):
             self._base = min(self._base, frame.arrival - frame.time)
@@ -164,7 +171,8 @@ class MonitorStats:
                 self._holes.discard(index)
                 self.missing -= 1
                 self.gaps += ((index - 1) in self._holes and (index + 1) in self._holes) - (
-                    (index - 1) not in self._holes and (index + 1) not in self._holes)
+                    (index - 1) not in self._holes and (index + 1) not in self._holes
+                )
             else:
                 self.late += 1
             return
@@ -188,17 +196,28 @@ class MonitorStats:
         delays = delays_ms(times, arrivals, self._base)
         p50, p99 = np.percentile(delays, [50, 99]) if len(delays) else (math.nan, math.nan)
         count = self.frames - start
-        return (f"{head} {count / interval:5.1f} fps  frame {int(columns['index'][-1])}  "
-                f"gaps {self.gaps - gaps} ({self.missing - missing} missing)  "
-                f"{_delay_text(speed_ratio(times, arrivals), p50, p99, jitter_ms(times, arrivals))}  "
-                f"{columns['datagrams'].mean():.1f} {_wire_word(transport)}/frame "
-                f"{columns['size'].mean():.0f} B, max {int(columns['largest'].max())} B")
+        return (
+            f"{head} {count / interval:5.1f} fps  frame {int(columns['index'][-1])}  "
+            f"gaps {self.gaps - gaps} ({self.missing - missing} missing)  "
+            f"{_delay_text(speed_ratio(times, arrivals), p50, p99, jitter_ms(times, arrivals))}  "
+            f"{columns['datagrams'].mean():.1f} {_wire_word(transport)}/frame "
+            f"{columns['size'].mean():.0f} B, max {int(columns['largest'].max())} B"
+        )
 
     def summary(self, transport: str, source: str, seconds: float) -> MonitorSummary:
         """The whole run."""
-        result = MonitorSummary(transport, source, seconds=seconds, frames=self.frames, incomplete=self.incomplete,
-                                missing=self.missing, gaps=self.gaps, late=self.late, restarts=self.restarts,
-                                joints=self.joints)
+        result = MonitorSummary(
+            transport,
+            source,
+            seconds=seconds,
+            frames=self.frames,
+            incomplete=self.incomplete,
+            missing=self.missing,
+            gaps=self.gaps,
+            late=self.late,
+            restarts=self.restarts,
+            joints=self.joints,
+        )
         if self.frames == 0:
             return result
         columns = self._arrays()

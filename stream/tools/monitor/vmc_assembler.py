@@ -130,8 +130,17 @@ class VmcAssembler:
         if complete and not self.names and pending.bones:
             self._learn_bones(tuple(pending.bones))
         sample = self._sample(pending) if complete else None
-        return FrameArrival(index, stream_time, arrival, pending.datagrams, pending.size, pending.largest,
-                            len(pending.bones), complete and bool(pending.bones), sample)
+        return FrameArrival(
+            index,
+            stream_time,
+            arrival,
+            pending.datagrams,
+            pending.size,
+            pending.largest,
+            len(pending.bones),
+            complete and bool(pending.bones),
+            sample,
+        )
 
     def _learn_bones(self, names: tuple[str, ...]) -> None:
         """Remember the bones this performer sends and plan forward kinematics for the selection."""

@@ -38,8 +38,19 @@ class WsAssembler:
         sample = None
         if self.selection is not None and self.selection.indices:
             sample = frame.world_positions[list(self.selection.indices)].astype(float)
-        return [FrameArrival(frame.index, frame.time, arrival, 1, len(payload), len(payload),
-                             len(frame.local_rotations), True, sample)]
+        return [
+            FrameArrival(
+                frame.index,
+                frame.time,
+                arrival,
+                1,
+                len(payload),
+                len(payload),
+                len(frame.local_rotations),
+                True,
+                sample,
+            )
+        ]
 
     def flush(self, arrival: float) -> list[FrameArrival]:
         """WebSocket frames are never partial."""

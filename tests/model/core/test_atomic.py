@@ -101,8 +101,12 @@ def _generate(tmp_path: Path, out: Path) -> subprocess.Popen:
     """`gesturecast generate` with the shipped model on one second of noise, as a real process."""
     wav = tmp_path / "speech.wav"
     sf.write(wav, np.random.default_rng(0).normal(0, 0.1, 16000).astype(np.float32), 16000)
-    return subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", "generate", "--wav", str(wav),
-                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "gesturecast.stream.cli", "generate", "--wav", str(wav), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_generate_streams_a_bvh_into_a_fifo(tmp_path: Path) -> None:

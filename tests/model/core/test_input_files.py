@@ -39,26 +39,30 @@ def test_an_output_that_is_an_input_is_refused(tmp_path: Path) -> None:
     check_writable(tmp_path / "out.bvh", inputs=[wav, None])
 
 
-@pytest.mark.parametrize("command", [
-    ["generate", "--wav", "{wav}", "--out", "{wav}"],
-    ["stream", "--wav", "{wav}", "--record", "{wav}", "--fast", "--duration", "1"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["generate", "--wav", "{wav}", "--out", "{wav}"],
+        ["stream", "--wav", "{wav}", "--record", "{wav}", "--fast", "--duration", "1"],
+    ],
+)
 def test_the_cli_never_writes_over_its_input(command: list[str], tmp_path: Path) -> None:
     wav = tmp_path / "speech.wav"
     original = (DATA / "speech" / "arctic_a0007.wav").read_bytes()
     wav.write_bytes(original)
-    done = subprocess.run(CLI + [part.format(wav=wav) for part in command], capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(CLI + [part.format(wav=wav) for part in command], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
-        f"gesturecast {command[0]}: error: {wav}: is also an input ({wav}); choose another output file"]
+        f"gesturecast {command[0]}: error: {wav}: is also an input ({wav}); choose another output file"
+    ]
     assert wav.read_bytes() == original
 
 
 def test_the_avatars_file_as_a_fifo_is_refused(tmp_path: Path) -> None:
     fifo = tmp_path / "avatars.toml"
     os.mkfifo(fifo)
-    done = subprocess.run(CLI + ["stream", "--avatars", str(fifo), "--duration", "1"], capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        CLI + ["stream", "--avatars", str(fifo), "--duration", "1"], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 2 and "it is a FIFO, not a regular file" in done.stderr
     assert "Traceback" not in done.stderr

@@ -9,8 +9,8 @@ import pytest
 import soundfile as sf
 import soxr
 
-from gesturecast.model.features.audio_io import MODEL_SR, StreamResampler, load_audio
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.features.audio_io import MODEL_SR, StreamResampler, load_audio
 
 
 def _tone(sr: int, seconds: float = 0.5, freq: float = 440.0, amp: float = 0.5) -> np.ndarray:

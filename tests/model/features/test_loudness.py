@@ -8,8 +8,6 @@ import numpy as np
 import pyloudnorm
 import pytest
 import scipy.signal
-from helpers.chunks import next_chunks
-from helpers.data import real_speech
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.loudness import (
@@ -22,6 +20,8 @@ from gesturecast.model.features.loudness import (
     normalize_loudness,
     process_many,
 )
+from helpers.chunks import next_chunks
+from helpers.data import real_speech
 
 SR = 16000
 

@@ -57,11 +57,13 @@ def test_pose_transforms_equal_the_offline_motion_on_a_real_clip(data_dir: Path)
     roots = [integrator.step(f) for f in features]
     root_rotations, root_positions = np.stack([r for r, _ in roots]), np.stack([p for _, p in roots])
     rotations, positions, world_matrices, world_positions, _, _ = pose_transforms(
-        features, layout, skeleton, root_rotations, root_positions)
+        features, layout, skeleton, root_rotations, root_positions
+    )
     world_rotations, world = offline.world()
     np.testing.assert_allclose(positions, offline.positions, atol=1e-9)
     np.testing.assert_allclose(np.abs(np.sum(rotations * offline.rotations, axis=-1)), 1.0, atol=1e-9)
     np.testing.assert_allclose(world_positions, world, atol=1e-9)
-    np.testing.assert_allclose(np.abs(np.sum(quat_from_matrix(world_matrices) * world_rotations, axis=-1)), 1.0,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.abs(np.sum(quat_from_matrix(world_matrices) * world_rotations, axis=-1)), 1.0, atol=1e-9
+    )
     assert np.ptp(world, axis=0).max() > 1.0  # the clip moves: the comparison covers real motion

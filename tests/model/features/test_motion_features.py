@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.features.motion_decoding import features_to_motion, features_to_world
 from gesturecast.model.features.motion_features import (
@@ -19,6 +18,7 @@ from gesturecast.model.features.motion_features import (
     rest_pose,
     root_trajectory,
 )
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_inv, quat_mul
 from gesturecast.model.geometry.skeleton import END_PATTERNS, FINGER_PATTERNS, Motion, Skeleton, drop_joints_matching
 
@@ -39,8 +39,10 @@ def _moved(motion: Motion, yaw: float, shift: np.ndarray) -> Motion:
     return Motion(motion.skeleton, rotations, positions, motion.fps)
 
 
-@pytest.mark.parametrize(("name", "frames", "root"), [("bvh/test_freebvh.bvh", 69, "mixamorig:Spine2"),
-                                                      ("bvh/test_mocapbank.bvh", 455, "Chest2")])
+@pytest.mark.parametrize(
+    ("name", "frames", "root"),
+    [("bvh/test_freebvh.bvh", 69, "mixamorig:Spine2"), ("bvh/test_mocapbank.bvh", 455, "Chest2")],
+)
 def test_real_clip_round_trip_within_half_a_centimetre(data_dir: Path, name: str, frames: int, root: str) -> None:
     motion = drop_joints_matching(read_bvh(data_dir / name), FINGER_PATTERNS + END_PATTERNS)
     features, layout = motion_to_features(motion)
@@ -111,8 +113,14 @@ def test_torch_decoding_is_differentiable(mocap: Motion) -> None:
 
 def test_layout_slices_tile_the_vector() -> None:
     layout = FeatureLayout(5)
-    groups = [layout.positions, layout.rotations, layout.velocities, layout.angular_velocities,
-              layout.root_velocity, layout.root_angular_velocity]
+    groups = [
+        layout.positions,
+        layout.rotations,
+        layout.velocities,
+        layout.angular_velocities,
+        layout.root_velocity,
+        layout.root_angular_velocity,
+    ]
     covered = np.concatenate([np.arange(layout.dim)[g] for g in groups])
     np.testing.assert_array_equal(covered, np.arange(layout.dim))
     assert layout.dim == 81 and FeatureLayout.from_dict(layout.to_dict()) == layout

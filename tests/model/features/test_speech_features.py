@@ -13,11 +13,9 @@ import numpy as np
 import pytest
 import soundfile as sf
 import soxr
-from helpers.chunks import next_chunks
-from helpers.data import real_speech
 
-from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.speech_features import (
     LOG_EPS,
     SpeechFeatureConfig,
@@ -30,6 +28,8 @@ from gesturecast.model.features.speech_features import (
     samples_needed,
     speech_features,
 )
+from helpers.chunks import next_chunks
+from helpers.data import real_speech
 
 TOL = {"rtol": 1e-5, "atol": 1e-5}
 CFG = SpeechFeatureConfig()

@@ -5,12 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import soundfile as sf
-from helpers.data import read_phone_label, room_tone
 
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.features.transcripts import (
-    Word, read_json, read_textgrid, read_tsv, read_words, speech_segments_from_energy, speech_segments_from_words,
+    Word,
+    read_json,
+    read_textgrid,
+    read_tsv,
+    read_words,
+    speech_segments_from_energy,
+    speech_segments_from_words,
 )
+from helpers.data import read_phone_label, room_tone
 
 
 def test_zeggs_textgrid(zeggs_dir):
@@ -52,7 +58,10 @@ def test_energy_vad_on_real_speech_agrees_with_transcript(data_dir):
     by_words = speech_segments_from_words(words, len(x) / sr)
     by_energy = speech_segments_from_energy(x, sr)
     grid = np.arange(0, len(x) / sr, 0.01)
-    inside = lambda segs: np.any([(grid >= a) & (grid < b) for a, b in segs], axis=0)
+
+    def inside(segments: list[tuple[float, float]]) -> np.ndarray:
+        return np.any([(grid >= a) & (grid < b) for a, b in segments], axis=0)
+
     agreement = np.mean(inside(by_words) == inside(by_energy))
     assert agreement > 0.85
 
@@ -66,14 +75,17 @@ def test_tsv_and_json(tmp_path):
     assert read_json(js) == [Word(0.1, 0.3, "hi")]
 
 
-@pytest.mark.parametrize("name, content, reader", [
-    ("bad.tsv", "0.5\t0.9\thello\nabc\t1\tx\n", read_tsv),
-    ("bad.tsv", "0.5 0.9 hello\n", read_tsv),
-    ("bad.json", "{not json", read_json),
-    ("bad.json", '[{"start": "x"}]', read_json),
-    ("bad.TextGrid", "hello", read_textgrid),
-    ("bad.txt", "", read_words),
-])
+@pytest.mark.parametrize(
+    "name, content, reader",
+    [
+        ("bad.tsv", "0.5\t0.9\thello\nabc\t1\tx\n", read_tsv),
+        ("bad.tsv", "0.5 0.9 hello\n", read_tsv),
+        ("bad.json", "{not json", read_json),
+        ("bad.json", '[{"start": "x"}]', read_json),
+        ("bad.TextGrid", "hello", read_textgrid),
+        ("bad.txt", "", read_words),
+    ],
+)
 def test_bad_files_name_the_file(tmp_path, name, content, reader):
     path = tmp_path / name
     path.write_text(content)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.geometry.rotations import quat_to_matrix
 from gesturecast.model.geometry.skeleton import Motion, Skeleton
 
@@ -75,7 +75,7 @@ def _independent_fk(path: Path, skeleton: Skeleton) -> np.ndarray:
     world: list[np.ndarray] = []
     column = 0
     for j, names in enumerate(skeleton.channels):
-        values = raw[:, column:column + len(names)]
+        values = raw[:, column : column + len(names)]
         column += len(names)
         local = np.tile(np.eye(4), (frames, 1, 1))
         local[:, :3, 3] = skeleton.offsets[j]

@@ -38,8 +38,9 @@ def test_ten_thousand_deep_chain_is_refused_not_a_recursion_error(tmp_path: Path
     depth = 10_000
     opening = "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\n" for i in range(depth))
     path = tmp_path / "deep.bvh"
-    path.write_text(f"HIERARCHY\n{_ROOT}{opening}" + "}\n" * (depth + 1) + "MOTION\nFrames: 1\nFrame Time: 0.1\n"
-                    + _FRAME)
+    path.write_text(
+        f"HIERARCHY\n{_ROOT}{opening}" + "}\n" * (depth + 1) + "MOTION\nFrames: 1\nFrame Time: 0.1\n" + _FRAME
+    )
     _refused(path, f"joints nested more than {MAX_DEPTH} deep")
 
 

@@ -9,9 +9,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from gesturecast.model.geometry import rotations as rot
 from gesturecast.model.core.arrays import namespace
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.geometry import rotations as rot
 
 ORDERS = rot.EULER_ORDERS
 TOL = dict(atol=1e-12, rtol=0)
@@ -257,14 +257,24 @@ def _cases(rng: np.random.Generator) -> list[tuple[str, object, tuple]]:
     angles = rng.uniform(-3, 3, size=(6, 5, 3))
     m, sixd = rot.quat_to_matrix(q), rng.normal(size=(6, 5, 6))
     cases = [
-        ("mul", rot.quat_mul, (q, q2)), ("inv", rot.quat_inv, (q,)), ("normalize", rot.quat_normalize, (3 * q,)),
-        ("apply", rot.quat_apply, (q, v)), ("slerp", rot.quat_slerp, (q, q2, rng.uniform(size=(6, 5)))),
-        ("from_matrix", rot.quat_from_matrix, (m,)), ("to_matrix", rot.quat_to_matrix, (q,)),
-        ("axis_angle", rot.quat_from_axis_angle, (v, angles[..., 0])), ("log", rot.quat_log, (q,)),
-        ("exp", rot.quat_exp, (v,)), ("between", rot.quat_between, (u, v)), ("unroll", rot.quat_unroll, (q,)),
-        ("to_sixd", rot.quat_to_sixd, (q,)), ("sixd_to_quat", rot.sixd_to_quat, (sixd,)),
-        ("matrix_to_sixd", rot.matrix_to_sixd, (m,)), ("sixd_to_matrix", rot.sixd_to_matrix, (sixd,)),
-        ("to_xyzw", rot.quat_to_xyzw, (q,)), ("from_xyzw", rot.quat_from_xyzw, (q,)),
+        ("mul", rot.quat_mul, (q, q2)),
+        ("inv", rot.quat_inv, (q,)),
+        ("normalize", rot.quat_normalize, (3 * q,)),
+        ("apply", rot.quat_apply, (q, v)),
+        ("slerp", rot.quat_slerp, (q, q2, rng.uniform(size=(6, 5)))),
+        ("from_matrix", rot.quat_from_matrix, (m,)),
+        ("to_matrix", rot.quat_to_matrix, (q,)),
+        ("axis_angle", rot.quat_from_axis_angle, (v, angles[..., 0])),
+        ("log", rot.quat_log, (q,)),
+        ("exp", rot.quat_exp, (v,)),
+        ("between", rot.quat_between, (u, v)),
+        ("unroll", rot.quat_unroll, (q,)),
+        ("to_sixd", rot.quat_to_sixd, (q,)),
+        ("sixd_to_quat", rot.sixd_to_quat, (sixd,)),
+        ("matrix_to_sixd", rot.matrix_to_sixd, (m,)),
+        ("sixd_to_matrix", rot.sixd_to_matrix, (sixd,)),
+        ("to_xyzw", rot.quat_to_xyzw, (q,)),
+        ("from_xyzw", rot.quat_from_xyzw, (q,)),
     ]
     for order in ORDERS:
         cases += [

@@ -10,17 +10,17 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.rotations import quat_to_matrix
 from gesturecast.model.geometry.skeleton import (
-    forward_kinematics_matrices,
     END_PATTERNS,
     FINGER_PATTERNS,
     Motion,
     Skeleton,
     drop_joints_matching,
     forward_kinematics,
+    forward_kinematics_matrices,
     joints_matching,
     resample,
     restore_joints,
@@ -80,7 +80,8 @@ def test_matrix_fk_equals_quaternion_fk_in_numpy_and_torch() -> None:
     np.testing.assert_allclose(matrices, quat_to_matrix(world_rot), atol=1e-12)
     np.testing.assert_allclose(positions, world_pos, atol=1e-10)
     torch_matrices, torch_positions = forward_kinematics_matrices(
-        torch.tensor(quat_to_matrix(motion.rotations)), torch.tensor(motion.positions), parents)
+        torch.tensor(quat_to_matrix(motion.rotations)), torch.tensor(motion.positions), parents
+    )
     np.testing.assert_allclose(torch_matrices.numpy(), matrices, atol=1e-12)
     np.testing.assert_allclose(torch_positions.numpy(), positions, atol=1e-10)
 

@@ -9,17 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from helpers.data import real_speech
-
-from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.inference.generate import generate_features
 from gesturecast.model.features.motion_decoding import features_to_world
-from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.inference.int8 import is_quantized, quantize_model
-from gesturecast.stream.cli import main
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.inference.backends import make_step_backend
+from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.inference.int8 import is_quantized, quantize_model
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.stream.cli import main
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
+from helpers.data import real_speech
 
 #: Documented bound (docs/performance.md): root-space joint-position MAE of int8 vs fp32, cm.
 INT8_MAE_CM = 0.5
@@ -109,8 +108,21 @@ def test_unknown_backend_or_precision_is_a_clear_error(model):
 @pytest.mark.parametrize("flags", [["--precision", "int8"], ["--backend", "torch"]])
 def test_stream_cli_runs_with_int8_or_the_torch_backend(trained_run, data_dir, tmp_path, flags):
     out = tmp_path / "poses.bvh"
-    code = main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech" / "arctic_a0007.wav"),
-                 "--fast", *flags, "--record", str(out), "--duration", "2"])
+    code = main(
+        [
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech" / "arctic_a0007.wav"),
+            "--fast",
+            *flags,
+            "--record",
+            str(out),
+            "--duration",
+            "2",
+        ]
+    )
     assert code == 0
     motion = read_bvh(out)
     assert motion.num_frames >= 60 and np.isfinite(motion.positions).all()

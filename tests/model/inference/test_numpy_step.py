@@ -11,17 +11,23 @@ import torch
 from threadpoolctl import threadpool_info
 from torch import nn
 
-from helpers.data import real_speech
-
-from gesturecast.model.nets.config import load_config
-from gesturecast.model.features.motion_decoding import features_to_world
-from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.inference.numpy_step import (ROWWISE_MAX_ROWS, ROWWISE_MIN_WEIGHTS, NumpyStepModel, PackedGRUCell,
-                                      PackedLinear, pack_model, product)
-from gesturecast.model.inference.pretrained import PretrainedModel, default_model_path
-from gesturecast.model.inference.int8 import is_quantized, quantize_model
-from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.core.threads import set_threads
+from gesturecast.model.features.motion_decoding import features_to_world
+from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
+from gesturecast.model.inference.int8 import is_quantized, quantize_model
+from gesturecast.model.inference.numpy_step import (
+    ROWWISE_MAX_ROWS,
+    ROWWISE_MIN_WEIGHTS,
+    NumpyStepModel,
+    PackedGRUCell,
+    PackedLinear,
+    pack_model,
+    product,
+)
+from gesturecast.model.inference.pretrained import PretrainedModel, default_model_path
+from gesturecast.model.nets.config import load_config
+from gesturecast.model.nets.networks import GestureModel
+from helpers.data import real_speech
 
 POSE_DIM = 48
 
@@ -74,8 +80,14 @@ def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -
 
 def _leaves(state) -> list[torch.Tensor]:
     """The tensors of a GestureState, in a fixed order."""
-    return [state.speech.conv_1.buffer, state.speech.conv_2.buffer, state.generator.hidden, state.generator.prev,
-            state.generator.gamma, state.generator.beta]
+    return [
+        state.speech.conv_1.buffer,
+        state.speech.conv_2.buffer,
+        state.generator.hidden,
+        state.generator.prev,
+        state.generator.gamma,
+        state.generator.beta,
+    ]
 
 
 def test_product_is_the_matrix_product_for_every_batch_size() -> None:
@@ -92,8 +104,9 @@ def test_product_is_the_matrix_product_for_every_batch_size() -> None:
 
 
 @pytest.mark.parametrize("model_name", ["model", "wide_model"])
-def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(model_name: str,
-                                                                      request: pytest.FixtureRequest) -> None:
+def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(
+    model_name: str, request: pytest.FixtureRequest
+) -> None:
     model = request.getfixturevalue(model_name)
     packed = pack_model(model)
     numpy_model = NumpyStepModel(packed)

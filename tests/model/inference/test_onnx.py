@@ -8,25 +8,27 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("onnx", reason="onnx is not installed (the dev extras install it: pip install -e \".[dev]\")")
-pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the dev extras install it: pip install -e \".[dev]\")")
+pytest.importorskip("onnx", reason='onnx is not installed (the dev extras install it: pip install -e ".[dev]")')
+pytest.importorskip(
+    "onnxruntime", reason='onnxruntime is not installed (the dev extras install it: pip install -e ".[dev]")'
+)
 
 import onnx  # noqa: E402
-from helpers.data import real_speech  # noqa: E402
 
-from gesturecast.model.geometry.bvh import read_bvh  # noqa: E402
 from gesturecast.model.core.errors import GesturecastError, InputFileError  # noqa: E402
 from gesturecast.model.features.motion_decoding import features_to_world  # noqa: E402
-from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
-from gesturecast.model.inference.pretrained import PretrainedModel  # noqa: E402
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features  # noqa: E402
+from gesturecast.model.geometry.bvh import read_bvh  # noqa: E402
+from gesturecast.model.inference.backends import make_step_backend  # noqa: E402
+from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
+from gesturecast.model.inference.onnx_runtime import OnnxStepBackend  # noqa: E402
+from gesturecast.model.inference.pretrained import PretrainedModel  # noqa: E402
+from gesturecast.stream.cli import main  # noqa: E402
 from gesturecast.stream.tools.bench.batching import BATCHES  # noqa: E402
 from gesturecast.stream.tools.bench.frame_costs import COMPONENTS  # noqa: E402
 from gesturecast.stream.tools.bench.run import VARIANTS  # noqa: E402
 from gesturecast.stream.tools.bench.targets import target_checks  # noqa: E402
-from gesturecast.stream.cli import main  # noqa: E402
-from gesturecast.model.inference.backends import make_step_backend  # noqa: E402
-from gesturecast.model.inference.onnx_runtime import OnnxStepBackend  # noqa: E402
+from helpers.data import real_speech  # noqa: E402
 
 #: ONNX vs torch step, normalised pose features, over 300 frames.
 STEP_PARITY = 1e-4
@@ -169,8 +171,22 @@ def test_onnx_backend_errors_are_clear(model, tmp_path):
 
 def test_stream_cli_runs_with_the_onnx_backend(trained_run, data_dir, tmp_path):
     out = tmp_path / "onnx.bvh"
-    code = main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech" / "arctic_a0007.wav"),
-                 "--fast", "--backend", "onnx", "--record", str(out), "--duration", "2"])
+    code = main(
+        [
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech" / "arctic_a0007.wav"),
+            "--fast",
+            "--backend",
+            "onnx",
+            "--record",
+            str(out),
+            "--duration",
+            "2",
+        ]
+    )
     assert code == 0
     motion = read_bvh(out)
     assert motion.num_frames >= 60 and np.isfinite(motion.positions).all()
@@ -199,7 +215,11 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
         assert set(batched["steps"]) == {str(b) for b in BATCHES}
         for cost in batched["steps"].values():
             _check_cost(cost)
-        for key in ("streams_at_30fps", "streams_at_30fps_with_per_stream_work", "streams_at_30fps_with_batched_decode"):
+        for key in (
+            "streams_at_30fps",
+            "streams_at_30fps_with_per_stream_work",
+            "streams_at_30fps_with_batched_decode",
+        ):
             assert batched[key] in (0, *BATCHES)
         launch = report["launch"][name]
         assert 0 < launch["first_pose_s"] and launch["rss_mb"] > 50
@@ -218,15 +238,28 @@ def test_bench_quick_writes_every_figure(tmp_path, capsys):
     assert report["process"]["peak_rss_mb"] >= report["process"]["rss_mb"] > 0
     checks = report["targets"]["checks"]
     assert report["targets"]["applies"] is False
-    assert set(checks) == {"generator_p50_ms_fp32_numpy", "generator_p50_ms_fp32", "generator_p50_ms_int8",
-                           "frame_p99_ms_fp32_numpy", "frame_p99_ms_fp32", "frame_p99_ms_fp32_onnx",
-                           "streams_int8", "streams_fp32_numpy", "streams_fp32", "offline_x_real_time"}
+    assert set(checks) == {
+        "generator_p50_ms_fp32_numpy",
+        "generator_p50_ms_fp32",
+        "generator_p50_ms_int8",
+        "frame_p99_ms_fp32_numpy",
+        "frame_p99_ms_fp32",
+        "frame_p99_ms_fp32_onnx",
+        "streams_int8",
+        "streams_fp32_numpy",
+        "streams_fp32",
+        "offline_x_real_time",
+    }
     assert len(report["load_average_start"]) == len(report["load_average_end"]) == 3
 
 
 def test_the_default_model_is_held_to_its_own_targets() -> None:
     avatars = {name: {"streams_at_30fps": n} for name, n in (("numpy", 48), ("fp32", 64), ("int8", 100))}
-    frame = {"numpy": {"frame": {"p99_ms": 1.9}}, "fp32": {"frame": {"p99_ms": 2.5}}, "onnx": {"frame": {"p99_ms": 1.8}}}
+    frame = {
+        "numpy": {"frame": {"p99_ms": 1.9}},
+        "fp32": {"frame": {"p99_ms": 2.5}},
+        "onnx": {"frame": {"p99_ms": 1.8}},
+    }
     report = {"model": {"config": "default"}, "frame": frame, "avatars": avatars, "offline": {}}
     targets = target_checks(report)
     assert targets["stated_for"] == "default" and targets["applies"]

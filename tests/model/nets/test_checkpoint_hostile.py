@@ -43,7 +43,7 @@ def test_a_bit_flip_inside_a_tensor_is_refused(tmp_path: Path, content: dict[str
     with zipfile.ZipFile(path) as archive:
         member = max(archive.infolist(), key=lambda info: info.file_size)
     raw = bytearray(path.read_bytes())
-    name_length, extra_length = struct.unpack("<HH", raw[member.header_offset + 26:member.header_offset + 30])
+    name_length, extra_length = struct.unpack("<HH", raw[member.header_offset + 26 : member.header_offset + 30])
     data_start = member.header_offset + 30 + name_length + extra_length
     raw[data_start + member.file_size // 2] ^= 0x10
     path.write_bytes(bytes(raw))
@@ -59,6 +59,7 @@ def _first_weight(value: float) -> Callable[[dict[str, Any]], None]:
     def change(c: dict[str, Any]) -> None:
         name = next(iter(c["state_dict"]))
         c["state_dict"][name] = c["state_dict"][name].clone().flatten().index_fill(0, torch.tensor([0]), value)
+
     return change
 
 
@@ -83,8 +84,9 @@ DOCTORED = [
 
 
 @pytest.mark.parametrize(("name", "change", "problem"), DOCTORED, ids=[row[0] for row in DOCTORED])
-def test_doctored_numbers_are_refused(tmp_path: Path, content: dict[str, Any], name: str,
-                                      change: Callable[[dict[str, Any]], None], problem: str) -> None:
+def test_doctored_numbers_are_refused(
+    tmp_path: Path, content: dict[str, Any], name: str, change: Callable[[dict[str, Any]], None], problem: str
+) -> None:
     doctored = copy.deepcopy(content)
     change(doctored)
     path = tmp_path / f"{name}.pt"

@@ -14,15 +14,34 @@ from gesturecast.model.nets.config import ModelConfig, load_config, shipped_conf
 def test_paper_config_holds_the_paper_sizes() -> None:
     cfg = load_config("paper")
     assert cfg.name == "paper"
-    assert (cfg.speech_encoder.in_dim, cfg.speech_encoder.channels, cfg.speech_encoder.kernel_1,
-            cfg.speech_encoder.kernel_2, cfg.speech_encoder.out_dim, cfg.speech_encoder.dropout) == (81, 64, 3, 31, 64, 0.2)
+    assert (
+        cfg.speech_encoder.in_dim,
+        cfg.speech_encoder.channels,
+        cfg.speech_encoder.kernel_1,
+        cfg.speech_encoder.kernel_2,
+        cfg.speech_encoder.out_dim,
+        cfg.speech_encoder.dropout,
+    ) == (81, 64, 3, 31, 64, 0.2)
     assert cfg.speech_encoder.receptive_field == 33
-    assert (cfg.style_encoder.conv_channels, cfg.style_encoder.kernel, cfg.style_encoder.gru_size,
-            cfg.style_encoder.latent_dim, cfg.style_encoder.dropout) == (512, 3, 512, 64, 0.2)
+    assert (
+        cfg.style_encoder.conv_channels,
+        cfg.style_encoder.kernel,
+        cfg.style_encoder.gru_size,
+        cfg.style_encoder.latent_dim,
+        cfg.style_encoder.dropout,
+    ) == (512, 3, 512, 64, 0.2)
     assert (cfg.generator.gru_size, cfg.generator.layers) == (1024, 2)
     train = cfg.train
-    assert (train.lr, train.lr_decay, train.decay_every, train.batch, train.window, train.style_min,
-            train.style_max, train.steps) == (1e-4, 0.995, 1000, 32, 128, 128, 256, 100000)
+    assert (
+        train.lr,
+        train.lr_decay,
+        train.decay_every,
+        train.batch,
+        train.window,
+        train.style_min,
+        train.style_max,
+        train.steps,
+    ) == (1e-4, 0.995, 1000, 32, 128, 128, 256, 100000)
     assert (cfg.data.root_joint, cfg.data.fps) == ("Spine2", 30)
 
 
@@ -33,11 +52,18 @@ def test_paper_file_equals_the_dataclass_defaults() -> None:
 def test_small_and_default_configs() -> None:
     small = load_config("small")
     assert small.name == "small"
-    assert (small.style_encoder.conv_channels, small.style_encoder.gru_size, small.generator.gru_size) == (128, 128, 256)
+    assert (small.style_encoder.conv_channels, small.style_encoder.gru_size, small.generator.gru_size) == (
+        128,
+        128,
+        256,
+    )
     assert small.speech_encoder == load_config("paper").speech_encoder
     default = load_config("default")
     assert (default.speech_encoder, default.style_encoder, default.generator) == (
-        small.speech_encoder, small.style_encoder, small.generator)
+        small.speech_encoder,
+        small.style_encoder,
+        small.generator,
+    )
     assert default.name == "default" and default.data.root_joint == "Chest"  # the procedural humanoid's spine
     assert {"paper", "small", "default"} <= set(shipped_configs())
 
@@ -81,14 +107,17 @@ def test_bad_toml_names_the_file_and_line(tmp_path: Path) -> None:
     assert str(caught.value).startswith(f"{path}:2: invalid TOML")
 
 
-@pytest.mark.parametrize("text, problem", [
-    ("[generator]\ngru_size = \"big\"\n", "'generator.gru_size' must be an integer"),
-    ("[generator]\nlayers = 1.5\n", "'generator.layers' must be an integer"),
-    ("[data]\ndrop = \"*End\"\n", "'data.drop' must be a list of strings"),
-    ("[train]\nwindow = 300\n", "window <= style_min"),
-    ("[speech_encoder]\ndropout = 1.0\n", "dropout must be in"),
-    ("generator = 3\n", "'generator' must be a table"),
-])
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ('[generator]\ngru_size = "big"\n', "'generator.gru_size' must be an integer"),
+        ("[generator]\nlayers = 1.5\n", "'generator.layers' must be an integer"),
+        ('[data]\ndrop = "*End"\n', "'data.drop' must be a list of strings"),
+        ("[train]\nwindow = 300\n", "window <= style_min"),
+        ("[speech_encoder]\ndropout = 1.0\n", "dropout must be in"),
+        ("generator = 3\n", "'generator' must be a table"),
+    ],
+)
 def test_bad_values_are_input_errors(tmp_path: Path, text: str, problem: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text, encoding="utf-8")

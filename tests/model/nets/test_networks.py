@@ -7,8 +7,8 @@ import copy
 import pytest
 import torch
 
-from gesturecast.model.nets.config import load_config
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import (
     CausalConv1d,
     GestureModel,
@@ -213,10 +213,12 @@ def _linear(n_in: int, n_out: int) -> int:
 def test_paper_parameter_counts_match_the_layer_formulas() -> None:
     d = 411
     speech = _conv(3, 81, 64) + _conv(31, 64, 64) + _linear(64, 64)
-    style = (_conv(3, d, 512) + 2 * 512 + _conv(3, 512, 512) + 2 * 512
-             + 2 * _gru(512, 512) + _linear(1024, 2 * 64))
-    generator = (_gru(64 + d, 1024) + _gru(1024, 1024)
-                 + 2 * _linear(64, 2 * 1024) + _linear(1024, d))
+    style = _conv(3, d, 512) + 2 * 512 + _conv(3, 512, 512) + 2 * 512 + 2 * _gru(512, 512) + _linear(1024, 2 * 64)
+    generator = _gru(64 + d, 1024) + _gru(1024, 1024) + 2 * _linear(64, 2 * 1024) + _linear(1024, d)
     counts = parameter_counts(GestureModel(load_config("paper"), d))
-    assert counts == {"speech_encoder": speech, "style_encoder": style, "generator": generator,
-                      "total": speech + style + generator}
+    assert counts == {
+        "speech_encoder": speech,
+        "style_encoder": style,
+        "generator": generator,
+        "total": speech + style + generator,
+    }

@@ -13,10 +13,10 @@ import librosa
 import numpy as np
 import pytest
 import soundfile as sf
-from helpers.prerequisites import missing
 
-from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.transcripts import read_words
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
 from gesturecast.model.geometry.rotations import quat_identity
 from gesturecast.model.geometry.skeleton import forward_kinematics
@@ -31,7 +31,7 @@ from gesturecast.model.synth.speech import (
     synthesize_speech,
 )
 from gesturecast.model.synth.style import AXES, PRESETS, Style, measure_style, preset, sample_style
-from gesturecast.model.features.transcripts import read_words
+from helpers.prerequisites import missing
 
 SR = 16000
 
@@ -54,8 +54,9 @@ def _speech_in_child(seed: int, duration: float, **options):
     _espeak_or_skip()
     for attempt in range(3):
         executor = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-        future = executor.submit(synthesize_speech, np.random.default_rng(seed), duration,
-                                 VoiceParams("en-us", 165, 50, 60), **options)
+        future = executor.submit(
+            synthesize_speech, np.random.default_rng(seed), duration, VoiceParams("en-us", 165, 50, 60), **options
+        )
         try:
             return future.result(timeout=120)
         except (BrokenProcessPool, TimeoutError):
@@ -89,10 +90,11 @@ def _db(x: np.ndarray) -> float:
 
 
 def _samples(audio: np.ndarray, start: float, end: float) -> np.ndarray:
-    return audio[int(round(start * SR)): int(round(end * SR))]
+    return audio[int(round(start * SR)) : int(round(end * SR))]
 
 
 # --- skeleton -----------------------------------------------------------------------------------------------
+
 
 def test_humanoid_is_a_tpose_facing_z_with_adult_proportions():
     skeleton = humanoid_skeleton()
@@ -110,6 +112,7 @@ def test_humanoid_is_a_tpose_facing_z_with_adult_proportions():
 
 
 # --- speech -------------------------------------------------------------------------------------------------
+
 
 def test_words_are_ordered_inside_the_audio_and_voiced(speech):
     words = speech.words
@@ -164,6 +167,7 @@ def test_missing_espeak_gives_the_clear_error(tmp_path, monkeypatch):
 
 # --- style --------------------------------------------------------------------------------------------------
 
+
 def test_presets_and_sampling_stay_in_range():
     assert {"neutral", "calm", "energetic", "orator", "tired"} <= set(PRESETS)
     rng = np.random.default_rng(0)
@@ -190,6 +194,7 @@ def test_each_style_axis_moves_its_statistic(axis, speech, phrases):
 
 
 # --- motion -------------------------------------------------------------------------------------------------
+
 
 def test_strokes_land_on_audio_onsets_and_phases_are_ordered(speech, phrases):
     motion, events, _ = synthesize_motion(speech.audio, SR, phrases, preset("energetic"), np.random.default_rng(5))
@@ -238,6 +243,7 @@ def test_same_speech_different_seeds_give_different_motion(speech, phrases):
 
 # --- corpus -------------------------------------------------------------------------------------------------
 
+
 def _tree(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
@@ -261,7 +267,10 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
     for name, take in manifest["takes"].items():
         assert set(take["style"]) == set(AXES) and take["style_label"] == styles[name]
         assert {"voice", "rate", "pitch", "pitch_range", "seed", "phrases", "pauses", "events"} <= set(take)
-        assert all(set(e) >= {"kind", "prep_start", "stroke_start", "stroke_end", "hold_end", "retract_end"} for e in take["events"])
+        assert all(
+            set(e) >= {"kind", "prep_start", "stroke_start", "stroke_end", "hold_end", "retract_end"}
+            for e in take["events"]
+        )
         audio, rate = sf.read(tmp_path / "a" / f"{name}.wav")
         assert rate == SR and audio.ndim == 1 and sf.info(str(tmp_path / "a" / f"{name}.wav")).subtype == "PCM_16"
         motion = read_bvh(tmp_path / "a" / f"{name}.bvh")
@@ -275,8 +284,16 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
 
 def test_takes_per_style_share_one_style_with_different_speech(tmp_path):
     _espeak_or_skip()
-    synthesize_corpus(tmp_path / "a", 0.4, seed=4, take_seconds=6.0, labels=("calm", "random"), takes_per_style=2,
-                      show_progress=False, workers=1)
+    synthesize_corpus(
+        tmp_path / "a",
+        0.4,
+        seed=4,
+        take_seconds=6.0,
+        labels=("calm", "random"),
+        takes_per_style=2,
+        show_progress=False,
+        workers=1,
+    )
     manifest = json.loads((tmp_path / "a" / MANIFEST).read_text())
     takes = [manifest["takes"][f"synth_{i:04d}"] for i in range(4)]
     assert manifest["takes_per_style"] == 2

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gesturecast.model.training.dataset import PreparedData, Take, WindowSampler
 from gesturecast.model.features.motion_features import Normalizer
+from gesturecast.model.training.dataset import PreparedData, Take, WindowSampler
 
 WINDOW, STYLE_MIN, STYLE_MAX = 16, 16, 24
 
@@ -22,8 +22,9 @@ def _data(segments: tuple[tuple[int, int], ...], frames: int = 400) -> PreparedD
 
 def _sampler(data: PreparedData, style_clip: str) -> WindowSampler:
     identity = Normalizer(np.zeros(2), np.ones(2))
-    return WindowSampler(data, WINDOW, STYLE_MIN, STYLE_MAX, Normalizer(np.zeros(3), np.ones(3)), identity, seed=0,
-                         style_clip=style_clip)
+    return WindowSampler(
+        data, WINDOW, STYLE_MIN, STYLE_MAX, Normalizer(np.zeros(3), np.ones(3)), identity, seed=0, style_clip=style_clip
+    )
 
 
 def _spans(batch: dict) -> list[tuple[int, int, int, int]]:

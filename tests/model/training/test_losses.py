@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from gesturecast.model.training.losses import mirror_agreement, motion_profiles, pose_profiles, turn_speeds
 from gesturecast.model.features.motion_features import FeatureLayout
 from gesturecast.model.geometry.rotations import matrix_to_sixd
+from gesturecast.model.training.losses import mirror_agreement, motion_profiles, pose_profiles, turn_speeds
 
 FPS = 30.0
 
@@ -86,9 +86,11 @@ def test_mirror_agreement_of_mirrored_parallel_and_independent_hands() -> None:
     wave = torch.sin(2.0 * torch.pi * t)
     zero = torch.zeros_like(wave)
     left = torch.stack([wave, zero, zero], dim=-1)
-    cases = {"mirrored": (torch.stack([-wave, zero, zero], dim=-1), 1.0),
-             "parallel": (left, -1.0),
-             "independent": (torch.stack([zero, wave, zero], dim=-1), 0.0)}
+    cases = {
+        "mirrored": (torch.stack([-wave, zero, zero], dim=-1), 1.0),
+        "parallel": (left, -1.0),
+        "independent": (torch.stack([zero, wave, zero], dim=-1), 0.0),
+    }
     for name, (right, expected) in cases.items():
         world = torch.stack([left, right], dim=1)[None]  # (1, T, 2, 3)
         value = mirror_agreement(world, [0], [1], FPS, lateral_axis=0)

@@ -13,8 +13,6 @@ import soundfile as sf
 import torch
 from bvh import Bvh  # an independent BVH reader from PyPI
 
-from helpers.corpus import STYLE, TAKE, TRAIN_STEPS
-
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.features.transcripts import Word, read_words
 from gesturecast.model.geometry.bvh import read_bvh
@@ -24,6 +22,7 @@ from gesturecast.model.training.dataset import PreparedData
 from gesturecast.model.training.prepare import PrepareOptions, prepare_dataset
 from gesturecast.model.training.train import train, with_overrides
 from gesturecast.stream.cli import main
+from helpers.corpus import STYLE, TAKE, TRAIN_STEPS
 
 
 def _metrics(run: Path) -> list[dict]:
@@ -34,12 +33,16 @@ def _write_textgrid(path: Path, words: list[Word], duration: float) -> None:
     """Praat's long text format, one interval tier `words`: the words and the empty intervals between them."""
     edges = [0.0] + [t for w in words for t in (w.start, w.end)] + [duration]
     texts = [t for w in words for t in ("", w.text)] + [""]
-    intervals = "".join(f"        intervals [{i + 1}]:\n            xmin = {a}\n            xmax = {b}\n"
-                        f'            text = "{t}"\n' for i, (a, b, t) in enumerate(zip(edges, edges[1:], texts)))
-    path.write_text(f'File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = {duration}\n'
-                    f"tiers? <exists>\nsize = 1\nitem []:\n    item [1]:\n        class = \"IntervalTier\"\n"
-                    f'        name = "words"\n        xmin = 0\n        xmax = {duration}\n'
-                    f"        intervals: size = {len(texts)}\n{intervals}")
+    intervals = "".join(
+        f'        intervals [{i + 1}]:\n            xmin = {a}\n            xmax = {b}\n            text = "{t}"\n'
+        for i, (a, b, t) in enumerate(zip(edges, edges[1:], texts))
+    )
+    path.write_text(
+        f'File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = {duration}\n'
+        f'tiers? <exists>\nsize = 1\nitem []:\n    item [1]:\n        class = "IntervalTier"\n'
+        f'        name = "words"\n        xmin = 0\n        xmax = {duration}\n'
+        f"        intervals: size = {len(texts)}\n{intervals}"
+    )
 
 
 def test_prepared_take(synth_take, prepared_take):
@@ -73,8 +76,9 @@ def test_transcript_path_cuts_at_word_timings(synth_take, tmp_path):
     first = entry["segments"][0]
     assert words[0].start > 0.2 and first[0] == pytest.approx((words[0].start - 0.1) * 30, abs=1)
     assert len(entry["segments"]) > 1  # pauses over 0.5 s cut
-    prepare_dataset("folder", src, tmp_path / "kept", config,
-                    PrepareOptions(workers=1, min_hand_speed=0, max_silence=float("inf")))
+    prepare_dataset(
+        "folder", src, tmp_path / "kept", config, PrepareOptions(workers=1, min_hand_speed=0, max_silence=float("inf"))
+    )
     manifest = json.loads((tmp_path / "kept/manifest.json").read_text())
     (kept,) = manifest["takes"][0]["segments"]  # every pause kept: one segment from the first word to the last
     assert kept[0] == first[0] and manifest["options"]["max_silence"] is None  # null, not the non-JSON Infinity
@@ -91,8 +95,20 @@ def test_prepare_skips_bad_pairs_and_reports(synth_take, tmp_path, capsys):
     motion_s = read_bvh(src / "short.bvh").duration
     (src / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
     sf.write(src / "broken.wav", np.zeros(1600, dtype=np.float32), 16000)
-    rc = main(["prepare", str(src), "--format", "folder", "--out", str(tmp_path / "out"), "--workers", "1",
-               "--config", "default"])
+    rc = main(
+        [
+            "prepare",
+            str(src),
+            "--format",
+            "folder",
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "1",
+            "--config",
+            "default",
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 1
     assert "skipped short:" in out and "short.wav" in out and f"{motion_s:.2f} s" in out
@@ -104,9 +120,23 @@ def test_prepare_skips_bad_pairs_and_reports(synth_take, tmp_path, capsys):
 def test_training_lowers_the_loss_and_logs_every_term(trained_run):
     records = _metrics(trained_run)
     assert [r["step"] for r in records] == list(range(1, TRAIN_STEPS + 1))
-    for term in ("local_pos", "local_rot", "local_vel", "local_ang_vel", "world_pos", "world_vel", "fd_vel",
-                 "speed_profile", "accel_profile", "place_profile", "turn_profile", "mirror_profile", "facing", "kl",
-                 "loss"):
+    for term in (
+        "local_pos",
+        "local_rot",
+        "local_vel",
+        "local_ang_vel",
+        "world_pos",
+        "world_vel",
+        "fd_vel",
+        "speed_profile",
+        "accel_profile",
+        "place_profile",
+        "turn_profile",
+        "mirror_profile",
+        "facing",
+        "kl",
+        "loss",
+    ):
         assert all(np.isfinite(r[term]) for r in records), term
     losses = [r["loss"] for r in records]
     assert np.mean(losses[-10:]) < np.mean(losses[:10])
@@ -186,9 +216,21 @@ def test_joints_dropped_for_training_come_back_in_the_output(synth_take, data_di
 
 def test_generate_variations_and_exemplar_style(data_dir, synth_take, trained_run, tmp_path):
     out = tmp_path / "var.bvh"
-    args = ["generate", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0009.wav"),
-            "--style", str(synth_take / f"{TAKE}.bvh"), "--out", str(out), "--variations", "2",
-            "--seed", "3"]
+    args = [
+        "generate",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(data_dir / "speech/arctic_a0009.wav"),
+        "--style",
+        str(synth_take / f"{TAKE}.bvh"),
+        "--out",
+        str(out),
+        "--variations",
+        "2",
+        "--seed",
+        "3",
+    ]
     assert main(args) == 0
     a, b = read_bvh(tmp_path / "var_01.bvh"), read_bvh(tmp_path / "var_02.bvh")
     assert not np.allclose(a.rotations, b.rotations)
@@ -201,9 +243,31 @@ def test_distributed_training_under_torchrun(prepared_take, tmp_path):
     import sys
 
     run = tmp_path / "ddp"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone", "-m",
-           "gesturecast.stream.cli", "train", "--config", "small", "--data", str(prepared_take), "--out", str(run),
-           "--max-steps", "3", "--log-every", "1", "--batch", "2", "--threads", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--standalone",
+        "-m",
+        "gesturecast.stream.cli",
+        "train",
+        "--config",
+        "small",
+        "--data",
+        str(prepared_take),
+        "--out",
+        str(run),
+        "--max-steps",
+        "3",
+        "--log-every",
+        "1",
+        "--batch",
+        "2",
+        "--threads",
+        "1",
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.count("model written to") == 1

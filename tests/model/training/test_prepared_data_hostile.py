@@ -38,13 +38,32 @@ def valid(tmp_path_factory: pytest.TempPathFactory) -> Path:
     rng = np.random.default_rng(0)
     takes = []
     for name in ("a", "b"):
-        np.savez_compressed(root / f"shards/{name}.npz", audio=rng.normal(size=(FRAMES, 81)).astype(np.float32),
-                            motion=rng.normal(size=(FRAMES, dim)).astype(np.float32))
-        takes.append({"name": name, "style": "neutral", "shard": f"shards/{name}.npz", "frames": FRAMES,
-                      "segments": [[0, 150], [160, FRAMES]]})
-    write_manifest(root, {"fps": 30, "skeleton": content["skeleton"], "full_skeleton": content["data"]["full_skeleton"],
-                          "layout": content["data"]["layout"], "normalizers": content["normalizers"],
-                          "world_scales": {"position": 10.0, "velocity": 50.0}, "takes": takes})
+        np.savez_compressed(
+            root / f"shards/{name}.npz",
+            audio=rng.normal(size=(FRAMES, 81)).astype(np.float32),
+            motion=rng.normal(size=(FRAMES, dim)).astype(np.float32),
+        )
+        takes.append(
+            {
+                "name": name,
+                "style": "neutral",
+                "shard": f"shards/{name}.npz",
+                "frames": FRAMES,
+                "segments": [[0, 150], [160, FRAMES]],
+            }
+        )
+    write_manifest(
+        root,
+        {
+            "fps": 30,
+            "skeleton": content["skeleton"],
+            "full_skeleton": content["data"]["full_skeleton"],
+            "layout": content["data"]["layout"],
+            "normalizers": content["normalizers"],
+            "world_scales": {"position": 10.0, "velocity": 50.0},
+            "takes": takes,
+        },
+    )
     return root
 
 
@@ -59,8 +78,9 @@ def _take_files(folder: Path, name: str, skeleton: Skeleton, frames: int, rng: n
     sf.write(folder / f"{name}.wav", rng.normal(0, 0.1, frames * 16000 // 30).astype(np.float32), 16000)
 
 
-def test_prepare_skips_a_broken_take_and_prepares_the_good_ones(tmp_path: Path,
-                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_prepare_skips_a_broken_take_and_prepares_the_good_ones(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     content = torch.load(default_model_path(), map_location="cpu", weights_only=True)
     skeleton = Skeleton.from_dict(content["data"]["full_skeleton"])
     src, rng = tmp_path / "src", np.random.default_rng(0)
@@ -68,12 +88,27 @@ def test_prepare_skips_a_broken_take_and_prepares_the_good_ones(tmp_path: Path,
     for name in ("good_a", "good_b"):
         _take_files(src, name, skeleton, 120, rng)
     _take_files(src, "one_frame", skeleton, 1, rng)  # a take too short to have a velocity
-    rc = main(["prepare", str(src), "--format", "folder", "--out", str(tmp_path / "out"), "--config", "default",
-               "--min-hand-speed", "0", "--workers", "1"])
+    rc = main(
+        [
+            "prepare",
+            str(src),
+            "--format",
+            "folder",
+            "--out",
+            str(tmp_path / "out"),
+            "--config",
+            "default",
+            "--min-hand-speed",
+            "0",
+            "--workers",
+            "1",
+        ]
+    )
     err = capsys.readouterr().err
     skips = [line for line in err.splitlines() if line.startswith("skipped")]
-    assert rc == 1 and skips == [f"skipped one_frame: {src / 'one_frame.bvh'}: 1 frame(s) at 30 fps: "
-                                 "a take needs at least 2"], err
+    assert rc == 1 and skips == [
+        f"skipped one_frame: {src / 'one_frame.bvh'}: 1 frame(s) at 30 fps: a take needs at least 2"
+    ], err
     manifest = json.loads((tmp_path / "out" / MANIFEST).read_text())
     assert [t["name"] for t in manifest["takes"]] == ["good_a", "good_b"]
     assert [s["name"] for s in manifest["skipped"]] == ["one_frame"]
@@ -92,6 +127,7 @@ def _edit_manifest(change: Callable[[dict[str, Any]], None]) -> Callable[[Path],
         change(manifest)
         (root / MANIFEST).write_text(json.dumps(manifest))
         return root / MANIFEST
+
     return edit
 
 
@@ -155,8 +191,9 @@ def test_the_valid_folder_loads(valid: Path) -> None:
 
 
 @pytest.mark.parametrize(("name", "damage", "problem"), HOSTILE, ids=[row[0] for row in HOSTILE])
-def test_damaged_folders_are_refused_naming_the_file(valid: Path, tmp_path: Path, name: str,
-                                                     damage: Callable[[Path], Path], problem: str) -> None:
+def test_damaged_folders_are_refused_naming_the_file(
+    valid: Path, tmp_path: Path, name: str, damage: Callable[[Path], Path], problem: str
+) -> None:
     named = damage(_copy(valid, tmp_path))
     with pytest.raises(InputFileError) as caught:
         PreparedData.load(tmp_path / "data")
@@ -166,8 +203,21 @@ def test_damaged_folders_are_refused_naming_the_file(valid: Path, tmp_path: Path
 
 def test_train_prints_one_line_and_exits_2(valid: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     shard = _nan_shard(_copy(valid, tmp_path))
-    rc = main(["train", "--config", "small", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "run"),
-               "--max-steps", "1", "--threads", "1"])
+    rc = main(
+        [
+            "train",
+            "--config",
+            "small",
+            "--data",
+            str(tmp_path / "data"),
+            "--out",
+            str(tmp_path / "run"),
+            "--max-steps",
+            "1",
+            "--threads",
+            "1",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.count("\n") == 0 and f"{shard}: motion holds NaN" in err, err
     assert not (tmp_path / "run").exists()

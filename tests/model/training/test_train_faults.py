@@ -37,8 +37,26 @@ sys.exit(main(sys.argv[2:]))
 
 
 def _train_argv(data: Path, run: Path, steps: int, *extra: str) -> list[str]:
-    return ["train", "--config", "small", "--data", str(data), "--out", str(run), "--max-steps", str(steps),
-            "--batch", "4", "--threads", "1", "--log-every", "1", "--checkpoint-every", "1", *extra]
+    return [
+        "train",
+        "--config",
+        "small",
+        "--data",
+        str(data),
+        "--out",
+        str(run),
+        "--max-steps",
+        str(steps),
+        "--batch",
+        "4",
+        "--threads",
+        "1",
+        "--log-every",
+        "1",
+        "--checkpoint-every",
+        "1",
+        *extra,
+    ]
 
 
 def _leftovers(run: Path) -> list[str]:
@@ -52,8 +70,9 @@ def test_a_full_disk_while_saving_a_checkpoint_is_one_line(prepared_take: Path, 
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # fail the write (EFBIG, as ENOSPC on a full disk)
         resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
 
-    done = subprocess.run(CLI + _train_argv(prepared_take, run, 2), capture_output=True, text=True, timeout=300,
-                          preexec_fn=limit)
+    done = subprocess.run(
+        CLI + _train_argv(prepared_take, run, 2), capture_output=True, text=True, timeout=300, preexec_fn=limit
+    )
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.strip() == f"gesturecast train: error: {run / 'model.pt'}: File too large"
     assert _leftovers(run) == [] and not (run / "model.pt").exists()
@@ -78,23 +97,29 @@ def test_a_signal_while_saving_finishes_the_checkpoint(prepared_take: Path, tmp_
     """The signal arrives while the first last.pt is written: it is finished, nothing temporary stays, exit 130, and
     --resume continues from it."""
     run = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-c", SIGNAL_ON_SECOND_SAVE, str(int(signum)),
-                           *_train_argv(prepared_take, run, 5)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", SIGNAL_ON_SECOND_SAVE, str(int(signum)), *_train_argv(prepared_take, run, 5)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr
     assert f"stopped (--resume continues from {run / 'last.pt'})" in done.stderr
     assert _leftovers(run) == []
     assert load_checkpoint(run / "last.pt")["training"]["step"] == 1
-    resumed = subprocess.run(CLI + _train_argv(prepared_take, run, 2, "--resume"), capture_output=True, text=True,
-                             timeout=300)
+    resumed = subprocess.run(
+        CLI + _train_argv(prepared_take, run, 2, "--resume"), capture_output=True, text=True, timeout=300
+    )
     assert resumed.returncode == 0, resumed.stderr
     assert load_checkpoint(run / "last.pt")["training"]["step"] == 2
 
 
 def test_sigterm_mid_training_stops_cleanly(prepared_take: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    process = subprocess.Popen(CLI + _train_argv(prepared_take, run, 100_000), stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        CLI + _train_argv(prepared_take, run, 100_000), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None and not (run / "last.pt").exists():
         time.sleep(0.05)
@@ -109,8 +134,9 @@ def test_a_run_stopped_before_its_first_checkpoint_can_start_again(prepared_take
     run = tmp_path / "run"
     run.mkdir()
     (run / "metrics.jsonl").write_text('{"step": 1, "loss": 1.0}\n')
-    resumed = subprocess.run(CLI + _train_argv(prepared_take, run, 1, "--resume"), capture_output=True, text=True,
-                             timeout=300)
+    resumed = subprocess.run(
+        CLI + _train_argv(prepared_take, run, 1, "--resume"), capture_output=True, text=True, timeout=300
+    )
     assert resumed.returncode == 2 and "Traceback" not in resumed.stderr
     assert "stopped before its first checkpoint (start it again without --resume)" in resumed.stderr
     again = subprocess.run(CLI + _train_argv(prepared_take, run, 1), capture_output=True, text=True, timeout=300)
@@ -138,8 +164,9 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.parametrize("when", ["workers-started", "writing"])
-def test_sigterm_on_prepare_ends_the_workers_and_removes_the_temporary_folder(synth_take: Path, tmp_path: Path,
-                                                                              when: str) -> None:
+def test_sigterm_on_prepare_ends_the_workers_and_removes_the_temporary_folder(
+    synth_take: Path, tmp_path: Path, when: str
+) -> None:
     if not Path("/proc/self/task").is_dir():
         pytest.skip(reason="finding the worker processes needs Linux /proc")
     src = tmp_path / "src"
@@ -148,9 +175,25 @@ def test_sigterm_on_prepare_ends_the_workers_and_removes_the_temporary_folder(sy
         for suffix in (".bvh", ".wav", ".json"):
             (src / f"take{k}{suffix}").symlink_to(synth_take / f"{TAKE}{suffix}")
     out = tmp_path / "prepared"
-    process = subprocess.Popen(CLI + ["prepare", str(src), "--format", "folder", "--out", str(out), "--workers", "2",
-                                      "--config", "default", "--mirror"], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        CLI
+        + [
+            "prepare",
+            str(src),
+            "--format",
+            "folder",
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--config",
+            "default",
+            "--mirror",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     workers: list[int] = []
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None:

@@ -14,13 +14,13 @@ import pytest
 import soundfile as sf
 import soxr
 import torch
-from helpers.corpus import TAKE
 
 from gesturecast.model.geometry.bvh import read_bvh, write_bvh
+from gesturecast.model.geometry.skeleton import Motion, select_joints
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.geometry.skeleton import Motion, select_joints
 from gesturecast.stream.cli import main
+from helpers.corpus import TAKE
 
 SECONDS = 1.0
 
@@ -54,7 +54,9 @@ def _bvh_variants(folder: Path, source: Path) -> None:
     joint = next(i for i, line in enumerate(header) if "CHANNELS 3" in line)
     bad_count = header[:joint] + [header[joint].replace("CHANNELS 3", "CHANNELS 4")] + header[joint + 1 :]
     (folder / "channel_count.bvh").write_text("".join(bad_count + rows))
-    (folder / "nan.bvh").write_text("".join(header + rows[:10]) + "nan " + rows[10].split(" ", 1)[1] + "".join(rows[11:]))
+    (folder / "nan.bvh").write_text(
+        "".join(header + rows[:10]) + "nan " + rows[10].split(" ", 1)[1] + "".join(rows[11:])
+    )
     (folder / "one_frame.bvh").write_text("".join(header).replace("Frames: 60", "Frames: 1") + rows[0])
     full = read_bvh(folder / "clip.bvh")
     kept = [n for n in full.skeleton.names if not n.startswith(("LeftUpperArm", "LeftLowerArm", "LeftHand"))]
@@ -97,8 +99,9 @@ def _checkpoint_variants(folder: Path, model: Path, marker: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory: pytest.TempPathFactory, data_dir: Path, synth_take: Path,
-          trained_run: Path) -> dict[str, Path]:
+def files(
+    tmp_path_factory: pytest.TempPathFactory, data_dir: Path, synth_take: Path, trained_run: Path
+) -> dict[str, Path]:
     """Every input file the table names, made once."""
     folder = tmp_path_factory.mktemp("bad_input")
     marker = folder / "pwned"
@@ -132,7 +135,11 @@ def _with(base: list[str], **options: str) -> list[str]:
 # (id, argv, text the one-line error must contain)
 ERRORS = [
     ("wav-zero-bytes", _with(GENERATE, wav="{zero_bytes_wav}"), "zero_bytes.wav: empty file (0 bytes)"),
-    ("wav-truncated-header", _with(GENERATE, wav="{cut_header_wav}"), "cut_header.wav: not a readable audio file or truncated"),
+    (
+        "wav-truncated-header",
+        _with(GENERATE, wav="{cut_header_wav}"),
+        "cut_header.wav: not a readable audio file or truncated",
+    ),
     ("wav-not-audio", _with(GENERATE, wav="{png_wav}"), "png.wav: not a readable audio file"),
     ("wav-is-a-folder", _with(GENERATE, wav="{a_folder}"), "a_folder: cannot read: it is a folder, not a regular file"),
     ("stream-wav-no-samples", _with(STREAM, wav="{no_samples_wav}"), "no_samples.wav: contains no audio samples"),
@@ -147,26 +154,52 @@ ERRORS = [
     ("style-channel-count", _with(GENERATE, style="{channel_count_bvh}"), "channel_count.bvh:"),
     ("style-nan", _with(STREAM, style="{nan_bvh}"), "nan.bvh:"),
     ("style-one-frame", _with(GENERATE, style="{one_frame_bvh}"), "one_frame.bvh: style clip is too short"),
-    ("style-lacks-joints", _with(GENERATE, style="{no_left_arm_bvh}"), "no_left_arm.bvh: style clip skeleton lacks joints the model needs: LeftUpperArm"),
+    (
+        "style-lacks-joints",
+        _with(GENERATE, style="{no_left_arm_bvh}"),
+        "no_left_arm.bvh: style clip skeleton lacks joints the model needs: LeftUpperArm",
+    ),
     ("model-truncated", _with(GENERATE, model="{cut_pt}"), "cut.pt: corrupt or not a gesturecast checkpoint"),
     ("model-zero-bytes", _with(STREAM, model="{zero_bytes_pt}"), "zero_bytes.pt: corrupt"),
-    ("model-other-config", _with(GENERATE, model="{paper_weights_small_config_pt}"),
-     "paper_weights_small_config.pt: inconsistent checkpoint: weights do not fit its config 'small'"),
-    ("model-huge-config", _with(STREAM, model="{huge_config_pt}"), "huge_config.pt: inconsistent checkpoint: weights do not fit"),
+    (
+        "model-other-config",
+        _with(GENERATE, model="{paper_weights_small_config_pt}"),
+        "paper_weights_small_config.pt: inconsistent checkpoint: weights do not fit its config 'small'",
+    ),
+    (
+        "model-huge-config",
+        _with(STREAM, model="{huge_config_pt}"),
+        "huge_config.pt: inconsistent checkpoint: weights do not fit",
+    ),
     ("model-pickled-code", _with(STREAM, model="{pickled_code_pt}"), "pickled_code.pt: refused"),
     ("model-whole-module", _with(GENERATE, model="{whole_module_pt}"), "whole_module.pt: refused"),
-    ("model-bare-state-dict", _with(GENERATE, model="{bare_state_dict_pt}"), "bare_state_dict.pt: not a gesturecast checkpoint"),
+    (
+        "model-bare-state-dict",
+        _with(GENERATE, model="{bare_state_dict_pt}"),
+        "bare_state_dict.pt: not a gesturecast checkpoint",
+    ),
     ("model-is-a-folder", _with(GENERATE, model="{a_folder}"), "a_folder: checkpoint not found"),
     ("skeleton-map-bad-toml", _with(STREAM, skeleton_map="{bad_toml}", vmc=""), "bad.toml:1: invalid TOML"),
-    ("config-unknown-key", ["model-info", "--config", "{unknown_key_toml}"], "unknown_key.toml:4: unknown key 'generator.hiden'"),
+    (
+        "config-unknown-key",
+        ["model-info", "--config", "{unknown_key_toml}"],
+        "unknown_key.toml:4: unknown key 'generator.hiden'",
+    ),
     ("config-wrong-type", ["model-info", "--config", "{wrong_type_toml}"], "wrong_type.toml:3:"),
     ("ws-unclosed-ipv6", _with(STREAM, ws="[::1"), "'[::1': expected [IPv6-ADDRESS]:PORT"),
     ("osc-port-zero", _with(STREAM, osc="localhost:0"), "port 0 is outside 1..65535"),
     ("vmc-unresolvable", _with(STREAM, vmc="no-such-host.invalid:39539"), "cannot resolve host 'no-such-host.invalid'"),
     ("ws-exposed-without-token", _with(STREAM, ws="0.0.0.0:8765"), "exposes the stream to the network: give --token"),
-    ("ws-bad-address", _with(STREAM, ws="999.1.1.1:8765", token="a-long-enough-secret-token"), "cannot listen on 999.1.1.1:8765"),
-    ("mic-unknown-device-index", ["stream", "--model", "{model}", "--mic", "--device", "4711", "--record", "{out}"],
-     ("4711", "no audio input", "PortAudio")),
+    (
+        "ws-bad-address",
+        _with(STREAM, ws="999.1.1.1:8765", token="a-long-enough-secret-token"),
+        "cannot listen on 999.1.1.1:8765",
+    ),
+    (
+        "mic-unknown-device-index",
+        ["stream", "--model", "{model}", "--mic", "--device", "4711", "--record", "{out}"],
+        ("4711", "no audio input", "PortAudio"),
+    ),
     ("out-folder-missing", _with(GENERATE, out="{dir}/missing/out.bvh"), "missing/out.bvh: cannot write: folder"),
     ("out-is-a-folder", _with(GENERATE, out="{a_folder}"), "a_folder: cannot write: it is a folder"),
     ("record-is-a-folder", _with(STREAM, record="{a_folder}"), "a_folder: cannot write: it is a folder"),
@@ -181,15 +214,21 @@ def _fill(argv: list[str], files: dict[str, Path], out: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("name, argv, needle", ERRORS, ids=[case[0] for case in ERRORS])
-def test_bad_input_is_one_line_exit_2_and_no_output(files: dict[str, Path], tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture[str], name: str,
-                                                    argv: list[str], needle: str | tuple[str, ...]) -> None:
+def test_bad_input_is_one_line_exit_2_and_no_output(
+    files: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    name: str,
+    argv: list[str],
+    needle: str | tuple[str, ...],
+) -> None:
     torch.set_num_threads(1)
     out = tmp_path / "out.bvh"
     argv = _fill(argv, files, out)
     if name in IN_SUBPROCESS:
-        done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", *argv], capture_output=True,
-                              text=True, timeout=300)
+        done = subprocess.run(
+            [sys.executable, "-m", "gesturecast.stream.cli", *argv], capture_output=True, text=True, timeout=300
+        )
         code, err = done.returncode, done.stderr.strip()
         assert "Traceback" not in err and done.stdout.strip() == "", done
     else:

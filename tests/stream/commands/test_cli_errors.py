@@ -55,25 +55,58 @@ def bad_files(tmp_path, data_dir, trained_run, prepared_take):
 
 
 CASES = [
-    ("generate missing wav", ["generate", "--model", "{model}", "--wav", "{emptydir}/nope.wav", "--out", "{out}"], "nope.wav"),
+    (
+        "generate missing wav",
+        ["generate", "--model", "{model}", "--wav", "{emptydir}/nope.wav", "--out", "{out}"],
+        "nope.wav",
+    ),
     ("generate non-audio", ["generate", "--model", "{model}", "--wav", "{notaudio}", "--out", "{out}"], "notaudio.wav"),
     ("generate empty wav", ["generate", "--model", "{model}", "--wav", "{emptywav}", "--out", "{out}"], "empty.wav"),
     ("generate missing model", ["generate", "--model", "{emptydir}/m.pt", "--wav", "{wav}", "--out", "{out}"], "m.pt"),
     ("generate corrupt model", ["generate", "--model", "{corrupt}", "--wav", "{wav}", "--out", "{out}"], "corrupt.pt"),
     ("generate pickled model", ["generate", "--model", "{pickled}", "--wav", "{wav}", "--out", "{out}"], "refused"),
-    ("generate unknown style", ["generate", "--model", "{model}", "--wav", "{wav}", "--style", "shouty", "--out", "{out}"], "shouty"),
-    ("generate foreign skeleton", ["generate", "--model", "{model}", "--wav", "{wav}", "--style", "{otherbvh}", "--out", "{out}"], "test_freebvh.bvh"),
-    ("generate bad blend", ["generate", "--model", "{model}", "--wav", "{wav}", "--blend", "calm", "--out", "{out}"], "STYLE:WEIGHT"),
+    (
+        "generate unknown style",
+        ["generate", "--model", "{model}", "--wav", "{wav}", "--style", "shouty", "--out", "{out}"],
+        "shouty",
+    ),
+    (
+        "generate foreign skeleton",
+        ["generate", "--model", "{model}", "--wav", "{wav}", "--style", "{otherbvh}", "--out", "{out}"],
+        "test_freebvh.bvh",
+    ),
+    (
+        "generate bad blend",
+        ["generate", "--model", "{model}", "--wav", "{wav}", "--blend", "calm", "--out", "{out}"],
+        "STYLE:WEIGHT",
+    ),
     ("prepare not a folder", ["prepare", "{wav}", "--format", "folder", "--out", "{emptydir}/p"], "arctic_a0007.wav"),
     ("prepare no takes", ["prepare", "{emptydir}", "--format", "zeggs", "--out", "{emptydir}/p"], "no .bvh"),
-    ("train unprepared data", ["train", "--config", "small", "--data", "{emptydir}", "--out", "{emptydir}/run"], "manifest"),
-    ("train broken manifest", ["train", "--config", "small", "--data", "{brokenprep}", "--out", "{emptydir}/run"],
-     "manifest.json:2: invalid JSON"),
-    ("train init corrupt", ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run",
-                            "--init", "{corrupt}"], "corrupt.pt"),
-    ("train init pickled", ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run",
-                            "--init", "{pickled}"], "refused"),
-    ("train bad toml", ["train", "--config", "{badtoml}", "--data", "{emptydir}", "--out", "{emptydir}/run"], "bad.toml"),
+    (
+        "train unprepared data",
+        ["train", "--config", "small", "--data", "{emptydir}", "--out", "{emptydir}/run"],
+        "manifest",
+    ),
+    (
+        "train broken manifest",
+        ["train", "--config", "small", "--data", "{brokenprep}", "--out", "{emptydir}/run"],
+        "manifest.json:2: invalid JSON",
+    ),
+    (
+        "train init corrupt",
+        ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run", "--init", "{corrupt}"],
+        "corrupt.pt",
+    ),
+    (
+        "train init pickled",
+        ["train", "--config", "small", "--data", "{prepared}", "--out", "{emptydir}/run", "--init", "{pickled}"],
+        "refused",
+    ),
+    (
+        "train bad toml",
+        ["train", "--config", "{badtoml}", "--data", "{emptydir}", "--out", "{emptydir}/run"],
+        "bad.toml",
+    ),
     ("model-info missing config", ["model-info", "--config", "{emptydir}/c.toml"], "c.toml"),
 ]
 
@@ -90,8 +123,18 @@ def test_one_line_error(bad_files, capsys, name, argv, needle):
 
 
 def test_errors_from_a_real_process_carry_no_traceback(bad_files):
-    cmd = [sys.executable, "-m", "gesturecast.stream.cli", "generate", "--model", str(bad_files["pickled"]),
-           "--wav", str(bad_files["wav"]), "--out", str(bad_files["out"])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gesturecast.stream.cli",
+        "generate",
+        "--model",
+        str(bad_files["pickled"]),
+        "--wav",
+        str(bad_files["wav"]),
+        "--out",
+        str(bad_files["out"]),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "pickled.pt" in proc.stderr

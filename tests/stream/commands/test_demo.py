@@ -28,18 +28,36 @@ def test_default_model_ships_with_named_styles_and_speech():
     assert SHIPPED_STYLES <= set(model.styles)
     assert asset_path("default.pt").stat().st_size <= 20 * 2**20
     import soundfile as sf
+
     assert sf.info(asset_path("demo_speech.wav")).duration >= 10.0
-    out = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "styles"], capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "gesturecast.stream.cli", "styles"], capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0 and all(name in out.stdout for name in SHIPPED_STYLES)
 
 
 def test_demo_streams_serves_the_viewer_and_sends_vmc():
     vmc = UdpCollector()
     port = _free_port()
-    process = subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", "demo", "--duration", "10",
-                                "--ws", f"127.0.0.1:{port}", "--vmc", f"127.0.0.1:{vmc.port}", "--style", "energetic"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "demo",
+            "--duration",
+            "10",
+            "--ws",
+            f"127.0.0.1:{port}",
+            "--vmc",
+            f"127.0.0.1:{vmc.port}",
+            "--style",
+            "energetic",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     page = None
     deadline = time.monotonic() + 30
     while page is None and time.monotonic() < deadline and process.poll() is None:

@@ -19,14 +19,32 @@ from helpers.osc import UdpCollector
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gesturecast.stream.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_stream_matches_generate(data_dir, trained_run, tmp_path):
     model, wav = str(trained_run / "model.pt"), str(data_dir / "speech/arctic_a0007.wav")
-    assert main(["stream", "--model", model, "--wav", wav, "--fast", "--record", str(tmp_path / "a.bvh"),
-                 "--seed", "1", "--root", "free"]) == 0
+    assert (
+        main(
+            [
+                "stream",
+                "--model",
+                model,
+                "--wav",
+                wav,
+                "--fast",
+                "--record",
+                str(tmp_path / "a.bvh"),
+                "--seed",
+                "1",
+                "--root",
+                "free",
+            ]
+        )
+        == 0
+    )
     assert main(["generate", "--model", model, "--wav", wav, "--out", str(tmp_path / "b.bvh"), "--seed", "1"]) == 0
     streamed, offline = read_bvh(tmp_path / "a.bvh"), read_bvh(tmp_path / "b.bvh")
     assert streamed.num_frames == offline.num_frames
@@ -35,8 +53,19 @@ def test_stream_matches_generate(data_dir, trained_run, tmp_path):
 
 
 def test_stream_never_leaves_signals_ignored(data_dir, trained_run, tmp_path):
-    assert main(["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
-                 "--fast"]) == 0
+    assert (
+        main(
+            [
+                "stream",
+                "--model",
+                str(trained_run / "model.pt"),
+                "--wav",
+                str(data_dir / "speech/arctic_a0007.wav"),
+                "--fast",
+            ]
+        )
+        == 0
+    )
     # an ignored SIGTERM would be inherited by every child process started later in this process
     assert signal.SIG_IGN not in (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
 
@@ -44,10 +73,47 @@ def test_stream_never_leaves_signals_ignored(data_dir, trained_run, tmp_path):
 def test_temperature_streams_the_sample_generate_makes(data_dir, trained_run, tmp_path):
     model, wav = str(trained_run / "model.pt"), str(data_dir / "speech/arctic_a0007.wav")
     for seed in ("1", "2"):
-        assert main(["stream", "--model", model, "--wav", wav, "--fast", "--record", str(tmp_path / f"s{seed}.bvh"),
-                     "--seed", seed, "--temperature", "1", "--root", "free"]) == 0
-    assert main(["generate", "--model", model, "--wav", wav, "--out", str(tmp_path / "g.bvh"), "--seed", "1",
-                 "--variations", "2", "--temperature", "1"]) == 0
+        assert (
+            main(
+                [
+                    "stream",
+                    "--model",
+                    model,
+                    "--wav",
+                    wav,
+                    "--fast",
+                    "--record",
+                    str(tmp_path / f"s{seed}.bvh"),
+                    "--seed",
+                    seed,
+                    "--temperature",
+                    "1",
+                    "--root",
+                    "free",
+                ]
+            )
+            == 0
+        )
+    assert (
+        main(
+            [
+                "generate",
+                "--model",
+                model,
+                "--wav",
+                wav,
+                "--out",
+                str(tmp_path / "g.bvh"),
+                "--seed",
+                "1",
+                "--variations",
+                "2",
+                "--temperature",
+                "1",
+            ]
+        )
+        == 0
+    )
     sampled, other, offline = (read_bvh(tmp_path / name).world()[1] for name in ("s1.bvh", "s2.bvh", "g_01.bvh"))
     np.testing.assert_allclose(sampled, offline, atol=1e-3)  # the same sample of the style: seed 1, temperature 1
     assert np.abs(sampled - other).max() > 0.1  # another seed, another sample
@@ -60,8 +126,18 @@ def test_ten_seconds_over_real_udp(data_dir, trained_run, tmp_path):
     sentences = [sf.read(data_dir / "speech" / name) for name in ("arctic_a0007.wav", "arctic_a0009.wav") * 2]
     sr = sentences[0][1]
     sf.write(wav, np.concatenate([audio for audio, _ in sentences])[: 10 * sr], sr)
-    done = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(wav), "--fast",
-                "--osc", f"127.0.0.1:{osc.port}", "--vmc", f"127.0.0.1:{vmc.port}")
+    done = _cli(
+        "stream",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(wav),
+        "--fast",
+        "--osc",
+        f"127.0.0.1:{osc.port}",
+        "--vmc",
+        f"127.0.0.1:{vmc.port}",
+    )
     assert done.returncode == 0, done.stderr
     osc_data, vmc_data = osc.wait_for(10**9, timeout=1.0), vmc.wait_for(10**9, timeout=0.2)
     assert max(len(d) for d in osc_data + vmc_data) <= 1400
@@ -81,10 +157,24 @@ def test_ten_seconds_over_real_udp(data_dir, trained_run, tmp_path):
 
 def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
     out = tmp_path / "rec.bvh"
-    process = subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model",
-                                str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
-                                "--loop", "--record", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech/arctic_a0007.wav"),
+            "--loop",
+            "--record",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.rows")):
         time.sleep(0.1)
@@ -97,19 +187,33 @@ def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
     assert not list(tmp_path.glob(".rec.bvh.*"))
 
 
-@pytest.mark.parametrize("extra, needle", [
-    (["--osc", "localhost:notaport"], "notaport"),
-    (["--vmc", "127.0.0.1:70000"], "70000"),
-    (["--style", "no_such_style"], "no_such_style"),
-    (["--style", "{freebvh}"], "test_freebvh.bvh"),
-    (["--wav", "{missing}"], "missing.wav"),
-    (["--record", "{nofolder}/x.bvh"], "x.bvh"),
-    (["--temperature", "-1"], "temperature"),
-], ids=["bad-port", "port-range", "unknown-style", "foreign-skeleton", "unreadable-wav", "unwritable-record",
-        "negative-temperature"])
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--osc", "localhost:notaport"], "notaport"),
+        (["--vmc", "127.0.0.1:70000"], "70000"),
+        (["--style", "no_such_style"], "no_such_style"),
+        (["--style", "{freebvh}"], "test_freebvh.bvh"),
+        (["--wav", "{missing}"], "missing.wav"),
+        (["--record", "{nofolder}/x.bvh"], "x.bvh"),
+        (["--temperature", "-1"], "temperature"),
+    ],
+    ids=[
+        "bad-port",
+        "port-range",
+        "unknown-style",
+        "foreign-skeleton",
+        "unreadable-wav",
+        "unwritable-record",
+        "negative-temperature",
+    ],
+)
 def test_bad_input_is_one_line(data_dir, trained_run, tmp_path, capsys, extra, needle):
-    values = {"freebvh": data_dir / "bvh/test_freebvh.bvh", "missing": tmp_path / "missing.wav",
-              "nofolder": tmp_path / "nofolder"}
+    values = {
+        "freebvh": data_dir / "bvh/test_freebvh.bvh",
+        "missing": tmp_path / "missing.wav",
+        "nofolder": tmp_path / "nofolder",
+    }
     extra = [e.format(**values) for e in extra]
     argv = ["stream", "--model", str(trained_run / "model.pt"), "--fast"]
     if "--wav" not in extra:
@@ -126,8 +230,16 @@ def test_port_in_use_and_unknown_device(trained_run, data_dir, capsys):
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        argv = ["stream", "--model", str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
-                "--fast", "--ws", f"127.0.0.1:{port}"]
+        argv = [
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech/arctic_a0007.wav"),
+            "--fast",
+            "--ws",
+            f"127.0.0.1:{port}",
+        ]
         assert main(argv) == 2
     assert "address in use" in capsys.readouterr().err
     assert main(["stream", "--model", str(trained_run / "model.pt"), "--mic", "--device", "no-such-mic"]) == 2

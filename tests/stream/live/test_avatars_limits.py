@@ -39,14 +39,26 @@ def test_more_avatars_than_the_cap_are_refused_at_once(tmp_path: Path) -> None:
 
 
 CLASHES = [
-    ("record", _avatar("a", record="take.bvh") + _avatar("b", record="./sub/../take.bvh"),
-     "avatars 'a' and 'b' have the same record file"),
-    ("localhost", _avatar("a", osc="localhost:9101") + _avatar("b", osc="127.0.0.1:9101"),
-     "avatars 'a' and 'b' have the same osc destination localhost:9101"),
-    ("osc-on-vmc", _avatar("a", osc="127.0.0.1:9102") + _avatar("b", vmc="localhost:9102"),
-     "('b': vmc destination localhost:9102): both reach 127.0.0.1 port 9102 over UDP"),
-    ("temperature-inf", _avatar("a", temperature=float("inf")),
-     "avatar 'a': temperature must be a number from 0 to 10"),
+    (
+        "record",
+        _avatar("a", record="take.bvh") + _avatar("b", record="./sub/../take.bvh"),
+        "avatars 'a' and 'b' have the same record file",
+    ),
+    (
+        "localhost",
+        _avatar("a", osc="localhost:9101") + _avatar("b", osc="127.0.0.1:9101"),
+        "avatars 'a' and 'b' have the same osc destination localhost:9101",
+    ),
+    (
+        "osc-on-vmc",
+        _avatar("a", osc="127.0.0.1:9102") + _avatar("b", vmc="localhost:9102"),
+        "('b': vmc destination localhost:9102): both reach 127.0.0.1 port 9102 over UDP",
+    ),
+    (
+        "temperature-inf",
+        _avatar("a", temperature=float("inf")),
+        "avatar 'a': temperature must be a number from 0 to 10",
+    ),
     ("temperature-nan", _avatar("a", temperature=float("nan")), "avatar 'a': temperature must be a number from 0"),
     ("temperature-big", _avatar("a", temperature=11), "avatar 'a': temperature must be a number from 0 to 10, got 11"),
 ]
@@ -63,6 +75,9 @@ def test_clashing_or_absurd_avatars_are_one_line_naming_file_and_avatar(tmp_path
 
 
 def test_different_transports_and_files_may_share_numbers(tmp_path: Path) -> None:
-    text = (_avatar("a", osc="127.0.0.1:9201", record="a.bvh", temperature=10)
-            + _avatar("b", ws="127.0.0.1:9201", record="b.bvh") + _avatar("c", osc="127.0.0.1:9202"))
+    text = (
+        _avatar("a", osc="127.0.0.1:9201", record="a.bvh", temperature=10)
+        + _avatar("b", ws="127.0.0.1:9201", record="b.bvh")
+        + _avatar("c", osc="127.0.0.1:9202")
+    )
     assert [spec.name for spec in parse_avatars(_write(tmp_path, text))] == ["a", "b", "c"]  # UDP 9201 vs TCP 9201

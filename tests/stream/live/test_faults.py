@@ -17,19 +17,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers.data import write_real_speech
-from helpers.fake_microphone import FakeDevice, speech_clip
 
 from gesturecast.model.features.audio_io import resample
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.engine import Engine
-from gesturecast.stream.wire.frame import Frame
-from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.session import SessionOptions, build_engine, stream_info
 from gesturecast.stream.live.sources import MicSource, WavSource
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
+from gesturecast.stream.wire.frame import Frame
+from helpers.data import write_real_speech
+from helpers.fake_microphone import FakeDevice, speech_clip
 
 FPS = 30
 
@@ -59,8 +59,14 @@ def _cli(*args: str, limit_bytes: int | None = None, **popen: object) -> subproc
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # fail the write instead of killing the process
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    return subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=limit if limit_bytes else None, **popen)
+    return subprocess.Popen(
+        [sys.executable, "-m", "gesturecast.stream.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=limit if limit_bytes else None,
+        **popen,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -79,15 +85,17 @@ def speech_wav(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_microphone_disappearing_mid_stream_is_reported_retried_and_resumed(
-        model: PretrainedModel, data_dir: Path, caplog: pytest.LogCaptureFixture) -> None:
+    model: PretrainedModel, data_dir: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     """Through the engine with the default status path (a logged warning, which the CLI prints on stderr)."""
     rate = 48000
     speech = resample(speech_clip(data_dir, 2.0), 16000, rate).astype(np.float32)
     device = FakeDevice(speech, rate, speed=2.0, fault_at=int(0.5 * rate), fault="inactive", outage=0.4)
     mic = MicSource(None, stream_factory=device.factory, samplerate=rate, retry_seconds=0.1, stall_seconds=0.2)
     probe = FrameProbe()
-    engine = Engine(mic, StreamingGenerator(model, next(iter(model.styles))), stream_info(model, None), [probe],
-                    status=None)
+    engine = Engine(
+        mic, StreamingGenerator(model, next(iter(model.styles))), stream_info(model, None), [probe], status=None
+    )
     with caplog.at_level(logging.WARNING, logger="gesturecast.stream.live.sources"):
         summary = engine.run(duration=1.5)
     messages = [r.getMessage() for r in caplog.records if r.name == "gesturecast.stream.live.sources"]
@@ -124,8 +132,15 @@ def test_receivers_down_or_going_away_never_stop_the_stream(trained_run: Path, s
             _drain(receiver[0], received)
             receiver.pop().close()
 
-    engine, _ = build_engine(SessionOptions(model=str(trained_run / "model.pt"), wav=str(speech_wav), fast=True,
-                                            osc=f"127.0.0.1:{osc_port}", vmc=f"127.0.0.1:{vmc_port}"))
+    engine, _ = build_engine(
+        SessionOptions(
+            model=str(trained_run / "model.pt"),
+            wav=str(speech_wav),
+            fast=True,
+            osc=f"127.0.0.1:{osc_port}",
+            vmc=f"127.0.0.1:{vmc_port}",
+        )
+    )
     osc, vmc = engine.publishers
     probe = FrameProbe(receiver_comes_and_goes)
     engine.publishers.append(probe)
@@ -157,8 +172,9 @@ def _drain(sock: socket.socket, into: list[bytes]) -> None:
 # ---------------------------------------------------------------- full disk, unwritable path
 
 
-def test_recorder_on_a_full_disk_reports_and_the_stream_continues(model: PretrainedModel, tmp_path: Path,
-                                                                  speech_wav: Path) -> None:
+def test_recorder_on_a_full_disk_reports_and_the_stream_continues(
+    model: PretrainedModel, tmp_path: Path, speech_wav: Path
+) -> None:
     """The recording's data file replaced by /dev/full: writes fail with ENOSPC as on a full disk."""
     if not Path("/dev/full").exists():
         pytest.skip(reason="/dev/full is Linux-only")
@@ -168,13 +184,20 @@ def test_recorder_on_a_full_disk_reports_and_the_stream_continues(model: Pretrai
     os.close(full)
     probe = FrameProbe()
     status = _Lines()
-    engine = Engine(WavSource(speech_wav, realtime=False), StreamingGenerator(model, next(iter(model.styles))),
-                    stream_info(model, None), [probe], recorder=recorder, status=status)
+    engine = Engine(
+        WavSource(speech_wav, realtime=False),
+        StreamingGenerator(model, next(iter(model.styles))),
+        stream_info(model, None),
+        [probe],
+        recorder=recorder,
+        status=status,
+    )
     summary = engine.run()
     assert summary.frames == len(probe.indices) == pytest.approx(10 * FPS, abs=1)
     reported = [line for line in status.text.splitlines() if "rec.bvh" in line]
-    assert reported == [f"{tmp_path / 'rec.bvh'}: recording stopped after 0 frames: No space left on device; "
-                        "the live stream continues"]
+    assert reported == [
+        f"{tmp_path / 'rec.bvh'}: recording stopped after 0 frames: No space left on device; the live stream continues"
+    ]
     assert any("No space left on device" in note for note in summary.notes) and summary.recording_incomplete
     assert list(tmp_path.iterdir()) == []  # nothing was captured: no partial BVH, no temporary file
 
@@ -195,12 +218,22 @@ class _Lines:
         return False
 
 
-def test_recording_hits_the_file_size_limit_and_the_stream_goes_on(trained_run: Path, speech_wav: Path,
-                                                                   tmp_path: Path) -> None:
+def test_recording_hits_the_file_size_limit_and_the_stream_goes_on(
+    trained_run: Path, speech_wav: Path, tmp_path: Path
+) -> None:
     """A real OS write failure (RLIMIT_FSIZE: EFBIG, as a full disk gives ENOSPC) in a real process."""
     out = tmp_path / "rec.bvh"
-    process = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--fast",
-                   "--record", str(out), limit_bytes=100_000)
+    process = _cli(
+        "stream",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(speech_wav),
+        "--fast",
+        "--record",
+        str(out),
+        limit_bytes=100_000,
+    )
     stdout, stderr = process.communicate(timeout=300)
     assert process.returncode == 1, stderr  # the recording is incomplete
     assert "Traceback" not in stderr
@@ -213,24 +246,42 @@ def test_recording_hits_the_file_size_limit_and_the_stream_goes_on(trained_run: 
     assert out.stat().st_size <= 100_000 and not list(tmp_path.glob(".rec.bvh.*"))
 
 
-def test_generate_onto_a_full_disk_is_one_line_and_leaves_nothing(trained_run: Path, speech_wav: Path,
-                                                                  tmp_path: Path) -> None:
+def test_generate_onto_a_full_disk_is_one_line_and_leaves_nothing(
+    trained_run: Path, speech_wav: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "out.bvh"
-    process = _cli("generate", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--out",
-                   str(out), limit_bytes=100_000)
+    process = _cli(
+        "generate",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(speech_wav),
+        "--out",
+        str(out),
+        limit_bytes=100_000,
+    )
     _, stderr = process.communicate(timeout=300)
     assert process.returncode == 2 and "Traceback" not in stderr
     assert len(stderr.strip().splitlines()) == 1 and "out.bvh: File too large" in stderr, stderr
     assert list(tmp_path.iterdir()) == []
 
 
-def test_recording_into_an_unwritable_folder_is_refused_at_start(trained_run: Path, speech_wav: Path,
-                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_recording_into_an_unwritable_folder_is_refused_at_start(
+    trained_run: Path, speech_wav: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     folder = Path("/proc/self")  # exists, and nobody (not even root) can create files in it
     if not folder.is_dir():
         pytest.skip(reason="needs Linux /proc")
-    argv = ["stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--fast",
-            "--record", str(folder / "rec.bvh")]
+    argv = [
+        "stream",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(speech_wav),
+        "--fast",
+        "--record",
+        str(folder / "rec.bvh"),
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "rec.bvh: cannot write: no permission" in err, err
@@ -239,15 +290,38 @@ def test_recording_into_an_unwritable_folder_is_refused_at_start(trained_run: Pa
 # ---------------------------------------------------------------- signals
 
 
-@pytest.mark.parametrize("signals", [(signal.SIGINT,), (signal.SIGINT, signal.SIGINT), (signal.SIGTERM,)],
-                         ids=["sigint", "sigint-twice", "sigterm-with-publishers"])
-def test_signals_leave_a_complete_recording(trained_run: Path, speech_wav: Path, tmp_path: Path,
-                                            signals: tuple[int, ...]) -> None:
+@pytest.mark.parametrize(
+    "signals",
+    [(signal.SIGINT,), (signal.SIGINT, signal.SIGINT), (signal.SIGTERM,)],
+    ids=["sigint", "sigint-twice", "sigterm-with-publishers"],
+)
+def test_signals_leave_a_complete_recording(
+    trained_run: Path, speech_wav: Path, tmp_path: Path, signals: tuple[int, ...]
+) -> None:
     out = tmp_path / "rec.bvh"
-    publishers = ["--osc", f"127.0.0.1:{_free_udp_port()}", "--vmc", f"127.0.0.1:{_free_udp_port()}",
-                  "--ws", f"127.0.0.1:{_free_tcp_port()}"] if signals == (signal.SIGTERM,) else []
-    process = _cli("stream", "--model", str(trained_run / "model.pt"), "--wav", str(speech_wav), "--loop",
-                   "--record", str(out), *publishers)
+    publishers = (
+        [
+            "--osc",
+            f"127.0.0.1:{_free_udp_port()}",
+            "--vmc",
+            f"127.0.0.1:{_free_udp_port()}",
+            "--ws",
+            f"127.0.0.1:{_free_tcp_port()}",
+        ]
+        if signals == (signal.SIGTERM,)
+        else []
+    )
+    process = _cli(
+        "stream",
+        "--model",
+        str(trained_run / "model.pt"),
+        "--wav",
+        str(speech_wav),
+        "--loop",
+        "--record",
+        str(out),
+        *publishers,
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.tmp")) and process.poll() is None:
         time.sleep(0.1)

@@ -8,9 +8,8 @@ import numpy as np
 
 from gesturecast.model.features.audio_io import resample
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.live.sources import MicSource
-
+from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from helpers.fake_microphone import SR, FakeDevice, read_until, speech_clip
 
 

@@ -84,8 +84,14 @@ class Keep:
         self.frames: list[dict[str, Any]] = []
 
     def publish(self, frame: Frame) -> None:
-        self.frames.append({"index": frame.index, "local": frame.local_rotations.copy(),
-                            "world": frame.world_positions.copy(), "root": frame.root_position.copy()})
+        self.frames.append(
+            {
+                "index": frame.index,
+                "local": frame.local_rotations.copy(),
+                "world": frame.world_positions.copy(),
+                "root": frame.root_position.copy(),
+            }
+        )
 
     def close(self) -> None:
         pass
@@ -114,7 +120,7 @@ def test_a_nan_pose_is_held_reported_once_and_the_motion_restarts(model, wav) ->
     bad = BAD_STEP - 1
     np.testing.assert_array_equal(keep.frames[bad]["local"], keep.frames[bad - 1]["local"])  # the last good pose
     np.testing.assert_array_equal(keep.frames[bad - 1]["local"], clean[1].frames[bad - 1]["local"])
-    later = np.stack([frame["local"] for frame in keep.frames[bad + 1:]])
+    later = np.stack([frame["local"] for frame in keep.frames[bad + 1 :]])
     assert np.abs(np.diff(later, axis=0)).max() > 1e-3  # moving again: the poisoned state was replaced
     assert summary.nonfinite_frames == 1 and "held the last good pose for 1 non-finite frames" in summary.text()
     assert status.getvalue().count("NaN or infinite") == 1

@@ -22,8 +22,9 @@ from helpers.bvh_reference import reference_row
 FPS = 30.0
 
 
-def _reference_bytes(subset: Skeleton, full: Skeleton, rotations: np.ndarray, positions: np.ndarray,
-                     precision: int = 5) -> bytes:
+def _reference_bytes(
+    subset: Skeleton, full: Skeleton, rotations: np.ndarray, positions: np.ndarray, precision: int = 5
+) -> bytes:
     """The file the per-frame recorder wrote: its header, then one reference row per pose."""
     rows = b"".join(reference_row(subset, full, q, p, FPS, precision) for q, p in zip(rotations, positions))
     return bvh_header(full, len(rotations), FPS, precision).encode() + rows
@@ -82,12 +83,16 @@ def test_the_zeggs_take_recorded_through_its_kept_joints_is_byte_identical(tmp_p
     written = _record(tmp_path / "take.bvh", kept.skeleton, take.skeleton, rotations, positions)
     assert written == _reference_bytes(kept.skeleton, take.skeleton, rotations, positions)
     like = zeggs_like_skeleton()
-    assert (like.names, like.parents, like.channels) == (take.skeleton.names, take.skeleton.parents,
-                                                         take.skeleton.channels)
+    assert (like.names, like.parents, like.channels) == (
+        take.skeleton.names,
+        take.skeleton.parents,
+        take.skeleton.channels,
+    )
 
 
-def test_a_write_failing_mid_block_keeps_the_whole_rows_before_it(tmp_path: Path,
-                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_write_failing_mid_block_keeps_the_whole_rows_before_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     full = humanoid_skeleton()
     rotations, positions = _poses(full, 2 * BLOCK)
     reference = _reference_bytes(full, full, rotations, positions)
@@ -98,7 +103,7 @@ def test_a_write_failing_mid_block_keeps_the_whole_rows_before_it(tmp_path: Path
     def pwrite(fd: int, data: memoryview, offset: int) -> int:
         if budget[0] <= 0:
             raise OSError(28, os.strerror(28))
-        written = real_pwrite(fd, data[:budget[0]], offset)
+        written = real_pwrite(fd, data[: budget[0]], offset)
         budget[0] -= written
         return written
 
@@ -111,5 +116,5 @@ def test_a_write_failing_mid_block_keeps_the_whole_rows_before_it(tmp_path: Path
     recorder.close()
     kept = read_bvh(tmp_path / "take.bvh")
     assert kept.num_frames == BLOCK + 2
-    expected = _reference_bytes(full, full, rotations[:BLOCK + 2], positions[:BLOCK + 2])
+    expected = _reference_bytes(full, full, rotations[: BLOCK + 2], positions[: BLOCK + 2])
     assert (tmp_path / "take.bvh").read_bytes() == expected

@@ -52,8 +52,12 @@ def small_disk(tmp_path: Path) -> Iterator[tuple[Path, int]]:
     disk.mkdir()
     if os.geteuid() != 0:
         pytest.skip(reason="mounting a small tmpfs (a real full disk) needs root")
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={64 * 4096}", "tmpfs", str(disk)],
-                          capture_output=True, text=True, timeout=10)
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={64 * 4096}", "tmpfs", str(disk)],
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
     if done.returncode != 0:
         pytest.skip(reason=f"cannot mount a tmpfs here: {done.stderr.strip()}")
     try:
@@ -63,8 +67,9 @@ def small_disk(tmp_path: Path) -> Iterator[tuple[Path, int]]:
         subprocess.run(["umount", str(disk)], capture_output=True, timeout=10)
 
 
-def test_a_take_larger_than_half_the_free_space_is_finished_whole(model: PretrainedModel, tmp_path: Path,
-                                                                   small_disk: tuple[Path, int]) -> None:
+def test_a_take_larger_than_half_the_free_space_is_finished_whole(
+    model: PretrainedModel, tmp_path: Path, small_disk: tuple[Path, int]
+) -> None:
     disk, free = small_disk
     reference = _record(model, tmp_path / "reference.bvh")
     size = (tmp_path / "reference.bvh").stat().st_size
@@ -77,8 +82,9 @@ def test_a_take_larger_than_half_the_free_space_is_finished_whole(model: Pretrai
     assert os.listdir(disk) == ["take.bvh"]
 
 
-def test_a_disk_filling_mid_take_keeps_the_frames_before_it(model: PretrainedModel,
-                                                            small_disk: tuple[Path, int]) -> None:
+def test_a_disk_filling_mid_take_keeps_the_frames_before_it(
+    model: PretrainedModel, small_disk: tuple[Path, int]
+) -> None:
     disk, _ = small_disk
     recorder = _record(model, disk / "take.bvh", count=2000)  # far more than fits
     assert not recorder.complete and "No space left on device" in recorder.error
@@ -98,9 +104,25 @@ def test_stream_record_past_a_file_size_limit_keeps_the_frames_and_exits_1(tmp_p
     """A real process whose writes fail with EFBIG past 40 kB: the warning comes once while streaming, the frames
     written so far are a valid BVH, the summary says where, and the exit code is 1."""
     out = tmp_path / "rec.bvh"
-    done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model", "default", "--wav",
-                           str(ARCTIC[0]), "--fast", "--record", str(out)], capture_output=True, text=True,
-                          timeout=120, preexec_fn=_limited_to_40_kb)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            "default",
+            "--wav",
+            str(ARCTIC[0]),
+            "--fast",
+            "--record",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limited_to_40_kb,
+    )
     assert done.returncode == 1, done.stderr
     assert "Traceback" not in done.stderr
     warnings = [line for line in done.stderr.splitlines() if "rec.bvh" in line]
@@ -113,10 +135,16 @@ def test_stream_record_past_a_file_size_limit_keeps_the_frames_and_exits_1(tmp_p
 
 def test_an_avatar_whose_recording_is_incomplete_makes_the_run_exit_1(tmp_path: Path) -> None:
     avatars = tmp_path / "avatars.toml"
-    avatars.write_text(f'[[avatar]]\nname = "a"\nwav = "{ARCTIC[0]}"\nrecord = "a.bvh"\n'
-                       f'[[avatar]]\nname = "b"\nwav = "{ARCTIC[1]}"\n')
-    done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--avatars", str(avatars),
-                           "--fast"], capture_output=True, text=True, timeout=120, preexec_fn=_limited_to_40_kb)
+    avatars.write_text(
+        f'[[avatar]]\nname = "a"\nwav = "{ARCTIC[0]}"\nrecord = "a.bvh"\n[[avatar]]\nname = "b"\nwav = "{ARCTIC[1]}"\n'
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "gesturecast.stream.cli", "stream", "--avatars", str(avatars), "--fast"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limited_to_40_kb,
+    )
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     kept = read_bvh(tmp_path / "a.bvh").num_frames
     assert 0 < kept and f"the {kept} frames before it are saved in" in done.stdout, done.stdout

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_identity, quat_inv, quat_mul
 from gesturecast.model.geometry.skeleton import (
@@ -92,8 +92,15 @@ def _zeggs_named(clip: Motion) -> Motion:
         if name in split:
             half = 0.5 * s.offsets[names.index(split[name][1])]
             rows.append((split[name][0], at[j], half, ("Zrotation", "Yrotation", "Xrotation"), None))
-    skeleton = Skeleton(tuple(r[0] for r in rows), tuple(r[1] for r in rows), np.array([r[2] for r in rows]),
-                        tuple(r[3] for r in rows), tuple((at[j], end) for j, end in s.end_sites), s.units, s.up_axis)
+    skeleton = Skeleton(
+        tuple(r[0] for r in rows),
+        tuple(r[1] for r in rows),
+        np.array([r[2] for r in rows]),
+        tuple(r[3] for r in rows),
+        tuple((at[j], end) for j, end in s.end_sites),
+        s.units,
+        s.up_axis,
+    )
     frames = clip.num_frames
     rotations = np.stack([quat_identity((frames,)) if r[4] is None else clip.rotations[:, r[4]] for r in rows], axis=1)
     positions = np.broadcast_to(skeleton.offsets, (frames, len(rows), 3)).copy()
@@ -198,8 +205,9 @@ def test_known_poses_through_the_zeggs_map(named, named_retargeter: Retargeter) 
 
 
 def test_merged_chain_takes_the_last_joints_rotation(named) -> None:
-    text = _shipped_text("zeggs").replace('Spine = ["Spine", "Spine1"]\nChest = "Spine2"',
-                                          'Spine = "Spine"\nChest = ["Spine1", "Spine2"]')
+    text = _shipped_text("zeggs").replace(
+        'Spine = ["Spine", "Spine1"]\nChest = "Spine2"', 'Spine = "Spine"\nChest = ["Spine1", "Spine2"]'
+    )
     r = Retargeter(named.skeleton, parse_skeleton_map(text, "chest-merge.toml"))
     local = quat_identity((named.skeleton.num_joints,))
     for name in ("Spine1", "Spine2"):
@@ -208,8 +216,11 @@ def test_merged_chain_takes_the_last_joints_rotation(named) -> None:
     # the merged Chest spans Spine1 -> Spine3: UpperChest sits at Spine2's plus Spine3's rest offsets
     offsets = named.skeleton.offsets
     upper = r.bone_names.index("UpperChest")
-    np.testing.assert_allclose(r.rest_positions[upper], 0.01 * (offsets[named.skeleton.index("Spine2")] +
-                                                               offsets[named.skeleton.index("Spine3")]), atol=1e-12)
+    np.testing.assert_allclose(
+        r.rest_positions[upper],
+        0.01 * (offsets[named.skeleton.index("Spine2")] + offsets[named.skeleton.index("Spine3")]),
+        atol=1e-12,
+    )
 
 
 def test_matches_world_delta_definition_over_real_mocap(named, named_retargeter: Retargeter) -> None:
@@ -235,24 +246,27 @@ def test_humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter: R
     h, j = r.bone_names.index, skeleton.index
     np.testing.assert_allclose(h_pos[:, h("Hips")], 0.01 * s_pos[:, j("Hips")], atol=1e-12)
     # The shipped map merges Spine+Spine1 and Neck+Neck1: those two bones' first segments are approximate.
-    exact = [("LeftUpperArm", "LeftLowerArm", "LeftArm", "LeftForeArm"),
-             ("LeftLowerArm", "LeftHand", "LeftForeArm", "LeftHand"),
-             ("RightUpperArm", "RightLowerArm", "RightArm", "RightForeArm"),
-             ("RightLowerArm", "RightHand", "RightForeArm", "RightHand"),
-             ("LeftHand", "LeftMiddleProximal", "LeftHand", "LeftHandMiddle1"),
-             ("LeftUpperLeg", "LeftLowerLeg", "LeftUpLeg", "LeftLeg"),
-             ("RightLowerLeg", "RightFoot", "RightLeg", "RightFoot"),
-             ("LeftFoot", "LeftToes", "LeftFoot", "LeftToeBase"),
-             ("Chest", "UpperChest", "Spine2", "Spine3"),
-             ("UpperChest", "Neck", "Spine3", "Neck"),
-             ("UpperChest", "LeftShoulder", "Spine3", "LeftShoulder")]
+    exact = [
+        ("LeftUpperArm", "LeftLowerArm", "LeftArm", "LeftForeArm"),
+        ("LeftLowerArm", "LeftHand", "LeftForeArm", "LeftHand"),
+        ("RightUpperArm", "RightLowerArm", "RightArm", "RightForeArm"),
+        ("RightLowerArm", "RightHand", "RightForeArm", "RightHand"),
+        ("LeftHand", "LeftMiddleProximal", "LeftHand", "LeftHandMiddle1"),
+        ("LeftUpperLeg", "LeftLowerLeg", "LeftUpLeg", "LeftLeg"),
+        ("RightLowerLeg", "RightFoot", "RightLeg", "RightFoot"),
+        ("LeftFoot", "LeftToes", "LeftFoot", "LeftToeBase"),
+        ("Chest", "UpperChest", "Spine2", "Spine3"),
+        ("UpperChest", "Neck", "Spine3", "Neck"),
+        ("UpperChest", "LeftShoulder", "Spine3", "LeftShoulder"),
+    ]
     merged = [("Spine", "Chest", "Spine", "Spine2"), ("Neck", "Head", "Neck", "Head")]
     whole = [("Spine", "Neck", "Spine", "Neck"), ("Hips", "Head", "Hips", "Head")]
     for pairs, mean_tolerance, max_tolerance in ((exact, 1e-6, 1e-6), (merged, 4.0, 10.0), (whole, 1.0, 4.0)):
         for a, b, ja, jb in pairs:
             error = _vector_angle_deg(h_pos[:, h(b)] - h_pos[:, h(a)], s_pos[:, j(jb)] - s_pos[:, j(ja)])
-            assert error.mean() < mean_tolerance and error.max() < max_tolerance, \
+            assert error.mean() < mean_tolerance and error.max() < max_tolerance, (
                 f"{a}->{b}: mean {error.mean():.3g}, max {error.max():.3g} deg"
+            )
     head_tip = 0.01 * skeleton.offsets[j("HeadEnd")]  # the head bone's direction, rest T-pose offset
     error = _vector_angle_deg(quat_apply(h_rot[:, h("Head")], head_tip), s_pos[:, j("HeadEnd")] - s_pos[:, j("Head")])
     assert error.max() < 1e-6
@@ -275,9 +289,14 @@ def test_derived_tpose_of_an_apose_skeleton() -> None:
     text = _shipped_text("humanoid").replace('mode = "rest"', 'mode = "directions"')
     r = Retargeter(skeleton, parse_skeleton_map(text, "apose.toml"))
     _, tpose_pos = forward_kinematics(r.tpose_rotations, skeleton.offsets, skeleton.parents)
-    for a, b, direction in (("LeftUpperArm", "LeftLowerArm", X), ("LeftLowerArm", "LeftHand", X),
-                            ("RightUpperArm", "RightLowerArm", -X), ("Spine", "Chest", Y), ("Chest", "UpperChest", Y),
-                            ("LeftUpperLeg", "LeftLowerLeg", -Y)):
+    for a, b, direction in (
+        ("LeftUpperArm", "LeftLowerArm", X),
+        ("LeftLowerArm", "LeftHand", X),
+        ("RightUpperArm", "RightLowerArm", -X),
+        ("Spine", "Chest", Y),
+        ("Chest", "UpperChest", Y),
+        ("LeftUpperLeg", "LeftLowerLeg", -Y),
+    ):
         assert _vector_angle_deg(tpose_pos[skeleton.index(b)] - tpose_pos[skeleton.index(a)], direction) < 1e-6
     _identity_except(r, r.retarget(r.tpose_rotations, skeleton.offsets[0])[0], {})
     # Any pose: D(b) = W(j) W_t(j)^-1 and local = D(parent)^-1 D(b), straight from forward kinematics.
@@ -301,20 +320,36 @@ def test_derived_tpose_of_an_apose_skeleton() -> None:
 def test_explicit_tpose_rotations() -> None:
     base = humanoid_skeleton()
     apose = quat_identity((base.num_joints,))
-    for name, axis, degrees in (("Head", X, 15.0), ("LeftUpperArm", Z, -45.0), ("RightUpperArm", Z, 45.0),
-                                ("LeftUpperLeg", Z, 10.0), ("RightUpperLeg", Z, -10.0)):
+    for name, axis, degrees in (
+        ("Head", X, 15.0),
+        ("LeftUpperArm", Z, -45.0),
+        ("RightUpperArm", Z, 45.0),
+        ("LeftUpperLeg", Z, 10.0),
+        ("RightUpperLeg", Z, -10.0),
+    ):
         apose[base.index(name)] = _rot(axis, degrees)
     skeleton = _pose_skeleton(base, apose)
     # humanoid channels are "Zrotation Xrotation Yrotation": angles are Z, X, Y degrees
-    explicit = ('mode = "explicit"\n\n[tpose.rotations]\nHead = [0.0, -15.0, 0.0]\n'
-                'LeftUpperArm = [45.0, 0.0, 0.0]\nRightUpperArm = [-45.0, 0.0, 0.0]\n'
-                'LeftUpperLeg = [-10.0, 0.0, 0.0]\nRightUpperLeg = [10.0, 0.0, 0.0]\n')
+    explicit = (
+        'mode = "explicit"\n\n[tpose.rotations]\nHead = [0.0, -15.0, 0.0]\n'
+        "LeftUpperArm = [45.0, 0.0, 0.0]\nRightUpperArm = [-45.0, 0.0, 0.0]\n"
+        "LeftUpperLeg = [-10.0, 0.0, 0.0]\nRightUpperLeg = [10.0, 0.0, 0.0]\n"
+    )
     text = _shipped_text("humanoid").replace('mode = "rest"\n', explicit)
     r = Retargeter(skeleton, parse_skeleton_map(text, "explicit.toml"))
     assert _angle_deg(r.tpose_rotations, quat_inv(apose)).max() < 1e-9
     zero, _ = r.retarget(quat_identity((skeleton.num_joints,)), skeleton.offsets[0])
-    _identity_except(r, zero, {"Head": _rot(X, 15.0), "LeftUpperArm": _rot(Z, -45.0), "RightUpperArm": _rot(Z, 45.0),
-                               "LeftUpperLeg": _rot(Z, 10.0), "RightUpperLeg": _rot(Z, -10.0)})
+    _identity_except(
+        r,
+        zero,
+        {
+            "Head": _rot(X, 15.0),
+            "LeftUpperArm": _rot(Z, -45.0),
+            "RightUpperArm": _rot(Z, 45.0),
+            "LeftUpperLeg": _rot(Z, 10.0),
+            "RightUpperLeg": _rot(Z, -10.0),
+        },
+    )
     # rest offsets are the T-pose's: the humanoid's own skeleton, in metres
     order = [skeleton.index(b) for b in r.bone_names]
     np.testing.assert_allclose(r.rest_positions, 0.01 * base.offsets[order], atol=1e-12)
@@ -339,8 +374,12 @@ def test_z_up_source_axes_are_converted() -> None:
 
 def test_root_joint_above_the_hips() -> None:
     base = humanoid_skeleton()
-    skeleton = Skeleton(("Root",) + base.names, (-1,) + tuple(p + 1 for p in base.parents),
-                        np.vstack([np.zeros((1, 3)), base.offsets]), (base.channels[0],) + base.channels)
+    skeleton = Skeleton(
+        ("Root",) + base.names,
+        (-1,) + tuple(p + 1 for p in base.parents),
+        np.vstack([np.zeros((1, 3)), base.offsets]),
+        (base.channels[0],) + base.channels,
+    )
     r = Retargeter(skeleton, load_skeleton_map("humanoid"))
     rng = np.random.default_rng(11)
     pose = _random_unit_quats(rng, (5, skeleton.num_joints))
@@ -381,16 +420,19 @@ def test_unknown_source_joint_names_the_map_and_joint(named, tmp_path: Path) -> 
         Retargeter(named.skeleton, load_skeleton_map(path))
 
 
-@pytest.mark.parametrize("change, message", [
-    (('LeftHand = "LeftHand"', 'LeftPalm = "LeftHand"'), "LeftPalm.*not a Unity HumanBodyBones"),
-    (('units = "cm"', 'units = "furlong"'), "units"),
-    (('up = "+y"', 'up = "+z"\nupp = 1'), "unknown key.*upp"),
-    (('forward = "+z"', 'forward = "-y"'), "different axes"),
-    (('Head = "Head"', 'Head = "Neck"'), "more than one bone"),
-    (('Hips = "Hips"', ''), "must map Hips"),
-    (('mode = "rest"', 'mode = "explicit"'), "tpose.rotations"),
-    (('[bones]', '[bones'), "invalid TOML"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (('LeftHand = "LeftHand"', 'LeftPalm = "LeftHand"'), "LeftPalm.*not a Unity HumanBodyBones"),
+        (('units = "cm"', 'units = "furlong"'), "units"),
+        (('up = "+y"', 'up = "+z"\nupp = 1'), "unknown key.*upp"),
+        (('forward = "+z"', 'forward = "-y"'), "different axes"),
+        (('Head = "Head"', 'Head = "Neck"'), "more than one bone"),
+        (('Hips = "Hips"', ""), "must map Hips"),
+        (('mode = "rest"', 'mode = "explicit"'), "tpose.rotations"),
+        (("[bones]", "[bones"), "invalid TOML"),
+    ],
+)
 def test_bad_maps_are_reported_with_the_file(change: tuple[str, str], message: str) -> None:
     text = _shipped_text("zeggs")
     assert change[0] in text
@@ -402,8 +444,11 @@ def test_chain_not_down_the_hierarchy_is_reported(named) -> None:
     text = _shipped_text("zeggs").replace('["Spine", "Spine1"]', '["Spine1", "Spine"]')
     with pytest.raises(InputFileError, match="Spine.*Spine1.*not above"):
         Retargeter(named.skeleton, parse_skeleton_map(text, "order.toml"))
-    text = _shipped_text("zeggs").replace('LeftHand = "LeftHand"', 'LeftHand = "RightHand"') \
+    text = (
+        _shipped_text("zeggs")
+        .replace('LeftHand = "LeftHand"', 'LeftHand = "RightHand"')
         .replace('RightHand = "RightHand"', 'RightHand = "LeftHand"')
+    )
     with pytest.raises(InputFileError, match="not below"):
         Retargeter(named.skeleton, parse_skeleton_map(text, "swap.toml"))
 

@@ -10,20 +10,18 @@ from __future__ import annotations
 import importlib.abc
 import subprocess
 import sys
-import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 import soundfile as sf
 
-from gesturecast.model.features.audio_io import load_audio, resample
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.features.audio_io import load_audio, resample
 from gesturecast.stream.live import devices
-from gesturecast.stream.live.sources import AudioBlock, CaptureRing, MicSource, StreamClock, WavSource
-
+from gesturecast.stream.live.capture import CaptureRing, StreamClock
+from gesturecast.stream.live.sources import AudioBlock, MicSource, WavSource
 from helpers.fake_microphone import SR, FakeDevice, read_until, speech_clip
 
 
@@ -31,8 +29,10 @@ def _best_lag_corr(out: np.ndarray, ref: np.ndarray, max_lag: int = 20) -> tuple
     """The lag (out[i + lag] ~ ref[i]) with the highest correlation, and that correlation."""
     n = min(len(out), len(ref)) - 2 * max_lag
     best = max(
-        ((lag, float(np.corrcoef(out[max_lag + lag:max_lag + lag + n], ref[max_lag:max_lag + n])[0, 1]))
-         for lag in range(-max_lag, max_lag + 1)),
+        (
+            (lag, float(np.corrcoef(out[max_lag + lag : max_lag + lag + n], ref[max_lag : max_lag + n])[0, 1]))
+            for lag in range(-max_lag, max_lag + 1)
+        ),
         key=lambda lc: lc[1],
     )
     return best
@@ -52,7 +52,7 @@ def test_mic_matches_file_and_stamps_capture_times(data_dir: Path, rate: int, ze
     blocks = [b for b, _ in got]
     out = np.concatenate([b.samples for b in blocks])
     assert out.dtype == np.float32 and _contiguous(blocks)
-    lag, corr = _best_lag_corr(out, ref[:len(out)])
+    lag, corr = _best_lag_corr(out, ref[: len(out)])
     assert abs(lag) <= 1 and corr > 0.999, (lag, corr)
     arrivals = np.array([b.arrival_time for b in blocks])
     assert np.all(np.diff(arrivals) >= 0)
@@ -68,8 +68,13 @@ def test_mic_matches_file_and_stamps_capture_times(data_dir: Path, rate: int, ze
 def test_mic_counts_overflow_and_keeps_the_sample_clock(data_dir: Path) -> None:
     ref = speech_clip(data_dir, 1.2, pad=0.0)
     rate = 48000
-    device = FakeDevice(resample(ref, SR, rate).astype(np.float32), rate, speed=np.inf,
-                        gate_at=int(0.8 * rate), overflow_blocks=frozenset({3}))
+    device = FakeDevice(
+        resample(ref, SR, rate).astype(np.float32),
+        rate,
+        speed=np.inf,
+        gate_at=int(0.8 * rate),
+        overflow_blocks=frozenset({3}),
+    )
     with MicSource(None, ring_seconds=0.5, stream_factory=device.factory, samplerate=rate, stall_seconds=10) as mic:
         assert device.reached_gate.wait(5.0)
         # The consumer stalled while 0.8 s arrived: the 0.5 s ring kept the first 0.5 s, 0.3 s was dropped.
@@ -94,11 +99,18 @@ def test_mic_counts_overflow_and_keeps_the_sample_clock(data_dir: Path) -> None:
 def test_mic_reports_a_dead_stream_and_recovers(data_dir: Path, fault: str) -> None:
     ref = speech_clip(data_dir, 1.0)
     rate = 48000
-    device = FakeDevice(resample(ref, SR, rate).astype(np.float32), rate, speed=2.0,
-                        fault_at=int(0.4 * rate), fault=fault, outage=0.35)
+    device = FakeDevice(
+        resample(ref, SR, rate).astype(np.float32), rate, speed=2.0, fault_at=int(0.4 * rate), fault=fault, outage=0.35
+    )
     messages: list[str] = []
-    with MicSource(None, stream_factory=device.factory, samplerate=rate, retry_seconds=0.1,
-                   stall_seconds=0.15, on_status=messages.append) as mic:
+    with MicSource(
+        None,
+        stream_factory=device.factory,
+        samplerate=rate,
+        retry_seconds=0.1,
+        stall_seconds=0.15,
+        on_status=messages.append,
+    ) as mic:
         got = read_until(mic, int(0.9 * SR), limit_s=8.0)
         assert mic.restarts == 1 and mic.running
     assert len(messages) == 2, messages
@@ -169,12 +181,30 @@ def test_missing_portaudio_is_one_clear_message(monkeypatch: pytest.MonkeyPatch)
 
 
 FAKE_DEVICES = [
-    {"index": 0, "name": "HDA Intel PCH: ALC3246 Analog (hw:0,0)", "channels": 2, "default_samplerate": 44100.0,
-     "hostapi": "ALSA", "is_default": False},
-    {"index": 3, "name": "USB Audio Mic", "channels": 1, "default_samplerate": 48000.0, "hostapi": "ALSA",
-     "is_default": True},
-    {"index": 4, "name": "USB Audio Mic (monitor)", "channels": 1, "default_samplerate": 48000.0,
-     "hostapi": "ALSA", "is_default": False},
+    {
+        "index": 0,
+        "name": "HDA Intel PCH: ALC3246 Analog (hw:0,0)",
+        "channels": 2,
+        "default_samplerate": 44100.0,
+        "hostapi": "ALSA",
+        "is_default": False,
+    },
+    {
+        "index": 3,
+        "name": "USB Audio Mic",
+        "channels": 1,
+        "default_samplerate": 48000.0,
+        "hostapi": "ALSA",
+        "is_default": True,
+    },
+    {
+        "index": 4,
+        "name": "USB Audio Mic (monitor)",
+        "channels": 1,
+        "default_samplerate": 48000.0,
+        "hostapi": "ALSA",
+        "is_default": False,
+    },
 ]
 
 

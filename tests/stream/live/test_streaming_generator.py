@@ -3,22 +3,21 @@ root modes, pausing and reset, on a tiny model trained for two steps on a synthe
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
 import torch
-from helpers.corpus import TAKE
 
-from gesturecast.model.features.audio_io import load_audio
-from gesturecast.model.nets.config import load_config
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.motion_decoding import features_to_motion
-from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.geometry.rotations import quat_apply, quat_inv, quat_mul
 from gesturecast.model.features.speech_features import samples_needed
+from gesturecast.model.geometry.rotations import quat_apply, quat_inv, quat_mul
+from gesturecast.model.inference.generate import generate_features
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.config import load_config
 from gesturecast.model.training.train import train, with_overrides
 from gesturecast.stream.live.streaming_generator import (
     SILENCE_DBFS,
@@ -27,6 +26,7 @@ from gesturecast.stream.live.streaming_generator import (
     anchor_step,
     audio_levels,
 )
+from helpers.corpus import TAKE
 
 SR = 16000
 
@@ -84,8 +84,9 @@ def test_audio_levels() -> None:
     chunk = np.full(1600, 0.5)
     levels = audio_levels(tail, chunk, np.array([800, 1200, 1600, 2400]))
     assert levels[0] == SILENCE_DBFS
-    np.testing.assert_allclose(levels[1:], [20 * np.log10(0.5) - 10 * np.log10(2), 20 * np.log10(0.5),
-                                            20 * np.log10(0.5)], atol=1e-9)
+    np.testing.assert_allclose(
+        levels[1:], [20 * np.log10(0.5) - 10 * np.log10(2), 20 * np.log10(0.5), 20 * np.log10(0.5)], atol=1e-9
+    )
 
 
 @pytest.mark.parametrize("chunk", [1, 533, 4096])
@@ -118,8 +119,9 @@ def test_causal_end_to_end(tiny_model: PretrainedModel, speech: np.ndarray) -> N
     assert not np.allclose(_features([clean[k] for k in after]), _features([noisy[k] for k in after]))
 
 
-def test_deterministic_for_a_seed_and_vary_differs(tiny_model: PretrainedModel, speech: np.ndarray,
-                                                    synth_take: Path) -> None:
+def test_deterministic_for_a_seed_and_vary_differs(
+    tiny_model: PretrainedModel, speech: np.ndarray, synth_take: Path
+) -> None:
     style, clip = str(synth_take / f"{TAKE}.bvh"), speech[: SR * 2]
 
     def run(seed: int) -> np.ndarray:
@@ -131,8 +133,7 @@ def test_deterministic_for_a_seed_and_vary_differs(tiny_model: PretrainedModel, 
     np.testing.assert_array_equal(first, again)
     assert np.abs(first - other).max() > 1e-3
     sampled = StreamingGenerator(tiny_model, style, seed=4, temperature=1.0)
-    torch.testing.assert_close(sampled.current_embedding,
-                               tiny_model.style_embedding(style, seed=4, temperature=1.0))
+    torch.testing.assert_close(sampled.current_embedding, tiny_model.style_embedding(style, seed=4, temperature=1.0))
 
 
 @pytest.fixture
@@ -144,8 +145,9 @@ def other_style(tiny_model: PretrainedModel) -> Iterator[str]:
     del tiny_model.styles["other"]
 
 
-def test_crossfade_moves_monotonically_over_exactly_n_frames(tiny_model: PretrainedModel, speech: np.ndarray,
-                                                             other_style: str) -> None:
+def test_crossfade_moves_monotonically_over_exactly_n_frames(
+    tiny_model: PretrainedModel, speech: np.ndarray, other_style: str
+) -> None:
     style = _style(tiny_model)
     old = tiny_model.style_embedding(style)
     generator = StreamingGenerator(tiny_model, style, crossfade_frames=15)
@@ -165,18 +167,22 @@ def test_crossfade_moves_monotonically_over_exactly_n_frames(tiny_model: Pretrai
     assert set(labels) == {other_style}
 
 
-def test_restyle_changes_the_motion_and_unknown_style_is_an_error(tiny_model: PretrainedModel,
-                                                                  speech: np.ndarray, other_style: str) -> None:
+def test_restyle_changes_the_motion_and_unknown_style_is_an_error(
+    tiny_model: PretrainedModel, speech: np.ndarray, other_style: str
+) -> None:
     style = _style(tiny_model)
     plain = StreamingGenerator(tiny_model, style)
     faded = StreamingGenerator(tiny_model, style)
     with pytest.raises(GesturecastError, match="unknown style"):
         faded.set_style("no-such-style")
     faded.set_style(style, blend=[(style, 0.5)], frames=0)  # same style: embedding unchanged
-    np.testing.assert_allclose(_features(_stream(plain, speech[:SR], 800)),
-                               _features(_stream(faded, speech[:SR], 800)), atol=1e-5)
+    np.testing.assert_allclose(
+        _features(_stream(plain, speech[:SR], 800)), _features(_stream(faded, speech[:SR], 800)), atol=1e-5
+    )
     faded.set_style(other_style, frames=5)
-    assert np.abs(_features(_stream(plain, speech[SR:], 800)) - _features(_stream(faded, speech[SR:], 800))).max() > 1e-3
+    assert (
+        np.abs(_features(_stream(plain, speech[SR:], 800)) - _features(_stream(faded, speech[SR:], 800))).max() > 1e-3
+    )
 
 
 def test_root_modes_on_a_long_run(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
@@ -203,8 +209,9 @@ def test_base_is_joint_0_in_the_root_frame(tiny_model: PretrainedModel, speech: 
     for pose in turned[:: max(1, len(turned) // 20)]:
         inverse = quat_inv(pose.root_rotation)
         np.testing.assert_allclose(pose.base_rotation, quat_mul(inverse, pose.local_rotations[0]), atol=1e-9)
-        np.testing.assert_allclose(pose.base_position,
-                                   quat_apply(inverse, pose.local_positions[0] - pose.root_position), atol=1e-9)
+        np.testing.assert_allclose(
+            pose.base_position, quat_apply(inverse, pose.local_positions[0] - pose.root_position), atol=1e-9
+        )
 
 
 def test_pause_holds_the_pose_while_time_runs(tiny_model: PretrainedModel, speech: np.ndarray) -> None:

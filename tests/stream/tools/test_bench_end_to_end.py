@@ -11,8 +11,24 @@ from pathlib import Path
 
 def test_the_end_to_end_bench_runs_on_a_zeggs_shaped_model(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
-    done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "bench", "--skeleton", "zeggs", "--config",
-                           "small", "--quick", "--json", str(out)], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "bench",
+            "--skeleton",
+            "zeggs",
+            "--config",
+            "small",
+            "--quick",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     assert (report["model"]["joints"], report["model"]["full_joints"]) == (24, 75)
@@ -24,7 +40,11 @@ def test_the_end_to_end_bench_runs_on_a_zeggs_shaped_model(tmp_path: Path) -> No
 
 
 def test_wav_without_skeleton_is_refused_in_one_line() -> None:
-    done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "bench", "--wav", "x.wav"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "gesturecast.stream.cli", "bench", "--wav", "x.wav"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and "--wav is for the end-to-end run of --skeleton" in done.stderr
     assert "Traceback" not in done.stderr

@@ -41,6 +41,7 @@ def free_port(kind: int) -> int:
 
 def _run_monitor(monitor: Monitor, results: dict, key: str) -> threading.Thread:
     """Run `monitor` in a thread, storing (summary, printed text) under `key`."""
+
     def target() -> None:
         out = io.StringIO()
         results[key] = (monitor.run(out), out.getvalue())
@@ -73,8 +74,12 @@ def test_options_and_addresses_are_checked(tmp_path):
 
 
 def test_cli_bad_input_is_one_line(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "monitor", "--osc", "70000"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "gesturecast.stream.cli", "monitor", "--osc", "70000"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "70000" in done.stderr
 
 
@@ -102,8 +107,9 @@ def test_monitor_osc_over_udp_with_plot(tmp_path):
     """The whole monitor on a real socket: synthetic /gesturecast/... frames in, the summary and the plot out."""
     info = synthetic_info(joints=30, humanoid=24)
     port, plot = free_port(socket.SOCK_DGRAM), tmp_path / "osc.png"
-    monitor = Monitor(MonitorOptions("osc", str(port), duration=60, idle=1.0, plot=str(plot),
-                                     joints=("joint000", "Joint029", "Nope")))
+    monitor = Monitor(
+        MonitorOptions("osc", str(port), duration=60, idle=1.0, plot=str(plot), joints=("joint000", "Joint029", "Nope"))
+    )
     results: dict = {}
     thread = _run_monitor(monitor, results, "osc")
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
@@ -133,18 +139,60 @@ def live(data_dir, trained_run, tmp_path_factory):
     ws_port = free_port(socket.SOCK_STREAM)
     results: dict = {}
     osc = Monitor(MonitorOptions("osc", f"127.0.0.1:{osc_port}", duration=120, idle=2.0, plot=str(out / "osc.png")))
-    ws = Monitor(MonitorOptions("ws", f"ws://127.0.0.1:{ws_port}/", duration=120, idle=2.0, plot=str(out / "ws.png"),
-                                joints=("Head", "RightHand")))
+    ws = Monitor(
+        MonitorOptions(
+            "ws",
+            f"ws://127.0.0.1:{ws_port}/",
+            duration=120,
+            idle=2.0,
+            plot=str(out / "ws.png"),
+            joints=("Head", "RightHand"),
+        )
+    )
     threads = [_run_monitor(osc, results, "osc"), _run_monitor(ws, results, "ws")]
-    vmc = subprocess.Popen([sys.executable, "-m", "gesturecast.stream.cli", "monitor", "--vmc", str(vmc_port),
-                            "--idle", "2", "--duration", "120", "--plot", str(out / "vmc.png"), "--joints",
-                            "Head,LeftHand,RightHand,LeftFoot"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    vmc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "monitor",
+            "--vmc",
+            str(vmc_port),
+            "--idle",
+            "2",
+            "--duration",
+            "120",
+            "--plot",
+            str(out / "vmc.png"),
+            "--joints",
+            "Head,LeftHand,RightHand,LeftFoot",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert "VMC on udp://127.0.0.1" in vmc.stdout.readline()  # listening before the stream starts
-    stream = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model",
-                             str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
-                             "--osc", f"127.0.0.1:{osc_port}", "--vmc", f"127.0.0.1:{vmc_port}",
-                             "--ws", f"127.0.0.1:{ws_port}"], capture_output=True, text=True, timeout=180)
+    stream = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech/arctic_a0007.wav"),
+            "--osc",
+            f"127.0.0.1:{osc_port}",
+            "--vmc",
+            f"127.0.0.1:{vmc_port}",
+            "--ws",
+            f"127.0.0.1:{ws_port}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     if stream.returncode != 0:
         vmc.kill()  # it would wait out --duration for frames that never come; the assert below says why
     vmc_out, vmc_err = vmc.communicate(timeout=60)
@@ -193,9 +241,24 @@ def test_monitor_osc_fast_replay(data_dir, trained_run, tmp_path):
     monitor = Monitor(MonitorOptions("osc", str(port), duration=120, idle=2.0, plot=str(plot), joints=("NoSuchJoint",)))
     results: dict = {}
     thread = _run_monitor(monitor, results, "osc")
-    stream = subprocess.run([sys.executable, "-m", "gesturecast.stream.cli", "stream", "--model",
-                             str(trained_run / "model.pt"), "--wav", str(data_dir / "speech/arctic_a0007.wav"),
-                             "--fast", "--osc", f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=180)
+    stream = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gesturecast.stream.cli",
+            "stream",
+            "--model",
+            str(trained_run / "model.pt"),
+            "--wav",
+            str(data_dir / "speech/arctic_a0007.wav"),
+            "--fast",
+            "--osc",
+            f"127.0.0.1:{port}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     thread.join(timeout=60)
     assert stream.returncode == 0, stream.stderr
     summary, _ = results["osc"]

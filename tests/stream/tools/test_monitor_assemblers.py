@@ -133,16 +133,31 @@ def test_vmc_forward_kinematics_on_a_known_pose():
     # right-handed: hips 1 m up, turned 90 degrees about +Z; the spine's 0.1 m rest offset then points to -X
     turn = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), np.pi / 2)
     identity = np.array([1.0, 0.0, 0.0, 0.0])
-    rows = np.concatenate([
-        pose_rows(np.array([[0.0, 0.0, 0.5]]), identity[None]),  # root 0.5 m forward
-        pose_rows(np.array([[0.0, 1.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.2, 0.0]]), np.stack([turn, identity, identity])),
-    ]).astype(float)
+    rows = np.concatenate(
+        [
+            pose_rows(np.array([[0.0, 0.0, 0.5]]), identity[None]),  # root 0.5 m forward
+            pose_rows(
+                np.array([[0.0, 1.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.2, 0.0]]), np.stack([turn, identity, identity])
+            ),
+        ]
+    ).astype(float)
     world = vmc_world_positions(rows[None], (-1, 0, 1))
     np.testing.assert_allclose(world[0], [[0.0, 1.0, 0.5], [-0.1, 1.0, 0.5], [-0.3, 1.0, 0.5]], atol=1e-6)
-    order, parents = fk_plan({"Hips", "Spine", "Chest", "Neck", "Head", "LeftHand", "LeftShoulder",
-                              "LeftUpperArm", "LeftLowerArm"}, ["Head", "LeftHand"])
-    assert order == ("Hips", "Spine", "Chest", "Neck", "Head", "LeftShoulder", "LeftUpperArm", "LeftLowerArm",
-                     "LeftHand")
+    order, parents = fk_plan(
+        {"Hips", "Spine", "Chest", "Neck", "Head", "LeftHand", "LeftShoulder", "LeftUpperArm", "LeftLowerArm"},
+        ["Head", "LeftHand"],
+    )
+    assert order == (
+        "Hips",
+        "Spine",
+        "Chest",
+        "Neck",
+        "Head",
+        "LeftShoulder",
+        "LeftUpperArm",
+        "LeftLowerArm",
+        "LeftHand",
+    )
     assert parents == (-1, 0, 1, 2, 3, 2, 5, 6, 7)  # Neck and LeftShoulder hang from Chest (no UpperChest)
 
 
@@ -162,8 +177,14 @@ def test_vmc_frames_end_at_time_and_a_lost_end_is_noticed():
                 frames += assembler.feed(bundle, time.monotonic())
     finally:
         publisher.close()
-    assert [(f.index, f.complete) for f in frames] == [(0, True), (1, True), (2, True), (3, False), (4, True),
-                                                       (5, True)]
+    assert [(f.index, f.complete) for f in frames] == [
+        (0, True),
+        (1, True),
+        (2, True),
+        (3, False),
+        (4, True),
+        (5, True),
+    ]
     assert selection.names == ("Head", "LeftUpperArm") and len(assembler.names) == 24
     narrowed = JointSelection(["Head", "Joint003"])
     narrowed.resolve(["Hips", "Joint003", "Head"])
@@ -235,7 +256,13 @@ def test_ws_hello_style_frames_and_bad_messages():
         expected.append((frame.index, frame.time, frame.world_positions[[3, 29]].copy(), len(payload)))
     for frame, (index, stream_time, world, size) in zip(received, expected):
         assert (frame.index, frame.time, frame.arrival, frame.datagrams, frame.size, frame.joints) == (
-            index, stream_time, 5.0 + index, 1, size, 30)
+            index,
+            stream_time,
+            5.0 + index,
+            1,
+            size,
+            30,
+        )
         np.testing.assert_allclose(frame.sample, world, atol=1e-6)
     assert assembler.feed(b"GCF1 truncated", 9.0) == [] and assembler.feed("{not json", 9.0) == []
     assert assembler.feed(json.dumps({"type": "news"}), 9.0) == [] and assembler.feed("[1, 2]", 9.0) == []

@@ -18,8 +18,10 @@ def arrivals(frames: list[FrameArrival]) -> MonitorStats:
 def _timed(indices: list[int], late_ms: dict[int, float] | None = None) -> list[FrameArrival]:
     """Frames at 30 fps arriving with a 5 ms transit, plus `late_ms` extra for some indices."""
     late_ms = late_ms or {}
-    return [FrameArrival(i, i / 30.0, 100.0 + i / 30.0 + 0.005 + late_ms.get(i, 0.0) / 1000, 2, 800, 500, 24)
-            for i in indices]
+    return [
+        FrameArrival(i, i / 30.0, 100.0 + i / 30.0 + 0.005 + late_ms.get(i, 0.0) / 1000, 2, 800, 500, 24)
+        for i in indices
+    ]
 
 
 def test_stats_gaps_late_restarts_and_delay():

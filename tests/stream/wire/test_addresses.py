@@ -29,8 +29,16 @@ def test_parse_hostport(text: str, expected: tuple[str, int]) -> None:
     assert parse_hostport(text, "127.0.0.1", 9000) == expected
 
 
-@pytest.mark.parametrize("text, reason", [("host:http", "not a number"), ("host:0", "outside"),
-                                          ("host:70000", "outside"), ("[::1", "IPv6"), ("[::1]x", "IPv6")])
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ("host:http", "not a number"),
+        ("host:0", "outside"),
+        ("host:70000", "outside"),
+        ("[::1", "IPv6"),
+        ("[::1]x", "IPv6"),
+    ],
+)
 def test_parse_hostport_errors(text: str, reason: str) -> None:
     with pytest.raises(GesturecastError, match=reason):
         parse_hostport(text, "127.0.0.1", 9000)

@@ -103,8 +103,17 @@ def test_bools_are_refused_never_sent_as_true_false_tags(value: object) -> None:
 
 def test_decoder_reads_every_type_python_osc_writes() -> None:
     builder = OscMessageBuilder("/all")
-    for value, kind in [(3, "i"), (1.5, "f"), ("hi", "s"), (b"\x01\x02", "b"), (2.25, "d"), (True, "T"),
-                        (False, "F"), (None, "N"), (-5, "h")]:
+    for value, kind in [
+        (3, "i"),
+        (1.5, "f"),
+        ("hi", "s"),
+        (b"\x01\x02", "b"),
+        (2.25, "d"),
+        (True, "T"),
+        (False, "F"),
+        (None, "N"),
+        (-5, "h"),
+    ]:
         builder.add_arg(value, kind)
     message = decode_packet(builder.build().dgram)
     assert message == OscMessage("/all", "ifsbdTFNh", (3, 1.5, "hi", b"\x01\x02", 2.25, True, False, None, -5))
@@ -120,9 +129,15 @@ def test_decoder_reads_nested_bundles() -> None:
 
 @pytest.mark.parametrize(
     "data",
-    [b"", b"/abc", b"noslash\x00", b"/a\x00\x00,f\x00\x00\x00\x00", b"/a\x00\x00,q\x00\x00",
-     b"#bundle\x00\x00\x00\x00\x00\x00\x00\x00\x01\x00\x00\x00\x09/a\x00\x00",
-     encode_message("/a", 1) + b"\x00\x00\x00\x00"],
+    [
+        b"",
+        b"/abc",
+        b"noslash\x00",
+        b"/a\x00\x00,f\x00\x00\x00\x00",
+        b"/a\x00\x00,q\x00\x00",
+        b"#bundle\x00\x00\x00\x00\x00\x00\x00\x00\x01\x00\x00\x00\x09/a\x00\x00",
+        encode_message("/a", 1) + b"\x00\x00\x00\x00",
+    ],
 )
 def test_decoder_refuses_malformed_packets(data: bytes) -> None:
     with pytest.raises(OscDecodeError):
@@ -145,8 +160,11 @@ def test_publisher_datagrams_decoded_by_npm_osc() -> None:
     lines = decode_with_node(send)
     assert lines and all("error" not in line for line in lines)
     assert max(line["size"] for line in lines) <= MAX_DATAGRAM
-    fixed_tags = {"/gesturecast/frame": "ififs", "/gesturecast/root": "if" + "f" * 7,
-                  "/gesturecast/skeleton": "ifii" + "si" * info.joint_count}
+    fixed_tags = {
+        "/gesturecast/frame": "ififs",
+        "/gesturecast/root": "if" + "f" * 7,
+        "/gesturecast/skeleton": "ifii" + "si" * info.joint_count,
+    }
     received: dict[str, dict[int, list[float]]] = {"/gesturecast/joints/rot": {}, "/gesturecast/joints/pos": {}}
     headers = []
     for line in lines:
@@ -210,8 +228,9 @@ def test_publisher_datagrams_decoded_by_python_osc(joints: int) -> None:
             rotations.setdefault(message.params[0], []).extend(message.params[3:])
     assert headers == list(range(300))
     chunk = items_per_chunk("/gesturecast/joints/rot", "ifi", 4)
-    assert publisher.stats.datagrams == 300 * (2 + -(-joints // chunk) + -(-joints // items_per_chunk(
-        "/gesturecast/joints/pos", "ifi", 3)))
+    assert publisher.stats.datagrams == 300 * (
+        2 + -(-joints // chunk) + -(-joints // items_per_chunk("/gesturecast/joints/pos", "ifi", 3))
+    )
     quaternions = np.array([rotations[index] for index in range(300)]).reshape(300, joints, 4)
     np.testing.assert_allclose(np.linalg.norm(quaternions, axis=2), 1.0, atol=1e-6)
 
@@ -244,8 +263,10 @@ def test_a_refusing_receiver_is_reported_once_then_periodically(monkeypatch: pyt
     while time.monotonic() - started < 0.2:
         sender.send(b"x")
         time.sleep(0.002)
-    assert lines == [f"OSC receiver 127.0.0.1:{port} refuses datagrams (ICMP port unreachable: nothing listens "
-                     "there); the stream goes on"]
+    assert lines == [
+        f"OSC receiver 127.0.0.1:{port} refuses datagrams (ICMP port unreachable: nothing listens "
+        "there); the stream goes on"
+    ]
     while time.monotonic() - started < 0.45:
         sender.send(b"x")
         time.sleep(0.002)
@@ -257,4 +278,3 @@ def test_a_refusing_receiver_is_reported_once_then_periodically(monkeypatch: pyt
 def test_unresolvable_host_is_a_user_error() -> None:
     with pytest.raises(GesturecastError, match="cannot resolve"):
         OscPublisher("no-such-host.invalid", 9000)
-

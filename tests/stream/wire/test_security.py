@@ -19,6 +19,7 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.cli import main
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, WS_PORT, parse_hostport
 from gesturecast.stream.wire.frame import StreamInfo
+from gesturecast.stream.wire.ws_access import check_exposure, is_loopback_host, origin_allowed, split_host_header
 from gesturecast.stream.wire.ws_protocol import (
     MAX_CONTROL_BYTES,
     Control,
@@ -27,16 +28,7 @@ from gesturecast.stream.wire.ws_protocol import (
     decode_frame,
     parse_control,
 )
-from gesturecast.stream.wire.ws_server import (
-    CONTROL_RATE,
-    MAX_MESSAGE,
-    RateLimit,
-    WebSocketServer,
-    check_exposure,
-    is_loopback_host,
-    origin_allowed,
-    split_host_header,
-)
+from gesturecast.stream.wire.ws_server import CONTROL_RATE, MAX_MESSAGE, RateLimit, WebSocketServer
 from helpers.osc import synthetic_frames, synthetic_info
 
 TOKEN = "correct-horse-battery-staple-42"
@@ -49,8 +41,13 @@ def info() -> StreamInfo:
 
 def handshake(port: int, headers: dict[str, str], path: str = "/") -> tuple[int, bytes]:
     """Send a raw WebSocket upgrade with exactly these headers; return the HTTP status and the response head."""
-    lines = [f"GET {path} HTTP/1.1", "Upgrade: websocket", "Connection: Upgrade",
-             "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==", "Sec-WebSocket-Version: 13"]
+    lines = [
+        f"GET {path} HTTP/1.1",
+        "Upgrade: websocket",
+        "Connection: Upgrade",
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+        "Sec-WebSocket-Version: 13",
+    ]
     lines += [f"{name}: {value}" for name, value in headers.items()]
     with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
         sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode("latin-1"))
@@ -93,11 +90,24 @@ def refused_status(url: str, **kwargs: object) -> int:
 # ---------------------------------------------------------------- exposure: loopback unless a token is given
 
 
-@pytest.mark.parametrize("host, loopback", [
-    ("127.0.0.1", True), ("127.8.9.10", True), ("localhost", True), ("LOCALHOST.", True), ("::1", True),
-    ("[::1]", True), ("0.0.0.0", False), ("", False), ("::", False), ("192.0.2.7", False),
-    ("example.com", False), ("localhost.example.com", False), ("127.0.0.1.nip.io", False),
-])
+@pytest.mark.parametrize(
+    "host, loopback",
+    [
+        ("127.0.0.1", True),
+        ("127.8.9.10", True),
+        ("localhost", True),
+        ("LOCALHOST.", True),
+        ("::1", True),
+        ("[::1]", True),
+        ("0.0.0.0", False),
+        ("", False),
+        ("::", False),
+        ("192.0.2.7", False),
+        ("example.com", False),
+        ("localhost.example.com", False),
+        ("127.0.0.1.nip.io", False),
+    ],
+)
 def test_loopback_detection(host: str, loopback: bool) -> None:
     assert is_loopback_host(host) is loopback
 
@@ -134,15 +144,23 @@ def test_default_server_is_not_reachable_on_other_interfaces(info: StreamInfo) -
         assert hello_via(f"ws://127.0.0.1:{server.port}/")["type"] == "hello"
 
 
-@pytest.mark.parametrize("extra, needle", [
-    (["--ws", "0.0.0.0:8765"], "exposes the stream to the network"),
-    (["--ws", ":8765"], None),  # an empty host is the default loopback one: no error about exposure
-    (["--ws", "0.0.0.0:8765", "--token", "tooshort"], "at least 16"),
-    (["--token", TOKEN], "give --ws"),
-], ids=["all-interfaces", "empty-host-is-loopback", "weak-token", "token-without-ws"])
-def test_cli_refuses_exposure_before_opening_anything(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                                      monkeypatch: pytest.MonkeyPatch, extra: list[str],
-                                                      needle: str | None) -> None:
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--ws", "0.0.0.0:8765"], "exposes the stream to the network"),
+        (["--ws", ":8765"], None),  # an empty host is the default loopback one: no error about exposure
+        (["--ws", "0.0.0.0:8765", "--token", "tooshort"], "at least 16"),
+        (["--token", TOKEN], "give --ws"),
+    ],
+    ids=["all-interfaces", "empty-host-is-loopback", "weak-token", "token-without-ws"],
+)
+def test_cli_refuses_exposure_before_opening_anything(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    extra: list[str],
+    needle: str | None,
+) -> None:
     monkeypatch.delenv("GESTURECAST_TOKEN", raising=False)
     model = tmp_path / "absent.pt"  # the address checks come first, so this model is never opened
     assert main(["stream", "--model", str(model), "--wav", str(tmp_path / "a.wav"), *extra]) == 2
@@ -154,8 +172,9 @@ def test_cli_refuses_exposure_before_opening_anything(tmp_path: Path, capsys: py
         assert needle in err and "absent.pt" not in err
 
 
-def test_cli_token_can_come_from_the_environment(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_cli_token_can_come_from_the_environment(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("GESTURECAST_TOKEN", TOKEN)
     model = tmp_path / "absent.pt"
     assert main(["stream", "--model", str(model), "--wav", str(tmp_path / "a.wav"), "--ws", "0.0.0.0:8765"]) == 2
@@ -187,8 +206,9 @@ def test_token_is_required_before_the_handshake_completes(token_server: WebSocke
     assert hello_via(base, additional_headers={"Authorization": "Bearer " + TOKEN})["type"] == "hello"
 
 
-def test_refused_client_gets_no_frames_and_others_keep_streaming(token_server: WebSocketServer,
-                                                                 info: StreamInfo) -> None:
+def test_refused_client_gets_no_frames_and_others_keep_streaming(
+    token_server: WebSocketServer, info: StreamInfo
+) -> None:
     async def scenario() -> list[int]:
         good = await connect(f"ws://127.0.0.1:{token_server.port}/?token={TOKEN}", compression=None, proxy=None)
         await good.recv()
@@ -210,27 +230,37 @@ def test_refused_client_gets_no_frames_and_others_keep_streaming(token_server: W
 # ---------------------------------------------------------------- Origin and Host (browsers, DNS rebinding)
 
 
-@pytest.mark.parametrize("origin, host, allowed, ok", [
-    (None, "127.0.0.1:8765", (), True),
-    ("http://127.0.0.1:8765", "127.0.0.1:8765", (), True),
-    ("HTTP://LOCALHOST:8765/", "localhost:8765", (), True),
-    ("https://stage.example:8765", "stage.example:8765", (), True),
-    ("http://127.0.0.1:8766", "127.0.0.1:8765", (), False),
-    ("http://localhost:8765", "127.0.0.1:8765", (), False),
-    ("https://evil.example", "127.0.0.1:8765", (), False),
-    ("null", "127.0.0.1:8765", (), False),
-    ("http://127.0.0.1:8765.evil.example", "127.0.0.1:8765", (), False),
-    ("http://localhost:5173", "127.0.0.1:8765", ("http://localhost:5173",), True),
-    ("http://anything", "", (), False),
-])
+@pytest.mark.parametrize(
+    "origin, host, allowed, ok",
+    [
+        (None, "127.0.0.1:8765", (), True),
+        ("http://127.0.0.1:8765", "127.0.0.1:8765", (), True),
+        ("HTTP://LOCALHOST:8765/", "localhost:8765", (), True),
+        ("https://stage.example:8765", "stage.example:8765", (), True),
+        ("http://127.0.0.1:8766", "127.0.0.1:8765", (), False),
+        ("http://localhost:8765", "127.0.0.1:8765", (), False),
+        ("https://evil.example", "127.0.0.1:8765", (), False),
+        ("null", "127.0.0.1:8765", (), False),
+        ("http://127.0.0.1:8765.evil.example", "127.0.0.1:8765", (), False),
+        ("http://localhost:5173", "127.0.0.1:8765", ("http://localhost:5173",), True),
+        ("http://anything", "", (), False),
+    ],
+)
 def test_origin_rule(origin: str | None, host: str, allowed: tuple[str, ...], ok: bool) -> None:
     assert origin_allowed(origin, host, allowed) is ok
 
 
-@pytest.mark.parametrize("header, host", [
-    ("127.0.0.1:8765", "127.0.0.1"), ("LocalHost:80", "localhost"), ("[::1]:8765", "::1"), ("[::1]", "::1"),
-    ("example.com", "example.com"), ("::1", "::1"),
-])
+@pytest.mark.parametrize(
+    "header, host",
+    [
+        ("127.0.0.1:8765", "127.0.0.1"),
+        ("LocalHost:80", "localhost"),
+        ("[::1]:8765", "::1"),
+        ("[::1]", "::1"),
+        ("example.com", "example.com"),
+        ("::1", "::1"),
+    ],
+)
 def test_host_header_parsing(header: str, host: str) -> None:
     assert split_host_header(header) == host
 
@@ -278,6 +308,7 @@ def test_controls_over_the_rate_are_ignored_and_counted(info: StreamInfo) -> Non
     controls: list[Control] = []
     burst = 200
     with WebSocketServer("127.0.0.1", 0, info=info, on_control=controls.append) as server:
+
         async def scenario() -> tuple[int, int, int]:
             client = await connect(f"ws://127.0.0.1:{server.port}/", compression=None, proxy=None)
             await client.recv()
@@ -346,6 +377,7 @@ def test_clients_beyond_the_cap_are_refused_until_one_leaves(info: StreamInfo) -
 
 def test_oversized_message_closes_only_that_connection(info: StreamInfo) -> None:
     with WebSocketServer("127.0.0.1", 0, info=info) as server:
+
         async def scenario() -> tuple[int | None, list[int]]:
             url = f"ws://127.0.0.1:{server.port}/"
             watcher = await connect(url, compression=None, proxy=None)
@@ -385,14 +417,32 @@ def viewer(tmp_path: Path, info: StreamInfo) -> Iterator[WebSocketServer]:
         yield running
 
 
-@pytest.mark.parametrize("path", [
-    "/..%2Fsecret.txt", "/js/%2e%2e/%2e%2e/secret.txt", "/.%2e/secret.txt", "/%2e./secret.txt",
-    "/js/..%252f..%252fsecret.txt", "/%25252e%25252e/secret.txt", "/%c0%ae%c0%ae/secret.txt",
-    "/%e0%80%ae%e0%80%ae/secret.txt", "/%ef%bc%8e%ef%bc%8e/secret.txt", "/js/..;/..;/secret.txt",
-    "/js/up/secret.txt", "/js/up", "//secret.txt", "/js//../../secret.txt", "/..\\secret.txt",
-    "/js/app.js%00.html", "/%2fetc/passwd", "/js/app.js/..%2f..%2f..%2fsecret.txt",
-    "http://127.0.0.1/../secret.txt", "/....//secret.txt", "/js/./../../secret.txt",
-])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/..%2Fsecret.txt",
+        "/js/%2e%2e/%2e%2e/secret.txt",
+        "/.%2e/secret.txt",
+        "/%2e./secret.txt",
+        "/js/..%252f..%252fsecret.txt",
+        "/%25252e%25252e/secret.txt",
+        "/%c0%ae%c0%ae/secret.txt",
+        "/%e0%80%ae%e0%80%ae/secret.txt",
+        "/%ef%bc%8e%ef%bc%8e/secret.txt",
+        "/js/..;/..;/secret.txt",
+        "/js/up/secret.txt",
+        "/js/up",
+        "//secret.txt",
+        "/js//../../secret.txt",
+        "/..\\secret.txt",
+        "/js/app.js%00.html",
+        "/%2fetc/passwd",
+        "/js/app.js/..%2f..%2f..%2fsecret.txt",
+        "http://127.0.0.1/../secret.txt",
+        "/....//secret.txt",
+        "/js/./../../secret.txt",
+    ],
+)
 def test_static_serving_cannot_escape_the_viewer_folder(viewer: WebSocketServer, path: str) -> None:
     status, body = raw_get(viewer.port, path)
     assert b"SECRET" not in body, (status, body)

@@ -15,13 +15,13 @@ import threading
 import time
 
 import pytest
-from helpers.osc import synthetic_frames, synthetic_info
-from helpers.ws import publish_paced
 from websockets.asyncio.client import connect
 
 from gesturecast.stream.wire.frame import StreamInfo
 from gesturecast.stream.wire.ws_protocol import MAX_CONTROL_BYTES, Control, ProtocolError, decode_frame, parse_control
 from gesturecast.stream.wire.ws_server import WebSocketServer
+from helpers.osc import synthetic_frames, synthetic_info
+from helpers.ws import publish_paced
 
 FPS = 30.0
 
@@ -31,10 +31,37 @@ def info() -> StreamInfo:
     return synthetic_info(30, 24)
 
 
-VALID = ['{"type": "style", "name": "lively"}', '{"type": "blend", "name": "calm", "weight": 0.5}',
-         '{"type": "variation", "seed": 3, "temperature": 0.5}', '{"type": "pause", "paused": true}']
-VALUES = [None, True, False, 0, -1, 1.5, 2**70, -(2**70), 1e308, "", "x" * 300, "lively", "\u0000", "\ud800",
-          [], {}, [[[]]], {"a": {"b": 1}}, "NaN", "\u202e", 0.5, 10.0, 10.0001]
+VALID = [
+    '{"type": "style", "name": "lively"}',
+    '{"type": "blend", "name": "calm", "weight": 0.5}',
+    '{"type": "variation", "seed": 3, "temperature": 0.5}',
+    '{"type": "pause", "paused": true}',
+]
+VALUES = [
+    None,
+    True,
+    False,
+    0,
+    -1,
+    1.5,
+    2**70,
+    -(2**70),
+    1e308,
+    "",
+    "x" * 300,
+    "lively",
+    "\u0000",
+    "\ud800",
+    [],
+    {},
+    [[[]]],
+    {"a": {"b": 1}},
+    "NaN",
+    "\u202e",
+    0.5,
+    10.0,
+    10.0001,
+]
 
 
 def fuzz_message(rng: random.Random) -> str | bytes:
@@ -106,8 +133,10 @@ def malformed_frames(rng: random.Random) -> list[bytes]:
 def raw_attack(port: int, payload: bytes) -> None:
     """Complete a handshake on a raw socket, send `payload`, read until the server hangs up."""
     with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
-        sock.sendall(f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                     "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n".encode())
+        sock.sendall(
+            f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+        )
         sock.sendall(payload)
         deadline = time.monotonic() + 5
         try:
@@ -141,8 +170,9 @@ def attacker_process(port: int, queue: multiprocessing.Queue) -> None:
             raw_attack(port, payload)
 
     async def attack() -> None:
-        await asyncio.gather(*(fuzzer(messages[k::FUZZ_CONNECTIONS]) for k in range(FUZZ_CONNECTIONS)),
-                             asyncio.to_thread(raw_attacks))
+        await asyncio.gather(
+            *(fuzzer(messages[k::FUZZ_CONNECTIONS]) for k in range(FUZZ_CONNECTIONS)), asyncio.to_thread(raw_attacks)
+        )
 
     asyncio.run(attack())
     queue.put("done")
@@ -227,9 +257,11 @@ def test_fuzzing_leaves_the_stream_and_other_clients_untouched(info: StreamInfo)
     missing = sorted(set(range(published)) - set(received))
     excused = stalls.descheduled_frames(FPS)
     cpu_per_message = stalls.cpu_seconds / FUZZ_MESSAGES
-    print(f"fuzz: {published} frames published during the attack, the watcher missed {len(missing)} "
-          f"(frame periods the OS descheduled the server: {excused}); server CPU {cpu_per_message * 1e6:.0f} us "
-          f"per hostile message")
+    print(
+        f"fuzz: {published} frames published during the attack, the watcher missed {len(missing)} "
+        f"(frame periods the OS descheduled the server: {excused}); server CPU {cpu_per_message * 1e6:.0f} us "
+        f"per hostile message"
+    )
     assert received == sorted(received) and received[-1] == published - 1 and published >= 30
     assert len(missing) <= excused, f"the watching client saw a gap that the machine's load does not explain: {missing}"
     assert len(missing) == stats.frames_coalesced
@@ -248,4 +280,3 @@ def _parses(message: str | bytes) -> bool:
     except ProtocolError:
         return False
     return control is not None and getattr(control, "name", "calm") in synthetic_info(30, 24).styles
-

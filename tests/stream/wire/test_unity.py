@@ -36,8 +36,9 @@ def test_conversion_is_the_x_mirror() -> None:
     rng = np.random.default_rng(8)
     quaternions = random_quaternions(rng, 20)
     unity = to_unity_quaternions(quaternions)
-    np.testing.assert_allclose(quat_to_matrix(quat_from_xyzw(unity)), MIRROR @ quat_to_matrix(quaternions) @ MIRROR,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        quat_to_matrix(quat_from_xyzw(unity)), MIRROR @ quat_to_matrix(quaternions) @ MIRROR, atol=1e-12
+    )
     np.testing.assert_allclose(quat_to_matrix(from_unity_quaternions(unity)), quat_to_matrix(quaternions), atol=1e-12)
     np.testing.assert_array_equal(to_unity_positions(np.array([1.0, 2.0, 3.0])), [-1.0, 2.0, 3.0])
 
@@ -55,8 +56,10 @@ def test_vmc_messages_carry_the_conversion_and_invert_back() -> None:
                 poses = {m.args[0]: np.array(m.args[1:8]) for m in messages if m.address in POSE_ADDRESSES}
                 assert len(poses) == 1 + len(info.humanoid_bones)
                 expected = {"root": (frame.root_position, frame.root_rotation)}
-                expected.update((bone, (frame.humanoid_positions[k], frame.humanoid_rotations[k]))
-                                for k, bone in enumerate(info.humanoid_bones))
+                expected.update(
+                    (bone, (frame.humanoid_positions[k], frame.humanoid_rotations[k]))
+                    for k, bone in enumerate(info.humanoid_bones)
+                )
                 for name, (position, (w, x, y, z)) in expected.items():
                     x_, y_, z_ = position
                     np.testing.assert_array_equal(poses[name], np.float32([-x_, y_, z_, x, -y, -z, w]))

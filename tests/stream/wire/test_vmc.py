@@ -125,7 +125,9 @@ def test_every_bone_carries_its_converted_pose(send_root: bool) -> None:
         poses = {m.params[0]: np.array(m.params[1:], np.float32) for m in messages if m.address.endswith("/Pos")}
         assert len(poses) == len(info.humanoid_bones) + send_root
         for k, bone in enumerate(info.humanoid_bones):
-            np.testing.assert_array_equal(poses[bone], pose_rows(frame.humanoid_positions[k], frame.humanoid_rotations[k]))
+            np.testing.assert_array_equal(
+                poses[bone], pose_rows(frame.humanoid_positions[k], frame.humanoid_rotations[k])
+            )
         if send_root:
             np.testing.assert_array_equal(poses["root"], pose_rows(frame.root_position, frame.root_rotation))
     publisher.close()

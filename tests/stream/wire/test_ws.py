@@ -125,19 +125,39 @@ def test_parse_control_accepts_valid_messages(text: str, expected: Control | Non
 
 
 MALFORMED: list[str | bytes] = [
-    "not json", "{", "[]", "null", "42", '"style"', "{}", '{"type": 3}', '{"type": "explode"}',
-    '{"type": "style"}', '{"type": "style", "name": 5}', '{"type": "style", "name": ""}',
-    '{"type": "style", "name": "x", "extra": 1}', '{"type": "style", "name": "a\\u0000b"}',
+    "not json",
+    "{",
+    "[]",
+    "null",
+    "42",
+    '"style"',
+    "{}",
+    '{"type": 3}',
+    '{"type": "explode"}',
+    '{"type": "style"}',
+    '{"type": "style", "name": 5}',
+    '{"type": "style", "name": ""}',
+    '{"type": "style", "name": "x", "extra": 1}',
+    '{"type": "style", "name": "a\\u0000b"}',
     '{"type": "style", "name": "' + "n" * 200 + '"}',
-    '{"type": "blend", "name": "a", "weight": 2}', '{"type": "blend", "name": "a", "weight": "1"}',
-    '{"type": "blend", "name": "a", "weight": NaN}', '{"type": "blend", "name": "a", "weight": true}',
-    '{"type": "blend", "name": "a", "weight": -Infinity}', '{"type": "blend", "name": "a"}',
-    '{"type": "variation", "seed": -1, "temperature": 1}', '{"type": "variation", "seed": 1.5, "temperature": 1}',
-    '{"type": "variation", "seed": true, "temperature": 1}', '{"type": "variation", "seed": 1, "temperature": 1e9}',
+    '{"type": "blend", "name": "a", "weight": 2}',
+    '{"type": "blend", "name": "a", "weight": "1"}',
+    '{"type": "blend", "name": "a", "weight": NaN}',
+    '{"type": "blend", "name": "a", "weight": true}',
+    '{"type": "blend", "name": "a", "weight": -Infinity}',
+    '{"type": "blend", "name": "a"}',
+    '{"type": "variation", "seed": -1, "temperature": 1}',
+    '{"type": "variation", "seed": 1.5, "temperature": 1}',
+    '{"type": "variation", "seed": true, "temperature": 1}',
+    '{"type": "variation", "seed": 1, "temperature": 1e9}',
     '{"type": "variation", "seed": 1' + "0" * 30 + ', "temperature": 1}',
-    '{"type": "pause", "paused": "yes"}', '{"type": "pause", "paused": 1}', '{"type": "pause"}',
-    '{"type": "style", "name": "' + "x" * (MAX_CONTROL_BYTES + 10) + '"}', "[" * 3000,
-    b"\x00\x01\x02", b'{"type": "pause", "paused": true}',
+    '{"type": "pause", "paused": "yes"}',
+    '{"type": "pause", "paused": 1}',
+    '{"type": "pause"}',
+    '{"type": "style", "name": "' + "x" * (MAX_CONTROL_BYTES + 10) + '"}',
+    "[" * 3000,
+    b"\x00\x01\x02",
+    b'{"type": "pause", "paused": true}',
 ]
 
 
@@ -252,8 +272,10 @@ def test_client_that_never_reads_delays_nobody_and_stays_bounded() -> None:
     for _ in range(3):
         counts, p99, stuck_stats = delay_run(frames, limit, stall=True)
         assert stuck_stats is not None
-        print(f"never-reading client: others' delay p99 {p99 * 1e3:.2f} ms; its buffer max"
-              f" {stuck_stats.max_buffered} B, skipped {stuck_stats.frames_skipped} of {frames}")
+        print(
+            f"never-reading client: others' delay p99 {p99 * 1e3:.2f} ms; its buffer max"
+            f" {stuck_stats.max_buffered} B, skipped {stuck_stats.frames_skipped} of {frames}"
+        )
         assert counts == [frames] * 3
         assert stuck_stats.frames_skipped > 0
         assert stuck_stats.max_buffered <= limit + frame_size(300, 24) + 64
@@ -363,9 +385,19 @@ def test_static_files_are_served(static_server: WebSocketServer) -> None:
 
 @pytest.mark.parametrize(
     "path",
-    ["/../outside.txt", "/js/../../outside.txt", "/%2e%2e/outside.txt", "/%2E%2E%2Foutside.txt",
-     "/js/..%2f..%2foutside.txt", "/%252e%252e/outside.txt", "/..%5coutside.txt", "/link.txt", "/.hidden",
-     "/%00index.html", "/%ff"],
+    [
+        "/../outside.txt",
+        "/js/../../outside.txt",
+        "/%2e%2e/outside.txt",
+        "/%2E%2E%2Foutside.txt",
+        "/js/..%2f..%2foutside.txt",
+        "/%252e%252e/outside.txt",
+        "/..%5coutside.txt",
+        "/link.txt",
+        "/.hidden",
+        "/%00index.html",
+        "/%ff",
+    ],
 )
 def test_traversal_and_hidden_paths_are_refused(static_server: WebSocketServer, path: str) -> None:
     status, body = http_get(static_server.port, path)

@@ -14,8 +14,13 @@ from gesturecast.stream.wire.ws_server import LOGGED_REFUSALS, WebSocketServer
 from helpers.osc import synthetic_info
 
 TOKEN = "a-token-of-sixteen-or-more"
-HANDSHAKE = ["Host: 127.0.0.1", "Upgrade: websocket", "Connection: Upgrade",
-             "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==", "Sec-WebSocket-Version: 13"]
+HANDSHAKE = [
+    "Host: 127.0.0.1",
+    "Upgrade: websocket",
+    "Connection: Upgrade",
+    "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+    "Sec-WebSocket-Version: 13",
+]
 
 
 def _status(port: int, headers: list[str], path: str = "") -> str:
@@ -37,8 +42,9 @@ def _server_lines(caplog: pytest.LogCaptureFixture) -> list[str]:
     return [r.getMessage() for r in caplog.records if r.name == "gesturecast.stream.wire.ws_server"]
 
 
-@pytest.mark.parametrize("header", ["Origin: http://127.0.0.1", "Host: 127.0.0.1", "Upgrade: websocket",
-                                    f"Authorization: Bearer {TOKEN}"])
+@pytest.mark.parametrize(
+    "header", ["Origin: http://127.0.0.1", "Host: 127.0.0.1", "Upgrade: websocket", f"Authorization: Bearer {TOKEN}"]
+)
 def test_a_repeated_header_is_a_400_and_one_log_line(header: str, caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.INFO)
     with WebSocketServer("127.0.0.1", 0, info=synthetic_info(), token=TOKEN) as server:
@@ -74,4 +80,8 @@ def test_the_quota_starts_again_each_interval_after_a_summary(caplog: pytest.Log
     limited.warning("later")
     limited.flush()
     assert [r.getMessage() for r in caplog.records] == [
-        "message 0", "message 1", "suppressed 3 similar messages (at most 2 are logged per 10 s)", "later"]
+        "message 0",
+        "message 1",
+        "suppressed 3 similar messages (at most 2 are logged per 10 s)",
+        "later",
+    ]

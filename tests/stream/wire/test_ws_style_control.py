@@ -109,17 +109,27 @@ async def _session(port: int, sends: list[dict], watch_s: float) -> tuple[dict, 
 
 
 def test_remote_controls_name_only_allowed_styles_and_never_open_a_file(model, files, data_dir) -> None:
-    options = SessionOptions(model="default", style=str(files["operator"]),
-                             wav=str(data_dir / "speech" / "arctic_a0007.wav"), loop=True,
-                             ws=f"127.0.0.1:{free_port()}", style_dir=str(files["allowed"]), static_dir=None)
+    options = SessionOptions(
+        model="default",
+        style=str(files["operator"]),
+        wav=str(data_dir / "speech" / "arctic_a0007.wav"),
+        loop=True,
+        ws=f"127.0.0.1:{free_port()}",
+        style_dir=str(files["allowed"]),
+        static_dir=None,
+    )
     engine, endpoints = build_engine(options, status=None)
     port = int(endpoints.ws_url.rsplit(":", 1)[1].strip("/"))
     stop = threading.Event()
     runner = threading.Thread(target=engine.run, kwargs={"stop": stop}, daemon=True)
     server = engine.publishers[0]
-    sends = [{"type": "style", "name": str(files["fifo"])}, {"type": "style", "name": str(files["big"])},
-             {"type": "blend", "name": str(files["big"]), "weight": 0.5}, {"type": "style", "name": "wave"},
-             {"type": "variation", "seed": 3, "temperature": 1.0}]
+    sends = [
+        {"type": "style", "name": str(files["fifo"])},
+        {"type": "style", "name": str(files["big"])},
+        {"type": "blend", "name": str(files["big"]), "weight": 0.5},
+        {"type": "style", "name": "wave"},
+        {"type": "variation", "seed": 3, "temperature": 1.0},
+    ]
     _WATCH.set()
     try:
         runner.start()
