@@ -5,11 +5,13 @@ temporary, and SIGTERM on `prepare` ends its worker processes and removes its te
 from __future__ import annotations
 
 import json
+import os
 import resource
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,26 @@ def save(*args, **kwargs):
 torch.save = save
 sys.exit(main(sys.argv[2:]))
 """
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[..., subprocess.Popen]]:
+    """Start CLI processes in their own process group, and kill whatever is left of each group at teardown (a
+    failed assertion must not leave a prepare or train run, or its workers, behind)."""
+    started: list[subprocess.Popen] = []
+
+    def start(argv: list[str], **options: object) -> subprocess.Popen:
+        process = subprocess.Popen(argv, start_new_session=True, **options)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        process.wait()
 
 
 def _train_argv(data: Path, run: Path, steps: int, *extra: str) -> list[str]:
@@ -115,9 +137,11 @@ def test_a_signal_while_saving_finishes_the_checkpoint(prepared_take: Path, tmp_
     assert load_checkpoint(run / "last.pt")["training"]["step"] == 2
 
 
-def test_sigterm_mid_training_stops_cleanly(prepared_take: Path, tmp_path: Path) -> None:
+def test_sigterm_mid_training_stops_cleanly(
+    prepared_take: Path, tmp_path: Path, spawn: Callable[..., subprocess.Popen]
+) -> None:
     run = tmp_path / "run"
-    process = subprocess.Popen(
+    process = spawn(
         CLI + _train_argv(prepared_take, run, 100_000), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     deadline = time.monotonic() + 120
@@ -165,7 +189,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("when", ["workers-started", "writing"])
 def test_sigterm_on_prepare_ends_the_workers_and_removes_the_temporary_folder(
-    synth_take: Path, tmp_path: Path, when: str
+    synth_take: Path, tmp_path: Path, when: str, spawn: Callable[..., subprocess.Popen]
 ) -> None:
     if not Path("/proc/self/task").is_dir():
         pytest.skip(reason="finding the worker processes needs Linux /proc")
@@ -175,7 +199,7 @@ def test_sigterm_on_prepare_ends_the_workers_and_removes_the_temporary_folder(
         for suffix in (".bvh", ".wav", ".json"):
             (src / f"take{k}{suffix}").symlink_to(synth_take / f"{TAKE}{suffix}")
     out = tmp_path / "prepared"
-    process = subprocess.Popen(
+    process = spawn(
         CLI
         + [
             "prepare",
