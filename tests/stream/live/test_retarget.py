@@ -168,7 +168,14 @@ def test_humanoid_map_is_identity(humanoid_retargeter: Retargeter) -> None:
     assert r.bone_parents == tuple(-1 if p < 0 else order.index(p) for p in (skeleton.parents[j] for j in order))
 
 
-def test_zeggs_rest_is_a_tpose_and_reads_as_identity(zeggs, zeggs_retargeter: Retargeter) -> None:
+def test_the_zeggs_map_on_the_real_take(zeggs, zeggs_retargeter: Retargeter) -> None:
+    """The shipped ZEGGS map on the real take's skeleton: its rest is a T-pose that reads as identity, and
+    humanoid FK of the retargeted take reproduces the take's bone directions."""
+    _zeggs_rest_is_a_tpose_and_reads_as_identity(zeggs, zeggs_retargeter)
+    _humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter)
+
+
+def _zeggs_rest_is_a_tpose_and_reads_as_identity(zeggs, zeggs_retargeter: Retargeter) -> None:
     skeleton = zeggs.skeleton
     rotations, hips = zeggs_retargeter.retarget(quat_identity((skeleton.num_joints,)), skeleton.offsets[0])
     assert zeggs_retargeter.num_bones == 52  # 22 body bones + 30 fingers (no eyes, jaw)
@@ -236,7 +243,7 @@ def test_matches_world_delta_definition_over_real_mocap(named, named_retargeter:
     np.testing.assert_allclose(hips, 0.01 * named.positions[:, 0], atol=1e-12)
 
 
-def test_humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter: Retargeter) -> None:
+def _humanoid_fk_reproduces_zeggs_bone_directions(zeggs, zeggs_retargeter: Retargeter) -> None:
     r, skeleton = zeggs_retargeter, zeggs.skeleton
     rotations, hips = r.retarget(zeggs.rotations, zeggs.positions[:, 0])
     offsets = np.broadcast_to(r.rest_positions, rotations.shape[:-1] + (3,)).copy()
