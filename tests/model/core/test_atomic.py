@@ -24,7 +24,7 @@ def _mknod(path: Path, kind: int, device: int) -> None:
     try:
         os.mknod(path, kind | 0o666, device)
     except PermissionError:
-        pytest.skip("os.mknod needs root (CAP_MKNOD) here")
+        pytest.skip(reason="os.mknod needs root (CAP_MKNOD) here")
 
 
 def test_regular_file_is_replaced_whole(tmp_path: Path) -> None:
