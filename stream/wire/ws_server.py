@@ -355,7 +355,8 @@ class WebSocketServer:
         if isinstance(control, (StyleControl, BlendControl)) and control.name not in self._styles:
             client.stats.controls_rejected += 1
             self._styles_refused += 1
-            self._tell(client, "unknown style: name one of the hello's styles")
+            if client.stats.controls_rejected <= LOGGED_REJECTIONS:  # a flood of bad names is answered a few times
+                self._tell(client, "unknown style: name one of the hello's styles")
             return
         client.stats.controls_accepted += 1
         try:
