@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from websockets.asyncio.client import ClientConnection, connect
 
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.stream.wire.ws_protocol import decode_frame, encode_frame
 from gesturecast.stream.wire.ws_server import WebSocketServer
 

@@ -21,11 +21,11 @@ import soundfile as sf
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.model.geometry.skeleton_maps import load_skeleton_map
 from gesturecast.model.inference.pretrained import default_model_path
 from gesturecast.model.nets.checkpoint import load_checkpoint, save_checkpoint
 from gesturecast.model.nets.config import load_config
 from gesturecast.stream.live.avatars import parse_avatars
-from gesturecast.stream.live.skeleton_maps import load_skeleton_map
 from helpers.data import ARCTIC, DATA
 
 #: Mutants per reader (1,550 in all); each reader's share runs in a few seconds.

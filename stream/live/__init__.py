@@ -1,2 +1,2 @@
 """The live pipeline: audio sources and devices, the streaming and batched generators, the frame loop,
-session building, avatars, retargeting and recording."""
+session building, avatars and recording."""

@@ -17,9 +17,9 @@ from typing import Literal, Protocol, TextIO
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.stream.live.recorder import BvhRecorder
-from gesturecast.stream.live.retarget import Retargeter
 from gesturecast.stream.live.sources import AudioBlock, AudioSource
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame

@@ -12,12 +12,13 @@ from typing import Literal, TextIO
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.input_files import refuse_output_among_inputs
+from gesturecast.model.geometry.clip_retarget import covering_retargeter
+from gesturecast.model.geometry.retarget import Retargeter
+from gesturecast.model.geometry.skeleton_maps import load_skeleton_map
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import ControlInbox, Engine, Publisher
-from gesturecast.stream.live.retarget import Retargeter
-from gesturecast.stream.live.skeleton_maps import load_skeleton_map, shipped_skeleton_maps
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, parse_hostport
@@ -66,15 +67,11 @@ class SessionOptions:
 
 
 def pick_skeleton_map(model: PretrainedModel, wanted: str | None) -> Retargeter | None:
-    """A retargeter for the model's skeleton: the map asked for, else the first shipped map that fits."""
+    """A retargeter for the model's skeleton: the map asked for, else the shipped map that covers it with the most
+    of its joints (ZEGGS: zeggs, not the Mixamo map that also fits its main joints)."""
     if wanted is not None:
         return Retargeter(model.skeleton, load_skeleton_map(wanted))
-    for name in shipped_skeleton_maps():
-        try:
-            return Retargeter(model.skeleton, load_skeleton_map(name))
-        except GesturecastError:
-            continue
-    return None
+    return covering_retargeter(model.skeleton)
 
 
 def load_style_dir(model: PretrainedModel, folder: str) -> tuple[str, ...]:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,9 +12,9 @@ import struct
 
 import numpy as np
 
+from gesturecast.model.core.humanoid_bones import is_finger_bone
 from gesturecast.stream.wire.addresses import VMC_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
-from gesturecast.stream.wire.humanoid_bones import is_finger_bone
 from gesturecast.stream.wire.osc_codec import (
     BUNDLE_HEAD,
     BUNDLE_OVERHEAD,

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.stream.wire.osc_publisher import OscPublisher
 from gesturecast.stream.wire.vmc_publisher import VmcPublisher
 from helpers.prerequisites import missing

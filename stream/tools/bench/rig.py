@@ -6,9 +6,9 @@ from __future__ import annotations
 import socket
 from typing import Any
 
+from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import Engine
-from gesturecast.stream.live.retarget import Retargeter
 from gesturecast.stream.live.session import pick_skeleton_map, stream_info
 from gesturecast.stream.live.sources import NoAudio
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator

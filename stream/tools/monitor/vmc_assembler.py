@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.core.humanoid_bones import HUMANOID_TREE, TREE_PARENT
 from gesturecast.model.geometry.skeleton import forward_kinematics
 from gesturecast.stream.tools.monitor.frames import FrameArrival, JointSelection
-from gesturecast.stream.wire.humanoid_bones import HUMANOID_TREE, TREE_PARENT
 from gesturecast.stream.wire.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
 from gesturecast.stream.wire.unity import from_unity_positions, from_unity_quaternions
 from gesturecast.stream.wire.vmc_publisher import BONE_ADDRESS as VMC_BONE

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 
+from gesturecast.model.core.humanoid_bones import TREE_PARENT
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_mul
 from gesturecast.stream.tools.monitor import (
     FrameArrival,
@@ -21,7 +22,6 @@ from gesturecast.stream.tools.monitor import (
     tags_match,
     vmc_world_positions,
 )
-from gesturecast.stream.wire.humanoid_bones import TREE_PARENT
 from gesturecast.stream.wire.osc_codec import decode_packet, encode_bundle, encode_message, iter_messages
 from gesturecast.stream.wire.osc_publisher import FRAME_ADDRESS, frame_datagrams, skeleton_chunks, skeleton_datagrams
 from gesturecast.stream.wire.vmc_publisher import BONE_ADDRESS, VmcPublisher, pose_rows

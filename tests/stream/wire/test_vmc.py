@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from pythonosc.osc_packet import OscPacket
 
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES, is_finger_bone
 from gesturecast.stream.wire.frame import StreamInfo
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES, is_finger_bone
 from gesturecast.stream.wire.osc_publisher import MAX_DATAGRAM
 from gesturecast.stream.wire.unity import to_unity_positions, to_unity_quaternions
 from gesturecast.stream.wire.vmc_publisher import VmcPublisher, pose_rows

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.model.core.toml_file import parse_toml, read_toml_text
 from gesturecast.model.geometry.units import METRES_PER_UNIT
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES
 
 MAP_PACKAGE = "gesturecast.configs"
 MAP_FOLDER = "skeletons"

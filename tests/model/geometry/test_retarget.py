@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES, HUMANOID_TREE
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
+from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_identity, quat_inv, quat_mul
 from gesturecast.model.geometry.skeleton import (
     END_PATTERNS,
@@ -20,9 +22,7 @@ from gesturecast.model.geometry.skeleton import (
     drop_joints_matching,
     forward_kinematics,
 )
-from gesturecast.stream.live.retarget import Retargeter
-from gesturecast.stream.live.skeleton_maps import load_skeleton_map, parse_skeleton_map, shipped_skeleton_maps
-from gesturecast.stream.wire.humanoid_bones import HUMAN_BODY_BONES, HUMANOID_TREE
+from gesturecast.model.geometry.skeleton_maps import load_skeleton_map, parse_skeleton_map, shipped_skeleton_maps
 
 X, Y, Z = np.eye(3)
 
@@ -145,8 +145,8 @@ def test_humanoid_tree_is_unity_hierarchy_of_all_55_bones() -> None:
 
 
 def test_shipped_maps_name_only_human_body_bones() -> None:
-    assert {"zeggs", "humanoid"} <= set(shipped_skeleton_maps())
-    for name in ("zeggs", "humanoid"):
+    assert {"zeggs", "humanoid", "mixamo"} <= set(shipped_skeleton_maps())
+    for name in ("zeggs", "humanoid", "mixamo"):
         skeleton_map = load_skeleton_map(name)
         bones = [bone for bone, _ in skeleton_map.bones + skeleton_map.optional_bones]
         assert bones and set(bones) <= set(HUMAN_BODY_BONES)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.core.humanoid_bones import HUMANOID_TREE, SIDES, TREE_PARENT
 from gesturecast.model.geometry.rotations import (
     euler_to_quat,
     quat_apply,
@@ -28,8 +29,7 @@ from gesturecast.model.geometry.rotations import (
     quat_to_matrix,
 )
 from gesturecast.model.geometry.skeleton import Skeleton, forward_kinematics
-from gesturecast.stream.live.skeleton_maps import AXES, SkeletonMap
-from gesturecast.stream.wire.humanoid_bones import HUMANOID_TREE, SIDES, TREE_PARENT
+from gesturecast.model.geometry.skeleton_maps import AXES, SkeletonMap
 
 _MIN_LENGTH = 1e-9
 
@@ -261,7 +261,8 @@ class Retargeter:
     humanoid's: a gather, a few small products and one constant 4x4 matrix per bone.
     Attributes: `bone_names` (H, in HUMANOID_TREE order) and `bone_parents` (-1 for Hips), the humanoid
     `rest_positions` (H, 3) in metres (Hips: its height above the origin), the source's T-pose as local
-    rotations `tpose_rotations` (J, 4).
+    rotations `tpose_rotations` (J, 4), each bone's source joints `chains` (root side first) and the rotation
+    `axes` taking source axes to the humanoid's.
     """
 
     def __init__(self, skeleton: Skeleton, skeleton_map: SkeletonMap) -> None:
@@ -272,6 +273,9 @@ class Retargeter:
         parent_names = [_mapped_parent(bone, chains) for bone in self.bone_names]
         self.bone_parents: tuple[int, ...] = tuple(-1 if p is None else self.bone_names.index(p) for p in parent_names)
         axes = _axes_rotation(skeleton_map.up, skeleton_map.forward)
+        self.chains: tuple[tuple[int, ...], ...] = tuple(chains.values())
+        self.axes = axes
+        self.axes.setflags(write=False)
         self.tpose_rotations = tpose_local_rotations(skeleton, skeleton_map, chains)
         self.tpose_rotations.setflags(write=False)
         self._axes_scaled = skeleton_map.scale * quat_to_matrix(axes)
