@@ -17,11 +17,15 @@ from gesturecast.model.geometry.skeleton import Motion, restore_joints
 from gesturecast.model.inference.pretrained import PretrainedModel
 
 
-def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor) -> np.ndarray:
-    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding (same math as streaming)."""
+def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor, seed: int = 0) -> np.ndarray:
+    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed` (same
+    math as a stream with that seed)."""
     feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
+    choices = model.choice_latents(seed, feats.shape[0])
     with torch.no_grad():
-        pred = model.inference_model.generate(feats[None], embedding, model.initial_pose())[0]
+        pred = model.inference_model.generate(
+            feats[None], embedding, model.initial_pose(), None if choices is None else choices[None]
+        )[0]
     return model.motion_norm.invert(pred.double().numpy())
 
 
@@ -48,7 +52,8 @@ def generate_files(
     temperature: float = 1.0,
     blend: list[tuple[str, float]] = (),
 ) -> list[Path]:
-    """Write one BVH per variation; a single output uses the style's mean (mu), variations sample it."""
+    """Write one BVH per variation; a single output uses the style's mean (mu) and the choices of `seed`, variation i
+    samples the style and draws the choices with seed + i."""
     paths = variation_paths(Path(out), variations)
     for path in paths:
         check_writable(path, inputs=[wav, style if style.endswith(".bvh") else None])
@@ -58,7 +63,9 @@ def generate_files(
         if variations == 1
         else [model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]
     )
-    motions = [features_to_full_motion(model, generate_features(model, audio, e)) for e in embeddings]
+    motions = [
+        features_to_full_motion(model, generate_features(model, audio, e, seed + i)) for i, e in enumerate(embeddings)
+    ]
     for path, motion in zip(paths, motions):
         write_bvh(path, motion)
     return paths

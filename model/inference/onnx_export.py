@@ -98,7 +98,7 @@ def state_shapes(model: GestureModel, batch: int) -> dict[str, tuple[int, ...]]:
     encoder, generator = model.speech_encoder, model.generator
     return {
         "audio": (batch, encoder.in_dim),
-        "style": (batch, generator.latent_dim),
+        "style": (batch, generator.cond_dim),
         "speech_hist_1": (batch, encoder.conv_1.conv.in_channels, encoder.conv_1.kernel_size - 1),
         "speech_hist_2": (batch, encoder.conv_2.conv.in_channels, encoder.conv_2.kernel_size - 1),
         "hidden": (len(generator.cells), batch, generator.gru_size),

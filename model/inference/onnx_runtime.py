@@ -72,16 +72,24 @@ class OnnxStepBackend:
         """An all-zero input tensor for `batch` streams (the batch axis is the only dynamic one)."""
         return np.zeros([batch if d is None else d for d in self._shapes[name]], dtype=np.float32)
 
+    def _condition(self, style: torch.Tensor) -> torch.Tensor:
+        """The graph's style input: a style embedding shorter than it gets the choice latent's prior mean (zeros)
+        appended, as GestureGenerator.condition does; a full condition is returned as it is."""
+        missing = self._shapes["style"][1] - style.shape[-1]
+        return torch.cat([style, style.new_zeros(*style.shape[:-1], missing)], dim=-1) if missing > 0 else style
+
     def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> OnnxState:
         """State of `batch` streams that heard nothing, with this style and y_{-1} = y0."""
         feeds = {name: self._zeros(name, batch) for name in INPUT_NAMES[2:]}
-        feeds["style"] = _rows(style_embedding, batch, self._shapes["style"][1], "style embedding")
+        feeds["style"] = _rows(self._condition(style_embedding), batch, self._shapes["style"][1], "style embedding")
         feeds["prev_pose"] = _rows(y0, batch, self._shapes["prev_pose"][1], "initial pose features")
         return OnnxState(feeds)
 
     def restyle(self, state: OnnxState, style_embedding: torch.Tensor) -> OnnxState:
         """Switch to another style embedding without resetting the motion."""
-        state.feeds["style"] = _rows(style_embedding, state.batch, self._shapes["style"][1], "style embedding")
+        state.feeds["style"] = _rows(
+            self._condition(style_embedding), state.batch, self._shapes["style"][1], "style embedding"
+        )
         return state
 
     def step(self, audio_frame: torch.Tensor, state: OnnxState) -> tuple[torch.Tensor, OnnxState]:

@@ -15,9 +15,11 @@ import torch
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, motion_to_features
 from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
 from gesturecast.model.inference.numpy_step import NumpyStepModel, pack_model
 from gesturecast.model.nets.checkpoint import load_checkpoint
+from gesturecast.model.nets.choices import ChoiceSchedule, choice_path
 from gesturecast.model.nets.config import ModelConfig
 from gesturecast.model.nets.networks import GestureModel
 
@@ -193,16 +195,13 @@ class PretrainedModel:
         return self.clips[name]
 
     def style_clip_features(self, path: Path, max_frames: int = 512) -> torch.Tensor:
-        """Normalised pose features (M, D) of a BVH exemplar on the model's skeleton (at most `max_frames`)."""
-        motion = read_bvh(path)
-        missing = [n for n in self.skeleton.names if n not in motion.skeleton.names]
-        if missing:
-            raise InputFileError(
-                path,
-                f"style clip skeleton lacks joints the model needs: {', '.join(missing[:6])}"
-                + (f" (+{len(missing) - 6} more)" if len(missing) > 6 else ""),
-            )
-        motion = select_joints(resample(motion, self.fps), list(self.skeleton.names))
+        """Normalised pose features (M, D) of a BVH exemplar (at most `max_frames`): a clip with every joint of the
+        model's skeleton is read as it is, any other is retargeted onto it by the shipped skeleton maps."""
+        motion = resample(read_bvh(path), self.fps)
+        if all(name in motion.skeleton.names for name in self.skeleton.names):
+            motion = select_joints(motion, list(self.skeleton.names))
+        else:
+            motion = retarget_clip(motion, self.skeleton, path)
         if motion.num_frames < 2:
             raise InputFileError(path, "style clip is too short (needs at least 2 frames)")
         features, _ = motion_to_features(motion, self.layout.root_joint, self.layout.forward_axis)
@@ -236,6 +235,21 @@ class PretrainedModel:
     def initial_pose(self) -> torch.Tensor:
         """y_{-1}, where every stream starts: the training data's normalised rest pose (`rest_pose`)."""
         return self.rest_pose.clone()
+
+    def choice_schedule(self, seed: int) -> ChoiceSchedule | None:
+        """The seeded choice latent of one stream (model/nets/choices.py), or None when the model has none."""
+        g = self.config.generator
+        return ChoiceSchedule(g.choice_dim, g.choice_frames, g.choice_blend, seed) if g.choice_dim > 0 else None
+
+    def choice_latents(self, seed: int, frames: int) -> torch.Tensor | None:
+        """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
+        with, or None when the model has none: offline generation equals streaming."""
+        schedule = self.choice_schedule(seed)
+        if schedule is None or frames < 1:
+            return None
+        g = self.config.generator
+        segments = torch.from_numpy(schedule.segments(frames))[None]
+        return choice_path(segments, frames, g.choice_frames, g.choice_blend)[0]
 
     def audio_features(self, features: np.ndarray) -> torch.Tensor:
         """Normalised speech features (T, 81) as a float tensor (normalised in numpy: cheaper per frame, same

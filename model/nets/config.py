@@ -77,10 +77,22 @@ class GeneratorConfig:
     gru_size: int = 1024
     layers: int = 2
     dropout: float = 0.0
+    #: Size of the choice latent (model/nets/choices.py); 0 is the paper's deterministic generator.
+    choice_dim: int = 0
+    #: Frames per choice segment, frames over which a new choice is crossfaded in, width of its posterior encoder.
+    choice_frames: int = 30
+    choice_blend: int = 8
+    choice_channels: int = 128
 
     def __post_init__(self) -> None:
         _require(self.gru_size >= 1 and self.layers >= 1, "generator.gru_size and generator.layers must be >= 1")
         _require(0.0 <= self.dropout < 1.0, "generator.dropout must be in [0, 1)")
+        _require(self.choice_dim >= 0, "generator.choice_dim must be >= 0")
+        _require(
+            min(self.choice_frames, self.choice_blend, self.choice_channels) >= 1
+            and self.choice_blend <= self.choice_frames,
+            "generator.choice_frames, choice_blend and choice_channels must be >= 1, choice_blend <= choice_frames",
+        )
 
 
 @dataclass(frozen=True)
@@ -103,6 +115,8 @@ class LossConfig:
     mirror_profile: float = 0.0
     kl: float = 0.01
     kl_anneal_steps: int = 10000
+    #: KL weight of the choice latent (annealed like `kl`), per segment.
+    choice_kl: float = 0.05
 
     def __post_init__(self) -> None:
         weights = [getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kl_anneal_steps"]

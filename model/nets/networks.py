@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.nets.choices import ChoiceEncoder, choice_path
 from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.nets.streaming import StreamingModule, StreamState, new_zeros
 
@@ -164,21 +165,43 @@ class GestureGenerator(StreamingModule[GeneratorState]):
     """Autoregressive GRU stack: input [s_t, y_{t-1}], layer l's output h_l is modulated by FiLM,
     o_l = (1 + gamma_l) * h_l + beta_l (so zero FiLM is the identity), o_l feeds layer l+1, and a
     Linear maps the last o to y_t. The recurrent state is the unmodulated h_l. It always runs on
-    its own predictions (no teacher forcing), in training exactly as live."""
+    its own predictions (no teacher forcing), in training exactly as live.
+
+    FiLM reads the *condition*: the style embedding, followed by the choice latent of this frame when the model has
+    one (model/nets/choices.py). A style embedding alone is accepted everywhere and means the choice latent's prior
+    mean (zeros), the model's most typical choice."""
 
     def __init__(self, cfg: GeneratorConfig, speech_dim: int, latent_dim: int, pose_dim: int) -> None:
         super().__init__()
         self.speech_dim, self.latent_dim, self.pose_dim = speech_dim, latent_dim, pose_dim
+        self.choice_dim = cfg.choice_dim
+        self.cond_dim = latent_dim + cfg.choice_dim
         self.gru_size = cfg.gru_size
         sizes = [speech_dim + pose_dim] + [cfg.gru_size] * (cfg.layers - 1)
         self.cells = nn.ModuleList(nn.GRUCell(size, cfg.gru_size) for size in sizes)
-        self.film = nn.ModuleList(nn.Linear(latent_dim, 2 * cfg.gru_size) for _ in sizes)
+        self.film = nn.ModuleList(nn.Linear(self.cond_dim, 2 * cfg.gru_size) for _ in sizes)
         self.dropout = nn.Dropout(cfg.dropout)
         self.out = nn.Linear(cfg.gru_size, pose_dim)
 
-    def film_params(self, style: Tensor) -> tuple[Tensor, Tensor]:
-        """Style embedding (B, latent) -> (gamma, beta), each (layers, B, H); computed once per style."""
-        gamma, beta = torch.stack([film(style) for film in self.film]).chunk(2, dim=-1)
+    def condition(self, style: Tensor, choice: Tensor | None = None) -> Tensor:
+        """The FiLM input (..., cond_dim): a style embedding (..., latent) with the choice latent (..., choice_dim)
+        appended, zeros when `choice` is None; a full condition is returned as it is."""
+        if style.shape[-1] == self.cond_dim and choice is None:
+            return style
+        if style.shape[-1] != self.latent_dim:
+            raise GesturecastError(
+                f"style embedding must have {self.latent_dim} values (or {self.cond_dim} with the choice latent), "
+                f"got {style.shape[-1]}"
+            )
+        if choice is None:
+            choice = style.new_zeros(*style.shape[:-1], self.choice_dim)
+        return torch.cat([style, choice], dim=-1)
+
+    def film_params(self, condition: Tensor) -> tuple[Tensor, Tensor]:
+        """Condition (B, cond_dim), or a style embedding (see `condition`) -> (gamma, beta), each (layers, B, H);
+        computed once per style and choice, not per frame."""
+        condition = self.condition(condition)
+        gamma, beta = torch.stack([film(condition) for film in self.film]).chunk(2, dim=-1)
         return gamma, beta
 
     def _advance(
@@ -193,20 +216,27 @@ class GestureGenerator(StreamingModule[GeneratorState]):
             x = self.dropout((1.0 + gamma[layer]) * h + beta[layer])
         return self.out(x), new_hidden
 
-    def forward(self, speech: Tensor, style: Tensor, y0: Tensor) -> Tensor:
-        """Speech embeddings (B, T, S), style (B, latent) or (latent,), y_{-1} (B, D) or (D,) -> poses (B, T, D)."""
-        state = self.init_state(speech.shape[0], style, y0)
+    def forward(self, speech: Tensor, style: Tensor, y0: Tensor, choices: Tensor | None = None) -> Tensor:
+        """Speech embeddings (B, T, S), style (B, latent) or (latent,), y_{-1} (B, D) or (D,), and the choice latent
+        of every frame (B, T, choice_dim; None: zeros) -> poses (B, T, D)."""
+        batch, frames = speech.shape[:2]
+        state = self.init_state(batch, style, y0)
         hidden, prev = list(state.hidden.unbind(0)), state.prev
+        films = [(state.gamma, state.beta)] * frames
+        if choices is not None and self.choice_dim > 0:
+            styles = _rows(style, batch, self.latent_dim, "style embedding")[:, None].expand(batch, frames, -1)
+            gamma, beta = self.film_params(self.condition(styles, choices))
+            films = list(zip(gamma.unbind(2), beta.unbind(2)))  # one op to differentiate, not one slice per frame
         outputs = []
-        for t in range(speech.shape[1]):
-            prev, hidden = self._advance(speech[:, t], prev, hidden, state.gamma, state.beta)
+        for t, (gamma, beta) in enumerate(films):
+            prev, hidden = self._advance(speech[:, t], prev, hidden, gamma, beta)
             outputs.append(prev)
         return torch.stack(outputs, dim=1)
 
     def init_state(self, batch: int, style: Tensor, y0: Tensor) -> GeneratorState:
         """Zero hiddens, y_{-1} = y0 (the normalised rest pose of `PretrainedModel.initial_pose`) and FiLM
         cached from `style`."""
-        gamma, beta = self.film_params(_rows(style, batch, self.latent_dim, "style embedding"))
+        gamma, beta = self.film_params(_rows(self.condition(style), batch, self.cond_dim, "style condition"))
         return GeneratorState(
             hidden=new_zeros(self, len(self.cells), batch, self.gru_size),
             prev=_rows(y0, batch, self.pose_dim, "initial pose features").clone(),
@@ -215,9 +245,9 @@ class GestureGenerator(StreamingModule[GeneratorState]):
         )
 
     def restyle(self, state: GeneratorState, style: Tensor) -> GeneratorState:
-        """Replace the cached FiLM with that of a new style (B, latent) or (latent,), keeping the motion state."""
+        """Replace the cached FiLM with that of a new style or condition (B, ·) or (·,), keeping the motion state."""
         state.gamma, state.beta = self.film_params(
-            _rows(style, state.prev.shape[0], self.latent_dim, "style embedding")
+            _rows(self.condition(style), state.prev.shape[0], self.cond_dim, "style condition")
         )
         return state
 
@@ -249,22 +279,39 @@ class GestureModel(StreamingModule[GestureState]):
         self.generator = GestureGenerator(
             cfg.generator, cfg.speech_encoder.out_dim, cfg.style_encoder.latent_dim, pose_dim
         )
+        g = cfg.generator
+        self.choice_encoder = (
+            ChoiceEncoder(pose_dim, g.choice_channels, g.choice_dim, g.choice_frames) if g.choice_dim > 0 else None
+        )
 
     def encode_style(self, style_clip: Tensor) -> tuple[Tensor, Tensor]:
         """Style clip motion features (B, M, D) -> (mu, logvar); at inference mu is the embedding."""
         return self.style_encoder(style_clip)
 
-    def generate(self, audio_feats: Tensor, style_embedding: Tensor, y0: Tensor) -> Tensor:
+    def generate(
+        self, audio_feats: Tensor, style_embedding: Tensor, y0: Tensor, choices: Tensor | None = None
+    ) -> Tensor:
         """Offline generation: audio features (B, T, 81), a style embedding (B, latent) or (latent,),
-        y_{-1} (B, D) or (D,) -> pose features (B, T, D); equals stepping `step` over the frames."""
+        y_{-1} (B, D) or (D,), the choice latent per frame (B, T, choice_dim; None: zeros) -> pose features
+        (B, T, D); equals stepping `step` over the frames, restyled with each frame's condition."""
         _check_features(audio_feats, self.speech_encoder.in_dim, "audio features")
-        return self.generator(self.speech_encoder(audio_feats), style_embedding, y0)
+        return self.generator(self.speech_encoder(audio_feats), style_embedding, y0, choices)
 
-    def forward(self, audio_feats: Tensor, style_clip: Tensor, y0: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Training pass -> (pred (B, T, D), mu, logvar): the style is mu + sigma * eps in training mode, mu in eval."""
+    def forward(
+        self, audio_feats: Tensor, style_clip: Tensor, y0: Tensor, target: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor, tuple[Tensor, Tensor] | None]:
+        """Training pass -> (pred (B, T, D), mu, logvar, choice posterior (mu, logvar) per segment or None): the style
+        is mu + sigma * eps in training mode, mu in eval; the choice latent is sampled from its posterior on
+        `target` (the normalised target motion, B, T, D) when the model has one and a target is given."""
         mu, logvar = self.encode_style(style_clip)
         style = StyleEncoder.sample(mu, logvar) if self.training else mu
-        return self.generate(audio_feats, style, y0), mu, logvar
+        if self.choice_encoder is None or target is None:
+            return self.generate(audio_feats, style, y0), mu, logvar, None
+        choice_mu, choice_logvar = self.choice_encoder(target)
+        segments = StyleEncoder.sample(choice_mu, choice_logvar) if self.training else choice_mu
+        g = self.cfg.generator
+        choices = choice_path(segments, audio_feats.shape[1], g.choice_frames, g.choice_blend)
+        return self.generate(audio_feats, style, y0, choices), mu, logvar, (choice_mu, choice_logvar)
 
     def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:
         """State of `batch` live streams with the FiLM of `style_embedding` cached and y_{-1} = y0."""

@@ -33,11 +33,12 @@ def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
     return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(dim=-1)).mean()
 
 
-def kl_weight(cfg: LossConfig, step: int) -> float:
-    """Linear KL cost annealing from 0 to `cfg.kl` over `cfg.kl_anneal_steps` steps."""
+def kl_weight(cfg: LossConfig, step: int, weight: float | None = None) -> float:
+    """Linear KL cost annealing from 0 to `weight` (default `cfg.kl`) over `cfg.kl_anneal_steps` steps."""
+    weight = cfg.kl if weight is None else weight
     if cfg.kl_anneal_steps == 0:
-        return cfg.kl
-    return cfg.kl * min(1.0, step / cfg.kl_anneal_steps)
+        return weight
+    return weight * min(1.0, step / cfg.kl_anneal_steps)
 
 
 def _mae(a: Tensor, b: Tensor) -> Tensor:
@@ -151,8 +152,17 @@ class GestureLoss:
         spread = lay.joints(self.normalizer.std, lay.angular_velocities).mean(axis=-1)
         self.turn_scale = torch.tensor(np.maximum(spread, TURN_SCALE_FLOOR * spread.mean()))
 
-    def __call__(self, pred: Tensor, target: Tensor, mu: Tensor, logvar: Tensor, step: int) -> dict[str, Tensor]:
-        """All terms by name plus "loss", their weighted sum (the KL weight annealed by `step`)."""
+    def __call__(
+        self,
+        pred: Tensor,
+        target: Tensor,
+        mu: Tensor,
+        logvar: Tensor,
+        step: int,
+        choices: tuple[Tensor, Tensor] | None = None,
+    ) -> dict[str, Tensor]:
+        """All terms by name plus "loss", their weighted sum (the KL weights annealed by `step`); `choices` is the
+        choice latent's posterior (mu, logvar) per segment, when the model has one."""
         lay, cfg = self.layout, self.cfg
         terms = {
             "local_pos": _mae(pred[..., lay.positions], target[..., lay.positions]),
@@ -194,7 +204,10 @@ class GestureLoss:
         forward = self.forward.to(pred.dtype)
         terms["facing"] = _mae(quat_apply(pred_root, forward), quat_apply(target_root, forward))
         terms["kl"] = kl_divergence(mu, logvar)
+        if choices is not None:
+            terms["choice_kl"] = kl_divergence(*choices)
         weights = {name: getattr(cfg, name) for name in terms}
         weights["kl"] = kl_weight(cfg, step)
+        weights["choice_kl"] = kl_weight(cfg, step, cfg.choice_kl)
         terms["loss"] = sum(weights[name] * value for name, value in terms.items())
         return terms

@@ -218,8 +218,9 @@ def _train(
         model.train()
         batch = {k: v.to(dev) for k, v in sampler.sample(tc.batch).items()}
         keep = torch.rand(tc.batch, 1, device=dev) >= SEED_REST_POSE
-        pred, mu, logvar = wrapped(batch["audio"], batch["style"], torch.where(keep, batch["prev"], rest))
-        terms = loss_fn(pred, batch["motion"], mu, logvar, step)
+        y0 = torch.where(keep, batch["prev"], rest)
+        pred, mu, logvar, choices = wrapped(batch["audio"], batch["style"], y0, batch["motion"])
+        terms = loss_fn(pred, batch["motion"], mu, logvar, step, choices)
         optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)

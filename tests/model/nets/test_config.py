@@ -59,11 +59,8 @@ def test_small_and_default_configs() -> None:
     )
     assert small.speech_encoder == load_config("paper").speech_encoder
     default = load_config("default")
-    assert (default.speech_encoder, default.style_encoder, default.generator) == (
-        small.speech_encoder,
-        small.style_encoder,
-        small.generator,
-    )
+    assert (default.speech_encoder, default.style_encoder) == (small.speech_encoder, small.style_encoder)
+    assert default.generator.gru_size == small.generator.gru_size and default.generator.choice_dim > 0
     assert default.name == "default" and default.data.root_joint == "Chest"  # the procedural humanoid's spine
     assert {"paper", "small", "default"} <= set(shipped_configs())
 

@@ -103,12 +103,12 @@ def test_style_sample_seeded_and_temperature_scales_sigma() -> None:
 def test_model_forward_shapes_and_train_mode_samples_the_style(small_model: GestureModel) -> None:
     audio, clip, y0 = torch.randn(2, 9, 81), torch.randn(2, 128, POSE_DIM), torch.zeros(POSE_DIM)
     with torch.no_grad():
-        pred, mu, logvar = small_model(audio, clip, y0)
+        pred, mu, logvar, _ = small_model(audio, clip, y0)
         assert pred.shape == (2, 9, POSE_DIM) and mu.shape == logvar.shape == (2, 64)
         torch.testing.assert_close(pred, small_model.generate(audio, mu, y0))
         small_model.train()
         try:
-            sampled, _, _ = small_model(audio, clip, y0)
+            sampled, _, _, _ = small_model(audio, clip, y0)
         finally:
             small_model.eval()
     assert not torch.allclose(sampled, pred)
@@ -133,7 +133,7 @@ def test_paper_model_step_equals_forward() -> None:
     model = GestureModel(load_config("paper"), POSE_DIM).eval()
     audio, clip = torch.randn(1, 20, 81), torch.randn(1, 128, POSE_DIM)
     with torch.no_grad():
-        pred, mu, _ = model(audio, clip, torch.zeros(POSE_DIM))
+        pred, mu, _, _ = model(audio, clip, torch.zeros(POSE_DIM))
         live = _step_all(model, audio, model.init_state(1, mu, torch.zeros(POSE_DIM)))
     assert pred.shape == (1, 20, POSE_DIM)
     torch.testing.assert_close(live, pred)

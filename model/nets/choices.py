@@ -1,0 +1,105 @@
+"""The choice latent: what the audio cannot tell the generator (which hand, where the gesture goes), as a small
+random vector per segment of frames that the generator is conditioned on.
+
+A deterministic regressor trained on many equally good gestures for the same audio learns their average: both
+hands halfway up, small and alike. Here, in training, a posterior encoder reads each segment of the target motion
+and hands its summary z_k ~ q(z_k | motion) to the generator (a conditional VAE, with a KL term towards N(0, I));
+live, z_k is drawn from N(0, I) by a seeded generator, so the model picks one of the gestures instead of
+averaging them. A new z starts every `segment` frames and is crossfaded in over `blend` frames, in training and
+live alike, so a change never snaps the pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from gesturecast.model.core.errors import GesturecastError
+
+
+def blend_weight(frame: int | np.ndarray, segment: int, blend: int) -> np.ndarray:
+    """Weight of the current segment's latent at `frame` (the rest is the previous one's): rises linearly over the
+    first `blend` frames of every segment but the first, and is 1 elsewhere."""
+    frame = np.asarray(frame)
+    into = frame % segment
+    rising = np.minimum(1.0, (into + 1) / max(blend, 1))
+    return np.where(frame < segment, 1.0, rising)
+
+
+def choice_path(latents: Tensor, frames: int, segment: int, blend: int) -> Tensor:
+    """Per-frame latents (B, frames, C) from per-segment latents (B, S, C) with S >= ceil(frames / segment)."""
+    t = np.arange(frames)
+    current = t // segment
+    if latents.shape[1] < int(current[-1]) + 1:
+        raise GesturecastError(f"{frames} frames need {int(current[-1]) + 1} segment latents, got {latents.shape[1]}")
+    weight = torch.from_numpy(blend_weight(t, segment, blend)).to(latents)[None, :, None]
+    now = latents[:, torch.from_numpy(current)]
+    before = latents[:, torch.from_numpy(np.maximum(current - 1, 0))]
+    return before + weight * (now - before)
+
+
+class ChoiceSchedule:
+    """The live side of the choice latent for one stream: a seeded N(0, I) draw at every segment start, and the
+    crossfaded latent of each frame, equal to `choice_path` over the same draws."""
+
+    def __init__(self, dim: int, segment: int, blend: int, seed: int = 0, temperature: float = 1.0) -> None:
+        if segment < 1 or blend < 1:
+            raise GesturecastError(f"choice segment and blend must be >= 1, got {segment} and {blend}")
+        self.dim, self.segment, self.blend, self.seed, self.temperature = dim, segment, blend, seed, temperature
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to frame 0 with the seed's first draw (a restarted stream repeats its choices)."""
+        self._rng = np.random.default_rng(self.seed)
+        self._frame = 0
+        self._before = self._now = self._draw()
+        self.latent = self._now.copy()
+
+    def _draw(self) -> np.ndarray:
+        """The next segment's latent, scaled by the temperature."""
+        return (self.temperature * self._rng.standard_normal(self.dim)).astype(np.float32)
+
+    def advance(self) -> bool:
+        """Move to the latent of the next frame to step (`latent`, updated in place; frame 0's is the first draw,
+        already there after `reset`); True when it changed."""
+        frame = self._frame
+        self._frame += 1
+        if frame > 0 and frame % self.segment == 0:
+            self._before, self._now = self._now, self._draw()
+        if frame < self.segment or frame % self.segment >= self.blend:
+            return False
+        weight = float(blend_weight(frame, self.segment, self.blend))
+        self.latent[:] = self._before + np.float32(weight) * (self._now - self._before)
+        return True
+
+    def segments(self, frames: int) -> np.ndarray:
+        """The per-segment draws (S, dim) a fresh schedule makes over `frames` frames (offline generation)."""
+        rng = np.random.default_rng(self.seed)
+        count = -(-frames // self.segment)
+        return np.stack([(self.temperature * rng.standard_normal(self.dim)).astype(np.float32) for _ in range(count)])
+
+
+class ChoiceEncoder(nn.Module):
+    """Posterior q(z_k | motion of segment k): two convolutions over the target motion, averaged per segment, a Linear
+    to (mu, logvar). Training only: live, z is drawn from the prior."""
+
+    def __init__(self, pose_dim: int, channels: int, dim: int, segment: int) -> None:
+        super().__init__()
+        self.segment = segment
+        self.conv_1 = nn.Conv1d(pose_dim, channels, 5, padding=2)
+        self.conv_2 = nn.Conv1d(channels, channels, 5, padding=2)
+        self.head = nn.Linear(channels, 2 * dim)
+
+    def forward(self, motion: Tensor) -> tuple[Tensor, Tensor]:
+        """Normalised target motion (B, T, D) -> (mu, logvar), each (B, ceil(T / segment), dim)."""
+        hidden = F.elu(self.conv_2(F.elu(self.conv_1(motion.transpose(1, 2))))).transpose(1, 2)
+        batch, frames, channels = hidden.shape
+        count = -(-frames // self.segment)
+        padded = F.pad(hidden, (0, 0, 0, count * self.segment - frames))
+        sizes = torch.full((count,), float(self.segment), dtype=hidden.dtype, device=hidden.device)
+        sizes[-1] = frames - (count - 1) * self.segment
+        pooled = padded.reshape(batch, count, self.segment, channels).sum(dim=2) / sizes[None, :, None]
+        mu, logvar = self.head(pooled).chunk(2, dim=-1)
+        return mu, logvar
