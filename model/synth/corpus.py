@@ -1,7 +1,8 @@
 """`gesturecast synth`: write a procedural co-speech corpus (BVH + WAV + word timings + ground-truth manifest).
 
 Output is the `folder` layout that `gesturecast prepare --format folder` reads: NAME.bvh, NAME.wav, NAME.json,
-styles.json and synth_manifest.json (style vectors, voices, phrases, pauses and gesture events per take).
+styles.json, synth_manifest.json (style vectors, voices, phrases, pauses, gesture events and human-likeness
+statistics per take) and statistics.json (those statistics averaged per style label, also printed as a table).
 Each take has its own seed derived from the corpus seed and is made from a fresh espeak-ng state, so the
 output is byte-identical for the same arguments, whatever the number of workers. Everything is written to a
 temporary folder renamed at the end.
@@ -30,8 +31,10 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.progress import Progress
 from gesturecast.model.features.audio_io import MODEL_SR
 from gesturecast.model.geometry.bvh import write_bvh
+from gesturecast.model.geometry.skeleton import Motion
 from gesturecast.model.synth.motion import FPS, detect_prominences, synthesize_motion
 from gesturecast.model.synth.speech import espeak_engine, sample_voice, synthesize_speech
+from gesturecast.model.synth.statistics import STATISTICS_FILE, format_table, statistics_by_label, take_statistics
 from gesturecast.model.synth.style import AXES, PRESETS, RANDOM_LABEL, Style, sample_style
 
 MANIFEST = "synth_manifest.json"
@@ -58,6 +61,7 @@ class Summary:
     gestures: int
     styles: dict[str, int] = field(default_factory=dict)
     elapsed: float = 0.0
+    statistics: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,16 @@ def make_take(job: _TakeJob) -> dict[str, Any]:
         "prominences": [[_round(t), _round(s)] for t, s in prominences],
         "events": [e.as_dict() for e in events],
         "words": len(words),
+        "statistics": _statistics(motion, speech.audio, speech.sample_rate),
     }
+
+
+def _statistics(motion: Motion, audio: np.ndarray, sr: int) -> dict[str, float] | None:
+    """The take's human-likeness statistics, rounded; None for a take too short to measure."""
+    try:
+        return {k: _round(v) for k, v in take_statistics(motion, audio, sr).items()}
+    except GesturecastError:
+        return None
 
 
 def _shared_styles(count: int, seed: int, labels: Sequence[str], takes_per_style: int) -> list[tuple[str, Style]]:
@@ -247,6 +260,17 @@ def _run(jobs: list[_TakeJob], workers: int, library: str | None, progress: Prog
     return results
 
 
+def _write_statistics(folder: Path, takes: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Write STATISTICS_FILE: the human-likeness statistics averaged per style label; returns them."""
+    rows: dict[str, list[dict[str, float]]] = {}
+    for entry in takes.values():
+        if entry["statistics"] is not None:
+            rows.setdefault(entry["style_label"], []).append(entry["statistics"])
+    by_label = statistics_by_label(rows)
+    (folder / STATISTICS_FILE).write_text(json.dumps({"by_style": by_label}, indent=1) + "\n")
+    return by_label
+
+
 def synthesize_corpus(
     out_dir: str | os.PathLike[str],
     minutes: float,
@@ -303,8 +327,11 @@ def synthesize_corpus(
             "takes": takes,
         }
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        statistics = _write_statistics(temporary, takes)
         if progress:
             progress.close()
+            if statistics:
+                print(f"human-likeness statistics per style ({STATISTICS_FILE}):\n{format_table(statistics)}")
         if out_dir.exists():
             shutil.rmtree(out_dir)
         os.replace(temporary, out_dir)
@@ -322,4 +349,5 @@ def synthesize_corpus(
         gestures=sum(len(e["events"]) for e in takes.values()),
         styles=labels_count,
         elapsed=time.perf_counter() - started,
+        statistics=statistics,
     )

@@ -44,7 +44,7 @@ PRESETS: dict[str, dict[str, float]] = {
         extent=0.5, height=0.5, rate=0.5, stroke_speed=0.5, handedness=0.6, symmetry=0.35, posture=0.4, head=0.5
     ),
     "calm": dict(
-        extent=0.3, height=0.35, rate=0.3, stroke_speed=0.25, handedness=0.6, symmetry=0.5, posture=0.35, head=0.3
+        extent=0.3, height=0.35, rate=0.3, stroke_speed=0.25, handedness=0.6, symmetry=0.3, posture=0.35, head=0.4
     ),
     "energetic": dict(
         extent=0.85, height=0.7, rate=0.9, stroke_speed=0.9, handedness=0.55, symmetry=0.45, posture=0.6, head=0.85

@@ -15,12 +15,14 @@ import pytest
 import soundfile as sf
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.humanlike import energy_pauses, humanlike_statistics
 from gesturecast.model.features.transcripts import read_words
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.humanoid import humanoid_skeleton
 from gesturecast.model.geometry.rotations import quat_identity
 from gesturecast.model.geometry.skeleton import forward_kinematics
 from gesturecast.model.synth.corpus import MANIFEST, STYLES, synthesize_corpus
+from gesturecast.model.synth.gesture_plan import LONG_PAUSE
 from gesturecast.model.synth.motion import FPS, KINDS, synthesize_motion
 from gesturecast.model.synth.speech import (
     LIBRARY_ENV,
@@ -30,6 +32,7 @@ from gesturecast.model.synth.speech import (
     VoiceParams,
     synthesize_speech,
 )
+from gesturecast.model.synth.statistics import STATISTICS_FILE, format_table, statistics_by_label, take_statistics
 from gesturecast.model.synth.style import AXES, PRESETS, Style, measure_style, preset, sample_style
 from helpers.prerequisites import missing
 
@@ -78,6 +81,12 @@ def speech():
 def listening_speech():
     """About 25 s of speech where half the pauses are listening silences."""
     return _speech_in_child(12, 25.0, listening_fraction=0.5)
+
+
+@pytest.fixture(scope="module")
+def minute_speech():
+    """About 60 s of speech with the corpus's share of listening silences."""
+    return _speech_in_child(13, 60.0, listening_fraction=0.15)
 
 
 @pytest.fixture(scope="module")
@@ -202,15 +211,17 @@ def test_strokes_land_on_audio_onsets_and_phases_are_ordered(speech, phrases):
     onsets = librosa.onset.onset_detect(y=speech.audio, sr=SR, units="time")
     strokes = np.array([e.stroke_end for e in events])
     assert np.mean(np.min(np.abs(strokes[:, None] - onsets[None, :]), axis=1)) < 0.1
-    previous_end = 0.0
-    for e in events:
-        assert e.kind in KINDS and e.hands in ("left", "right", "both")
-        assert previous_end <= e.prep_start < e.stroke_start < e.stroke_end <= e.hold_end
-        assert e.retract_end is None or e.retract_end > e.hold_end
-        previous_end = e.retract_end or e.hold_end
-    for a, b in [(a, b) for a, b in speech.pauses if b - a >= 0.5]:
-        before = [e for e in events if e.stroke_end < a]
-        assert not before or (before[-1].retract_end is not None and before[-1].retract_end <= b), (a, b)
+    for hand in ("left", "right"):  # each hand's gestures are ordered and never overlap; the two hands may
+        previous_end = 0.0
+        for e in [e for e in events if e.involves(hand)]:
+            assert e.kind in KINDS and e.hands in ("left", "right", "both")
+            assert previous_end <= e.prep_start < e.stroke_start < e.stroke_end <= e.hold_end
+            assert e.retract_end is None or e.retract_end > e.hold_end
+            start, end, target = e.retract.get(hand, (e.hold_end, e.hold_end, "ready"))
+            assert e.hold_end <= start <= end and target in ("rest", "ready")
+            if target == "rest":  # full retraction only inside a long pause
+                assert any(a - 0.2 <= start and end <= b for a, b in speech.pauses if b - a >= LONG_PAUSE), e
+            previous_end = end
     assert motion.num_frames == int(round(speech.duration * FPS))
 
 
@@ -239,6 +250,59 @@ def test_same_speech_different_seeds_give_different_motion(speech, phrases):
     c = synthesize_motion(speech.audio, SR, phrases, preset("neutral"), np.random.default_rng(1))[0]
     assert np.abs(a.rotations - b.rotations).max() > 0.05
     assert np.array_equal(a.rotations, c.rotations)
+
+
+# --- human-likeness ---------------------------------------------------------------------------------------
+
+
+def _minute_motion(minute_speech, label: str, seed: int = 0):
+    phrases = [(a, b) for a, b, _ in minute_speech.phrases]
+    return synthesize_motion(minute_speech.audio, SR, phrases, preset(label), np.random.default_rng(seed))
+
+
+def test_a_neutral_minute_moves_like_a_person_not_stiffly(minute_speech):
+    motion, events, _ = _minute_motion(minute_speech, "neutral")
+    pauses = energy_pauses(minute_speech.audio, SR)
+    stats = humanlike_statistics(motion, pauses)
+    assert stats["lr_height_corr"] < 0.5, stats  # hands not in lockstep
+    assert stats["wrist_sideways_std"] > 6.0, stats  # not a planar, narrow space
+    assert stats["beyond_shoulder_p95"] > 15.0, stats
+    assert stats["wrist_height"] > 20.0 and stats["wrist_speed"] > 25.0, stats
+    assert stats["pause_drops"] <= 0.3, stats  # holds carry through short pauses
+    assert stats["head_speed"] > 15.0 and stats["trunk_lean_std"] > 1.0, stats
+    assert stats["near_copy"] <= 10.0, stats
+    hands = [e.hands for e in events]
+    assert hands.count("both") < 0.4 * len(hands) and {"left", "right"} <= set(hands)
+    assert len({e.kind for e in events}) >= 5
+    one = [e for e in events if e.hands != "both"]
+    overlapping = [
+        (a, b) for a in one for b in one if a.hands != b.hands and a.prep_start < b.stroke_end < a.hold_end + 0.5
+    ]
+    assert overlapping  # one hand strokes while the other holds
+
+
+def test_styles_stay_visibly_different(minute_speech):
+    pauses = energy_pauses(minute_speech.audio, SR)
+    stats, both = {}, {}
+    for label in ("calm", "energetic", "orator", "tired"):
+        motion, events, _ = _minute_motion(minute_speech, label)
+        stats[label] = humanlike_statistics(motion, pauses)
+        both[label] = np.mean([e.hands == "both" for e in events])
+    assert stats["energetic"]["wrist_speed"] > 1.3 * stats["tired"]["wrist_speed"]
+    assert stats["energetic"]["wrist_speed"] > stats["calm"]["wrist_speed"]
+    assert stats["energetic"]["wrist_sideways_std"] > stats["calm"]["wrist_sideways_std"] + 3.0
+    assert stats["orator"]["wrist_height"] > stats["tired"]["wrist_height"] + 8.0
+    assert both["orator"] > both["calm"] and both["orator"] > both["tired"]
+    assert stats["calm"]["wrist_sideways_std"] > 6.0 and stats["calm"]["head_speed"] > 15.0
+
+
+def test_statistics_summary_per_style(minute_speech):
+    motion, _, _ = _minute_motion(minute_speech, "neutral")
+    row = take_statistics(motion, minute_speech.audio, SR)
+    summary = statistics_by_label({"neutral": [row, row]})
+    assert summary["neutral"]["takes"] == 2 and summary["neutral"]["wrist_speed"] == pytest.approx(row["wrist_speed"])
+    table = format_table(summary)
+    assert "lr_height_corr" in table and "neutral" in table
 
 
 # --- corpus -------------------------------------------------------------------------------------------------
@@ -278,6 +342,7 @@ def test_corpus_layout_ground_truth_and_determinism(tmp_path):
         assert motion.num_frames == take["frames"] == int(round(len(audio) / SR * FPS))
         words = read_words(tmp_path / "a" / f"{name}.json")
         assert len(words) == take["words"] > 0 and words[-1].end <= len(audio) / SR
+    assert "by_style" in json.loads(first[STATISTICS_FILE])
     with pytest.raises(GesturecastError, match="not empty"):
         synthesize_corpus(tmp_path / "a", 0.1, seed=4, **args)
 
