@@ -17,15 +17,24 @@ from gesturecast.model.synth.style import measure_style
 HANDS = ("LeftHand", "RightHand")
 
 
-def generate_batch(model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor) -> list[np.ndarray]:
+def batch_choices(model: PretrainedModel, seeds: Sequence[int], frames: int) -> torch.Tensor | None:
+    """The choice latents (B, frames, choice_dim) of streams seeded with `seeds`, or None (no choice latent)."""
+    paths = [model.choice_latents(seed, frames) for seed in seeds]
+    return None if not paths or paths[0] is None else torch.stack(paths)
+
+
+def generate_batch(
+    model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor, seeds: Sequence[int] | None = None
+) -> list[np.ndarray]:
     """Raw pose features for each (speech features (T_i, 81), embedding) pair, batched (zero-padded at the end,
-    which a causal model never sees)."""
+    which a causal model never sees); row i draws its choices with seeds[i] (default i), as a stream would."""
     lengths = [len(a) for a in audio]
     feats = torch.zeros(len(audio), max(lengths), model.audio_norm.mean.shape[0])
     for i, a in enumerate(audio):
         feats[i, : len(a)] = model.audio_features(a)
+    choices = batch_choices(model, range(len(audio)) if seeds is None else seeds, max(lengths))
     with torch.no_grad():
-        pred = model.inference_model.generate(feats, embeddings, model.initial_pose())
+        pred = model.inference_model.generate(feats, embeddings, model.initial_pose(), choices)
     return [model.motion_norm.invert(pred[i, :n].double().numpy()) for i, n in enumerate(lengths)]
 
 

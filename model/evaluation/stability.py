@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from gesturecast.model.core.progress import Progress
-from gesturecast.model.evaluation.decoding import hand_indices, root_positions
+from gesturecast.model.evaluation.decoding import batch_choices, hand_indices, root_positions
 from gesturecast.model.evaluation.metrics import SPEED_EDGES, hellinger, joint_speed, speed_histogram
 from gesturecast.model.evaluation.split import EvalTake
 from gesturecast.model.evaluation.targets import TARGET_STABILITY
@@ -78,10 +78,14 @@ def stability(
     peak = torch.zeros(())
     with torch.no_grad():
         speech = model.inference_model.speech_encoder(feats[None]).expand(streams, -1, -1)
-        state = model.inference_model.generator.init_state(streams, embeddings, model.initial_pose())
+        generator = model.inference_model.generator
+        choices = batch_choices(model, range(streams), frames)
+        state = generator.init_state(streams, embeddings, model.initial_pose())
         chunk = torch.empty(streams, minute, model.layout.dim)
         for t in range(frames):
-            y, state = model.inference_model.generator.step(speech[:, t], state)
+            if choices is not None:
+                generator.restyle(state, generator.condition(embeddings, choices[:, t]))
+            y, state = generator.step(speech[:, t], state)
             peak = torch.maximum(peak, y.abs().amax())
             chunk[:, t % minute] = y
             if t % minute == minute - 1 or t == frames - 1:

@@ -2,7 +2,7 @@
 
 Output is the `folder` layout that `gesturecast prepare --format folder` reads: NAME.bvh, NAME.wav, NAME.json,
 styles.json, synth_manifest.json (style vectors, voices, phrases, pauses, gesture events and human-likeness
-statistics per take) and statistics.json (those statistics averaged per style label, also printed as a table).
+statistics per take) and statistics.json (those statistics averaged per style label).
 Each take has its own seed derived from the corpus seed and is made from a fresh espeak-ng state, so the
 output is byte-identical for the same arguments, whatever the number of workers. Everything is written to a
 temporary folder renamed at the end.
@@ -34,7 +34,7 @@ from gesturecast.model.geometry.bvh import write_bvh
 from gesturecast.model.geometry.skeleton import Motion
 from gesturecast.model.synth.motion import FPS, detect_prominences, synthesize_motion
 from gesturecast.model.synth.speech import espeak_engine, sample_voice, synthesize_speech
-from gesturecast.model.synth.statistics import STATISTICS_FILE, format_table, statistics_by_label, take_statistics
+from gesturecast.model.synth.statistics import STATISTICS_FILE, statistics_by_label, take_statistics
 from gesturecast.model.synth.style import AXES, PRESETS, RANDOM_LABEL, Style, sample_style
 
 MANIFEST = "synth_manifest.json"
@@ -330,8 +330,6 @@ def synthesize_corpus(
         statistics = _write_statistics(temporary, takes)
         if progress:
             progress.close()
-            if statistics:
-                print(f"human-likeness statistics per style ({STATISTICS_FILE}):\n{format_table(statistics)}")
         if out_dir.exists():
             shutil.rmtree(out_dir)
         os.replace(temporary, out_dir)

@@ -58,7 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wav", required=True, help="speech audio (WAV/FLAC, any rate, mono or multi-channel)")
     p.add_argument("--style", help="a BVH exemplar clip or a style name stored in the model (default: its first)")
     p.add_argument("--out", required=True, help="output BVH (with --variations K: OUT_01.bvh ... OUT_K.bvh)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the style samples for --variations")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the gesture choices (variation i: seed + i) and style samples"
+    )
     p.add_argument("--variations", type=int, default=1, help="write K files with different style samples")
     p.add_argument("--temperature", type=float, default=1.0, help="scales the style's sigma when sampling variations")
     p.add_argument(

@@ -137,7 +137,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--record", metavar="OUT.bvh", help="record the stream as BVH (complete even after Ctrl-C)")
     p.add_argument("--root", default="anchored", choices=("free", "anchored", "locked"), help="root motion mode")
-    p.add_argument("--seed", type=int, default=0, help="seed of style sampling (with --temperature)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the model's gesture choices and of style sampling (--temperature)"
+    )
     p.add_argument(
         "--temperature",
         type=float,

@@ -8,6 +8,7 @@ import argparse
 def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
     from gesturecast.model.synth.corpus import DEFAULT_LISTENING, synthesize_corpus
+    from gesturecast.model.synth.statistics import STATISTICS_FILE, format_table
 
     summary = synthesize_corpus(
         args.out,
@@ -25,6 +26,8 @@ def run(args: argparse.Namespace) -> int:
     )
     for label, count in summary.styles.items():
         print(f"  {label:<12}{count:>5} takes")
+    if summary.statistics:
+        print(f"human-likeness statistics per style ({STATISTICS_FILE}):\n{format_table(summary.statistics)}")
     return 0
 
 

@@ -113,7 +113,7 @@ class BatchedGenerator:
         self._dims: Any = None
         self._lanes: dict[str, _Lane] = {}
         self._state: Any = None
-        self._embeddings = torch.zeros(0, model.model.style_encoder.head.out_features // 2)
+        self._embeddings = torch.zeros(0, model.model.generator.cond_dim)  # each row's FiLM condition
         self.step_seconds: deque[float] = deque(maxlen=1024)
 
     @property
@@ -135,7 +135,7 @@ class BatchedGenerator:
             raise GesturecastError(f"a stream named {name!r} is already running")
         if generator.model is not self.model:
             raise GesturecastError(f"stream {name!r} uses another model than this batch")
-        embedding = generator.current_embedding
+        embedding = generator.current_condition
         fresh = self.backend.init_state(1, embedding, self.model.initial_pose())
         self._state = fresh if self._state is None else concat_rows(self._state, fresh, self._batch_dims())
         self._embeddings = torch.cat([self._embeddings, embedding.reshape(1, -1)])
@@ -153,7 +153,7 @@ class BatchedGenerator:
     def restart(self, name: str) -> None:
         """Give stream `name` a fresh network state row (after a non-finite pose; see StreamingGenerator.
         restart_motion): a fresh ring reads alike at every position, so it needs no alignment."""
-        embedding = self._lane(name).generator.current_embedding
+        embedding = self._lane(name).generator.current_condition
         row = list(self._lanes).index(name)
         self._embeddings[row] = embedding
         fresh = self.backend.init_state(1, embedding, self.model.initial_pose())

@@ -10,7 +10,6 @@ fixed-size (nothing grows per frame). The step backends are model/inference/back
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -20,6 +19,7 @@ import torch
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.features.motion_decoding import RootIntegrator, pose_transforms
+from gesturecast.model.features.motion_features import axis_vector
 from gesturecast.model.features.speech_features import (
     SpeechFeatureConfig,
     StreamingSpeechFeatures,
@@ -30,12 +30,11 @@ from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_M
+from gesturecast.stream.live.root_modes import ROOT_MODES as ROOT_MODES
+from gesturecast.stream.live.root_modes import RootMode
+from gesturecast.stream.live.root_modes import anchor_step as anchor_step
 
-ROOT_MODES = ("free", "anchored", "locked")
-#: Time constant (s) with which "anchored" pulls the root's translation back to the origin.
-ANCHOR_TAU_S = 2.0
-#: Farthest "anchored" lets the root get from the origin, in metres (converted to skeleton units).
-ANCHOR_RADIUS_M = 0.5
 #: Floor of the reported audio level (digital silence).
 SILENCE_DBFS = -120.0
 
@@ -63,14 +62,6 @@ class Pose:
     def world_rotations(self) -> np.ndarray:
         """World rotations (J, 4), converted on demand (the publishers do not need them)."""
         return quat_from_matrix(self.world_matrices)
-
-
-def anchor_step(offset: np.ndarray, delta: np.ndarray, decay: float, radius: float) -> np.ndarray:
-    """Anchored root: add the free root's displacement this frame, shrink towards the origin by `decay`,
-    and clip to `radius` (so the avatar wanders a little, smoothly, but never far)."""
-    moved = (offset + delta) * decay
-    norm = float(np.linalg.norm(moved))
-    return moved * (radius / norm) if norm > radius else moved
 
 
 def decode_streams(
@@ -184,17 +175,21 @@ class StreamingGenerator:
         self.fps = model.fps
         self._speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
         self._root = RootIntegrator(model.layout, model.fps)
-        self._decay = math.exp(-1.0 / (model.fps * ANCHOR_TAU_S))
-        self.anchor_radius = ANCHOR_RADIUS_M / metres_per_unit(model.skeleton.units)
+        radius = ANCHOR_RADIUS_M / metres_per_unit(model.skeleton.units)
+        self._root_mode = RootMode(root_mode, model.fps, axis_vector(model.layout.up_axis), radius)
+        self.anchor_radius = radius
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
+        self._choices = model.choice_schedule(seed)
         self.reset()
 
     def reset(self) -> None:
         """Restore the state right after construction: no audio heard, initial style, root at the origin, unpaused."""
         self._speech.reset()
         self._root.reset()
-        self._state = self.backend.init_state(1, self._initial_embedding, self.model.initial_pose())
+        if self._choices is not None:
+            self._choices.reset()
+        self._state = self.backend.init_state(1, self._condition(self._initial_embedding), self.model.initial_pose())
         self._embedding = self._initial_embedding.clone()
         self._fade_from = self._fade_to = self._embedding
         self._fade_pos = self._fade_len = 0
@@ -203,27 +198,38 @@ class StreamingGenerator:
         self._paused = False
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
-        self._free_position = np.zeros(3)
-        self._anchor = np.zeros(3)
+        self._root_mode.reset()
         self._last = self._rest_pose()
 
     def restart_motion(self, last: Pose | None) -> None:
         """After a non-finite pose: the network state and root afresh (audio and frame count go on), the style
         back to the initial one if the current embedding is not finite, and `last` (or the rest pose) held."""
         self._root.reset()
-        self._free_position, self._anchor = np.zeros(3), np.zeros(3)
+        self._root_mode.reset()
         if not (torch.isfinite(self._embedding).all() and torch.isfinite(self._fade_to).all()):
             self._embedding = self._initial_embedding.clone()
             self._fade_from = self._fade_to = self._embedding
             self._fade_pos = self._fade_len = 0
             self._style, self._blend, self._label = self._initial_style, (), self._initial_style
-        self._state = self.backend.init_state(1, self._embedding, self.model.initial_pose())
+        self._state = self.backend.init_state(1, self.current_condition, self.model.initial_pose())
         self._last = last if last is not None else self._rest_pose()
 
     @property
     def current_embedding(self) -> torch.Tensor:
         """The style embedding (64,) the generator's FiLM was last computed from (a copy)."""
         return self._embedding.clone()
+
+    @property
+    def current_condition(self) -> torch.Tensor:
+        """What the generator's FiLM was last computed from: the style embedding followed by this frame's choice
+        latent when the model has one (a new tensor)."""
+        return self._condition(self._embedding)
+
+    def _condition(self, embedding: torch.Tensor) -> torch.Tensor:
+        """`embedding` with the current choice latent appended (model/nets/choices.py), or a copy of it alone."""
+        if self._choices is None:
+            return embedding.clone()
+        return torch.cat([embedding, torch.from_numpy(self._choices.latent).to(embedding.dtype)])
 
     @property
     def paused(self) -> bool:
@@ -291,29 +297,24 @@ class StreamingGenerator:
         self._fade_pos, self._fade_len = 0, max(frames, 1)
 
     def advance_style(self) -> torch.Tensor | None:
-        """One crossfade step, before each frame's network step: the embedding to restyle the network
-        with, or None while not fading (then the cached FiLM is used as is)."""
+        """One crossfade step of the style and one frame of the choice latent, before each frame's network step:
+        the condition to restyle the network with (`current_condition`), or None when neither changed (then the
+        cached FiLM is used as is)."""
+        chose = self._choices is not None and self._choices.advance()
         if self._fade_pos >= self._fade_len:
-            return None
+            return self.current_condition if chose else None
         self._fade_pos += 1
         if self._fade_pos == self._fade_len:
             self._embedding = self._fade_to
         else:
             weight = self._fade_pos / self._fade_len
             self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to
-        return self._embedding
+        return self.current_condition
 
     def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The root this stream sends, from its integrated (free) root of this frame: free as is, anchored
-        pulled back towards the origin, locked at identity and the origin."""
-        delta = position - self._free_position
-        self._free_position = position.copy()
-        if self.root_mode == "free":
-            return rotation, position.copy()
-        if self.root_mode == "anchored":
-            self._anchor = anchor_step(self._anchor, delta, self._decay, self.anchor_radius)
-            return rotation, self._anchor.copy()
-        return quat_identity(()), np.zeros(3)
+        pulled back towards the origin and the start heading, locked at identity and the origin (root_modes.py)."""
+        return self._root_mode.apply(rotation, position)
 
     def finish_pose(
         self,

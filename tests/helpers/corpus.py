@@ -58,12 +58,13 @@ def prepare_take(corpus: Path, out: Path) -> Path:
 
 
 def train_small(prepared: Path, run: Path, steps: int = TRAIN_STEPS) -> Path:
-    """`steps` steps of the small config (batch 8, loss logged each step, checkpoints every 15); returns `run`."""
+    """`steps` steps of the default config (the small size with the choice latent; batch 8, loss logged each step,
+    checkpoints every 15); returns `run`."""
     import torch
 
     from gesturecast.model.training.train import train, with_overrides
 
     torch.set_num_threads(1)
-    cfg = with_overrides(load_config("small"), batch=8, log_every=1, checkpoint_every=15)
+    cfg = with_overrides(load_config("default"), batch=8, log_every=1, checkpoint_every=15)
     train(cfg, prepared, run, max_steps=steps)
     return run

@@ -36,7 +36,7 @@ POSE_DIM = 48
 def model() -> GestureModel:
     torch.set_num_threads(1)
     torch.manual_seed(3)
-    return GestureModel(load_config("small"), POSE_DIM).eval()
+    return GestureModel(load_config("default"), POSE_DIM).eval()  # the small size with the choice latent
 
 
 @pytest.fixture(scope="module")

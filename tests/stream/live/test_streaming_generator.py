@@ -39,8 +39,9 @@ def _one_thread() -> None:
 
 @pytest.fixture(scope="module")
 def tiny_model(prepared_take: Path, tmp_path_factory: pytest.TempPathFactory) -> PretrainedModel:
-    """The small config trained for two steps on the synthesised take (weights nearly random, which is fine here)."""
-    cfg = with_overrides(load_config("small"), batch=2, log_every=1, checkpoint_every=2)
+    """The default config (with the choice latent) trained for two steps on the synthesised take (weights nearly
+    random, which is fine here)."""
+    cfg = with_overrides(load_config("default"), batch=2, log_every=1, checkpoint_every=2)
     return PretrainedModel.load(train(cfg, prepared_take, tmp_path_factory.mktemp("tiny_model") / "run", max_steps=2))
 
 
@@ -136,6 +137,23 @@ def test_deterministic_for_a_seed_and_vary_differs(
     torch.testing.assert_close(sampled.current_embedding, tiny_model.style_embedding(style, seed=4, temperature=1.0))
 
 
+def test_the_seed_draws_the_choices_offline_and_live_alike(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    style = _style(tiny_model)
+    embedding = tiny_model.style_embedding(style)
+    assert tiny_model.choice_schedule(0) is not None  # the default config has a choice latent
+    live = {seed: _features(_stream(StreamingGenerator(tiny_model, style, seed=seed), speech, 700)) for seed in (5, 6)}
+    offline = generate_features(tiny_model, speech, embedding, seed=5)
+    torch.testing.assert_close(torch.from_numpy(live[5]), torch.from_numpy(offline), atol=1e-4, rtol=1e-5)
+    assert np.abs(live[5] - live[6]).max() > 1e-3  # another seed, other choices
+    np.testing.assert_array_equal(
+        live[5], _features(_stream(StreamingGenerator(tiny_model, style, seed=5), speech, 3000))
+    )
+    generator = StreamingGenerator(tiny_model, style, seed=5)
+    _stream(generator, speech[:SR], 1000)
+    generator.reset()  # a reset stream draws the same choices again
+    np.testing.assert_array_equal(_features(_stream(generator, speech, 700)), live[5])
+
+
 @pytest.fixture
 def other_style(tiny_model: PretrainedModel) -> Iterator[str]:
     """A second named style, for as long as one test runs (the tiny model was trained on one take)."""
@@ -195,8 +213,9 @@ def test_root_modes_on_a_long_run(tiny_model: PretrainedModel, speech: np.ndarra
     reach = {mode: np.linalg.norm(position, axis=1).max() for mode, (position, _) in runs.items()}
     assert reach["anchored"] <= generator.anchor_radius == pytest.approx(50.0)  # 0.5 m in centimetres
     assert reach["free"] > 2 * reach["anchored"]
-    np.testing.assert_array_equal(runs["anchored"][1], runs["free"][1])  # anchored keeps the rotation
-    assert np.abs(runs["free"][1][:, 2]).max() > 1e-4  # ... which really turns
+    yaw = {mode: np.unwrap(2.0 * np.arctan2(rotation[:, 2], rotation[:, 0])) for mode, (_, rotation) in runs.items()}
+    assert abs(yaw["free"][-1]) > np.radians(5.0)  # the free root really turns ...
+    assert abs(yaw["anchored"][-1]) < 0.2 * abs(yaw["free"][-1])  # ... while anchored keeps facing its start
     assert np.all(runs["locked"][0] == 0.0)
     np.testing.assert_array_equal(runs["locked"][1], np.tile([1.0, 0.0, 0.0, 0.0], (runs["locked"][1].shape[0], 1)))
 
