@@ -22,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
     from gesturecast.stream.live.session import SessionOptions, build_engine
 
     check_temperature(args.temperature)
+    check_pcm_flags(args)
 
     options = SessionOptions(
         model=args.model,
@@ -29,6 +30,12 @@ def run(args: argparse.Namespace) -> int:
         wav=args.wav,
         mic=args.mic,
         device=args.device,
+        stdin=args.stdin,
+        pcm_format=args.pcm_format,
+        pcm_rate=args.rate,
+        pcm_channels=args.channels,
+        ws_audio=args.ws_audio,
+        jitter_ms=args.jitter_ms,
         fast=args.fast,
         loop=args.loop,
         osc=args.osc,
@@ -41,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         skeleton_map=args.skeleton_map,
         style_dir=args.style_dir,
         vmc_root=not args.no_vmc_root,
+        face=not args.no_face,
         backend=args.backend,
         precision=args.precision,
         token=args.token or os.environ.get(TOKEN_VARIABLE),
@@ -65,6 +73,17 @@ def check_temperature(temperature: float) -> None:
         raise GesturecastError(f"--temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got {temperature}")
 
 
+def check_pcm_flags(args: argparse.Namespace) -> None:
+    """Refuse the PCM flags beside a source they do not describe (they would be silently ignored)."""
+    from gesturecast.model.core.errors import GesturecastError
+
+    for flag, value in (("--format", args.pcm_format), ("--rate", args.rate), ("--channels", args.channels)):
+        if value is not None and not args.stdin:
+            raise GesturecastError(f"{flag} describes raw PCM on standard input: give --stdin too")
+    if args.jitter_ms is not None and not (args.stdin or args.ws_audio):
+        raise GesturecastError("--jitter-ms is for --stdin and --ws-audio")
+
+
 def _run_avatars(args: argparse.Namespace) -> int:
     """`gesturecast stream --avatars FILE.toml`: run the avatars file until it ends or Ctrl-C."""
     from gesturecast.model.core.errors import GesturecastError
@@ -72,6 +91,8 @@ def _run_avatars(args: argparse.Namespace) -> int:
     from gesturecast.stream.live.avatars import AvatarRunner, summary_text
 
     given = [flag for flag in SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
+    if args.no_face:
+        raise GesturecastError("--no-face is for one stream: with --avatars every avatar sends its face")
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
     runner = AvatarRunner(
@@ -94,7 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add this command's parser to the `gesturecast` subcommands."""
     p = sub.add_parser(
         "stream",
-        help="stream poses live from a microphone or a WAV replay",
+        help="stream poses live from a microphone, a WAV replay or an agent's audio (stdin, WebSocket)",
         description=f"A bare --osc, --vmc or --ws uses {DEFAULT_HOST} and the default port "
         f"(OSC {OSC_PORT}, VMC {VMC_PORT}, WebSocket {WS_PORT}).",
     )
@@ -105,6 +126,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--mic", action="store_true", help="capture from a microphone")
     source.add_argument("--wav", help="replay a sound file")
+    source.add_argument(
+        "--stdin",
+        action="store_true",
+        help="PCM from standard input, e.g. a TTS pipe (raw: give --rate; a WAV stream carries its own format)",
+    )
+    source.add_argument(
+        "--ws-audio",
+        action="store_true",
+        help="PCM from a client on the WebSocket server's /audio path (needs --ws; silence while none comes)",
+    )
     source.add_argument(
         "--avatars",
         metavar="FILE.toml",
@@ -118,7 +149,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(encoded at start; clients can name no other file)",
     )
     p.add_argument("--device", help="microphone: device index or name substring (see `gesturecast devices`)")
-    p.add_argument("--fast", action="store_true", help="WAV replay as fast as possible instead of real time")
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="WAV replay, --stdin or --ws-audio as fast as the audio comes instead of real time",
+    )
+    p.add_argument(
+        "--format", dest="pcm_format", choices=("s16le", "f32le"), help="--stdin raw PCM sample format (default s16le)"
+    )
+    p.add_argument("--rate", type=int, metavar="HZ", help="--stdin raw PCM sample rate")
+    p.add_argument("--channels", type=int, metavar="N", help="--stdin raw PCM interleaved channels (default 1)")
+    p.add_argument(
+        "--jitter-ms",
+        type=float,
+        metavar="MS",
+        help="--stdin, --ws-audio: how late audio may come before a gap of silence fills in (default 40)",
+    )
     p.add_argument("--loop", action="store_true", help="WAV replay: start again at the end")
     p.add_argument(
         "--osc", nargs="?", const="", metavar="HOST:PORT", help=f"publish raw OSC (default {DEFAULT_HOST}:{OSC_PORT})"
@@ -150,6 +196,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")
     p.add_argument("--no-vmc-root", action="store_true", help="VMC: do not send /VMC/Ext/Root/Pos")
+    p.add_argument(
+        "--no-face",
+        action="store_true",
+        help="send no face (visemes, blinks, gaze) on any wire nor beside --record: for receivers that do their "
+        "own lip-sync",
+    )
     p.add_argument(
         "--backend",
         choices=BACKENDS,

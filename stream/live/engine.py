@@ -19,6 +19,8 @@ import numpy as np
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.geometry.units import metres_per_unit
+from gesturecast.stream.live.face import LiveFace
+from gesturecast.stream.live.face_track import FaceTrack
 from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.sources import AudioBlock, AudioSource
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
@@ -146,12 +148,18 @@ class Engine:
         status: TextIO | None | Literal["stderr"] = "stderr",
         pace: bool = False,
         progress: bool = True,
+        face: LiveFace | None = None,
+        face_track: FaceTrack | None = None,
     ) -> None:
         """`status`: where the progress line and a recording failure go ("stderr": sys.stderr as it is when the
         engine is made); `progress`: whether the progress line is printed there (one avatar of many: not).
-        `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S."""
+        `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S.
+        `face`: computes each frame's face when `info` has face channels (default: a LiveFace of seed 0);
+        `face_track`: records it beside the recording."""
         self.source, self.generator, self.info = source, generator, info
         self.publishers, self.retargeter, self.recorder = publishers, retargeter, recorder
+        self.face = (face or LiveFace(generator.fps)) if info.face else None
+        self.face_track = face_track if self.face is not None else None
         self.status = sys.stderr if status == "stderr" else status
         self.progress = progress
         self.frame = allocate_frame(info)
@@ -215,6 +223,8 @@ class Engine:
         frame.local_rotations[:] = pose.local_rotations
         frame.world_positions[:] = pose.world_positions * s
         frame.audio_level, frame.style = pose.audio_level, pose.style
+        if self.face is not None:
+            self.face.fill(pose.index, frame.face)
         return frame
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:
@@ -234,6 +244,8 @@ class Engine:
         """A block of audio came (before its samples reach the generator): apply the queued controls, and on a
         paced engine move the estimate of when its sample 0 was heard."""
         self.apply_controls()
+        if self.face is not None:
+            self.face.hear(block.samples)
         if self.pace:
             self._track_origin(block)
 
@@ -310,6 +322,8 @@ class Engine:
         """Append a pose to the recording; its first failure (a full disk) is reported at once, the stream goes on."""
         failed_before = self.recorder.error is not None
         self.recorder.add(pose.local_rotations, pose.local_positions)
+        if self.face_track is not None:
+            self.face_track.add(pose.index, pose.time, self.frame.face)
         if not failed_before and self.recorder.error is not None and self.status is not None:
             self.status.write(f"\n{self.recorder.error}; the live stream continues\n")
             self.status.flush()
@@ -344,6 +358,11 @@ class Engine:
             else:
                 self.summary.notes.append(f"recorded {self.recorder.frames} frames to {self.recorder.path}")
             self.recorder = None
+        if self.face_track is not None:
+            track, self.face_track = self.face_track, None
+            track.close()
+            self.summary.recording_incomplete |= track.error is not None
+            self.summary.notes.append(track.error or f"recorded the face of {track.frames} frames to {track.path}")
         self.source.close()
 
 

@@ -10,7 +10,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, TextIO
 
+from gesturecast.model.core.atomic import is_stream
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.core.expressions import FACE_NAMES
 from gesturecast.model.core.input_files import refuse_output_among_inputs
 from gesturecast.model.geometry.clip_retarget import covering_retargeter
 from gesturecast.model.geometry.retarget import Retargeter
@@ -19,6 +21,7 @@ from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.engine import ControlInbox, Engine, Publisher
+from gesturecast.stream.live.face import LiveFace
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, parse_hostport
@@ -47,6 +50,12 @@ class SessionOptions:
     wav: str | None = None
     mic: bool = False
     device: str | None = None
+    stdin: bool = False  # PCM or a WAV stream on standard input (pcm_sources.StdinSource)
+    pcm_format: str | None = None  # --stdin raw PCM: s16le (default) or f32le
+    pcm_rate: int | None = None
+    pcm_channels: int | None = None
+    ws_audio: bool = False  # PCM from a client on the WebSocket server's /audio path
+    jitter_ms: float | None = None  # --stdin, --ws-audio: how late audio may come without a gap (None: 40)
     fast: bool = False
     loop: bool = False
     osc: str | None = None
@@ -58,6 +67,7 @@ class SessionOptions:
     temperature: float = 0.0
     skeleton_map: str | None = None
     vmc_root: bool = True
+    face: bool = True  # visemes, blinks and gaze on every wire and beside the recording (--no-face: none)
     style_dir: str | None = None  # BVH clips remote clients may switch to, by file stem
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
@@ -130,6 +140,7 @@ class Endpoints:
     ws_url: str | None = None
     viewer_url: str | None = None
     token: bool = False
+    audio_url: str | None = None  # where an agent sends its speech (--ws-audio)
 
     def lines(self) -> list[str]:
         """The lines printed when the session starts, one per transport."""
@@ -144,12 +155,16 @@ class Endpoints:
                 + (f"  (viewer: {self.viewer_url})" if self.viewer_url else "")
                 + ("  (clients must present the token)" if self.token else "")
             )
+        if self.audio_url:
+            lines.append(f"audio     <- {self.audio_url}  (PCM from an agent: docs/agent-audio.md)")
         return lines
 
 
-def stream_info(model: PretrainedModel, retargeter: Retargeter | None, clips: tuple[str, ...] = ()) -> StreamInfo:
+def stream_info(
+    model: PretrainedModel, retargeter: Retargeter | None, clips: tuple[str, ...] = (), face: bool = True
+) -> StreamInfo:
     """The stream description every receiver gets (metres); its styles, the model's and then `clips`, are the only
-    names a remote control may give."""
+    names a remote control may give; `face`: whether frames carry the face channels."""
     skeleton = model.skeleton
     scale = metres_per_unit(skeleton.units)
     return StreamInfo(
@@ -159,13 +174,18 @@ def stream_info(model: PretrainedModel, retargeter: Retargeter | None, clips: tu
         fps=model.fps,
         styles=tuple(model.styles) + clips,
         humanoid_bones=retargeter.bone_names if retargeter is not None else (),
+        face=FACE_NAMES if face else (),
     )
 
 
 def open_source(options: SessionOptions) -> AudioSource:
-    """The microphone or the WAV replay."""
-    if options.mic == (options.wav is not None):
-        raise GesturecastError("give exactly one audio source: --mic or --wav FILE")
+    """The microphone, the WAV replay, or PCM from another program (standard input, the WebSocket /audio path)."""
+    if sum((options.mic, options.wav is not None, options.stdin, options.ws_audio)) != 1:
+        raise GesturecastError("give exactly one audio source: --mic, --wav FILE, --stdin or --ws-audio")
+    if options.stdin or options.ws_audio:
+        from gesturecast.stream.live.pcm_sources import open_pcm_source
+
+        return open_pcm_source(options)
     if options.mic:
         device: int | str | None = (
             int(options.device) if options.device and options.device.isdigit() else options.device
@@ -195,6 +215,8 @@ def build_engine(
         check_exposure(addresses["ws"][0], options.token)
     elif options.token is not None:
         raise GesturecastError("--token protects the WebSocket server: give --ws HOST:PORT too")
+    if options.ws_audio and addresses["ws"] is None:
+        raise GesturecastError("--ws-audio takes audio on the WebSocket server: give --ws [HOST:PORT] too")
     if options.record:
         clip = options.style if options.style and options.style.endswith(".bvh") else None
         refuse_output_among_inputs(options.record, [options.wav, clip])
@@ -213,7 +235,7 @@ def build_engine(
             f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
             "give --skeleton-map FILE.toml for VMC"
         )
-    info = stream_info(model, retargeter, clips)
+    info = stream_info(model, retargeter, clips, options.face)
     inbox = ControlInbox()
     with ExitStack() as opened:
         from gesturecast.stream.live.recorder import BvhRecorder
@@ -223,6 +245,11 @@ def build_engine(
             recorder = opened.enter_context(
                 closing(BvhRecorder(options.record, model.skeleton, model.full_skeleton, model.fps))
             )
+        face_track = None
+        if options.record and options.face and not is_stream(options.record):
+            from gesturecast.stream.live.face_track import FaceTrack, face_track_path
+
+            face_track = opened.enter_context(closing(FaceTrack(face_track_path(options.record), info.face)))
         publishers: list[Publisher] = []
         if addresses["osc"]:
             from gesturecast.stream.wire.osc_publisher import OscPublisher
@@ -236,6 +263,7 @@ def build_engine(
                     closing(VmcPublisher(*addresses["vmc"], info=info, send_positions=options.vmc_root))
                 )
             )
+        source = opened.enter_context(open_source(options)) if options.ws_audio else None
         ws_url = viewer_url = None
         if addresses["ws"]:
             from gesturecast.stream.wire.ws_server import WebSocketServer
@@ -248,6 +276,8 @@ def build_engine(
                         static_dir=options.static_dir,
                         on_control=inbox.submit,
                         token=options.token,
+                        audio=getattr(source, "feed", None),
+                        audio_realtime=not options.fast,
                     )
                 )
             )
@@ -255,7 +285,7 @@ def build_engine(
             publishers.append(ws_server)
             ws_url = f"ws://{ws_server.host}:{ws_server.port}/"
             viewer_url = f"http://{ws_server.host}:{ws_server.port}/" if options.static_dir else None
-        source = opened.enter_context(open_source(options))
+        source = source if source is not None else opened.enter_context(open_source(options))
         pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
         engine = Engine(
             source,
@@ -268,6 +298,11 @@ def build_engine(
             status=status,
             pace=pace,
             progress=progress,
+            face=LiveFace(model.fps, seed=options.seed) if options.face else None,
+            face_track=face_track,
         )
         opened.pop_all()  # the engine owns them now
-    return engine, Endpoints(addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None)
+    audio_url = f"{ws_url.rstrip('/')}/audio" if options.ws_audio and ws_url else None
+    return engine, Endpoints(
+        addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None, audio_url
+    )

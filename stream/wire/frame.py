@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.core.expressions import FACE_NAMES
 from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 
 
@@ -23,6 +24,7 @@ class StreamInfo:
     coordinates: str = "right-handed, Y-up, +Z forward"
     styles: tuple[str, ...] = ()
     humanoid_bones: tuple[str, ...] = field(default=())  # HumanBodyBones names the VMC publisher sends
+    face: tuple[str, ...] = ()  # the face channels every frame carries (FACE_NAMES order), none with --no-face
 
     def __post_init__(self) -> None:
         offsets = np.array(self.rest_offsets, dtype=np.float64)
@@ -53,6 +55,8 @@ def check_stream_info(info: StreamInfo) -> None:
         raise GesturecastError(f"not Unity HumanBodyBones names: {', '.join(unknown)}")
     if len(set(info.humanoid_bones)) != len(info.humanoid_bones):
         raise GesturecastError("a humanoid bone is listed twice")
+    if info.face not in ((), FACE_NAMES):
+        raise GesturecastError(f"face channels must be all of {', '.join(FACE_NAMES)} in that order, or none")
 
 
 @dataclass
@@ -69,6 +73,7 @@ class Frame:
     humanoid_positions: np.ndarray  # (H, 3) local rest offsets of the humanoid bones, metres, right-handed
     audio_level: float = 0.0
     style: str = ""
+    face: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) StreamInfo.face values in [0, 1]
 
 
 def allocate_frame(info: StreamInfo) -> Frame:
@@ -84,4 +89,5 @@ def allocate_frame(info: StreamInfo) -> Frame:
         world_positions=np.zeros((joints, 3)),
         humanoid_rotations=np.tile(identity, (bones, 1)),
         humanoid_positions=np.zeros((bones, 3)),
+        face=np.zeros(len(info.face)),
     )

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.osc_codec import (
@@ -34,6 +36,7 @@ ROOT_ADDRESS = "/gesturecast/root"
 ROTATIONS_ADDRESS = "/gesturecast/joints/rot"
 POSITIONS_ADDRESS = "/gesturecast/joints/pos"
 SKELETON_ADDRESS = "/gesturecast/skeleton"
+FACE_ADDRESS = "/gesturecast/face"
 _INDEX_TIME = struct.Struct(">if")  # the first two arguments of every message
 
 
@@ -128,8 +131,32 @@ def items_per_chunk(address: str, prefix_tags: str, floats_per_item: int, limit:
     return count
 
 
-def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
-    """Encode one frame: header, root, then joint rotation and position chunks, each <= `limit` bytes."""
+class FaceMessage:
+    """The /gesturecast/face message (`i f` then `s f` per face channel: name, value) as a template whose index,
+    time and values are overwritten per frame, so the names are encoded once."""
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        pairs = [item for name in names for item in (name, 0.0)]
+        self._buffer = bytearray(encode_message(FACE_ADDRESS, 0, 0.0, *pairs))
+        self._view = np.frombuffer(self._buffer, dtype=np.uint8)
+        self._stamp = len(osc_string(FACE_ADDRESS)) + len(osc_string(",if" + "sf" * len(names)))
+        offset, slots = self._stamp + 8, []
+        for name in names:
+            offset += len(osc_string(name))
+            slots.append(np.arange(offset, offset + 4))
+            offset += 4
+        self._slots = np.array(slots, dtype=np.intp).reshape(len(names), 4)
+
+    def encode(self, index: int, time: float, values: np.ndarray) -> bytes:
+        """The message of one frame (values clipped to [0, 1], float32)."""
+        _INDEX_TIME.pack_into(self._buffer, self._stamp, index, time)
+        self._view[self._slots] = np.clip(values, 0.0, 1.0).astype(">f4").view(np.uint8).reshape(-1, 4)
+        return bytes(self._buffer)
+
+
+def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM, face: FaceMessage | None = None) -> list[bytes]:
+    """Encode one frame: header, root, then joint rotation and position chunks, each <= `limit` bytes, then the
+    face when `face` (the stream's face message) is given."""
     index, time = int(frame.index), float(frame.time)
     datagrams = [
         encode_message(FRAME_ADDRESS, index, time, len(frame.local_rotations), float(frame.audio_level), frame.style),
@@ -143,6 +170,8 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM) -> list[bytes]:
         for start in range(0, len(values), per_chunk):
             chunk = values[start : start + per_chunk]
             datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), chunk))
+    if face is not None:
+        datagrams.append(face.encode(index, time, frame.face))
     return datagrams
 
 
@@ -199,6 +228,7 @@ class OscPublisher:
         ]
         self._skeleton_every = max(1, skeleton_every)
         self._limit = max_datagram
+        self._face = FaceMessage(info.face) if info is not None and info.face else None
         self._sender = UdpSender(host, port, "OSC")
 
     @property
@@ -214,7 +244,7 @@ class OscPublisher:
             for template, offset in zip(self._skeleton, self._stamp_at):
                 _INDEX_TIME.pack_into(template, offset, int(frame.index), float(frame.time))
                 datagrams.append(bytes(template))
-        return datagrams + frame_datagrams(frame, self._limit)
+        return datagrams + frame_datagrams(frame, self._limit, self._face)
 
     def publish(self, frame: Frame) -> None:
         """Send one frame (see `datagrams`); send errors are counted in `stats`, never raised."""

@@ -1,9 +1,11 @@
 """VMC protocol, Performer side: humanoid bone rotations as OSC bundles for VSeeFace, Warudo, EVMC4U and friends.
 
 Per frame: /VMC/Ext/Root/Pos, one /VMC/Ext/Bone/Pos per humanoid bone (body bones first, fingers in their own
-bundles), then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle. Each bundle is at most 1400 bytes (a 55-bone
-bundle is ~4.5 KB and would fragment). Every float is `f` float32 and every int `i`: EVMC4U drops `d` arguments
-and stops for good after a too-short message. Coordinates are converted to Unity's left-handed Y-up frame.
+bundles), then, when the stream has a face, one /VMC/Ext/Blend/Val per expression (VRM 0.x preset names by
+default) and one /VMC/Ext/Blend/Apply in their own bundle, then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle.
+Each bundle is at most 1400 bytes (a 55-bone bundle is ~4.5 KB and would fragment). Every float is `f` float32 and
+every int `i`: EVMC4U drops `d` arguments and stops for good after a too-short message. Coordinates are converted
+to Unity's left-handed Y-up frame.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import struct
 
 import numpy as np
 
+from gesturecast.model.core.expressions import VRM0_NAMES
 from gesturecast.model.core.humanoid_bones import is_finger_bone
 from gesturecast.stream.wire.addresses import VMC_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
@@ -35,6 +38,8 @@ ROOT_ADDRESS = "/VMC/Ext/Root/Pos"
 BONE_ADDRESS = "/VMC/Ext/Bone/Pos"
 OK_ADDRESS = "/VMC/Ext/OK"
 TIME_ADDRESS = "/VMC/Ext/T"
+BLEND_ADDRESS = "/VMC/Ext/Blend/Val"
+APPLY_ADDRESS = "/VMC/Ext/Blend/Apply"
 LOADED = 1  # /VMC/Ext/OK argument: the avatar is loaded
 
 
@@ -89,29 +94,39 @@ def _conversion_plan(order: np.ndarray, bones: int, with_root: bool) -> tuple[np
 
 class _BundleTemplate:
     """The bytes of one bundle of a frame, with the offsets of its variable parts: the 7 floats of each pose
-    message and the time of /VMC/Ext/T. Filling it costs a copy of the floats instead of encoding ~60 messages."""
+    message, the value of each blend message and the time of /VMC/Ext/T. Filling it costs a copy of the floats
+    instead of encoding ~60 messages."""
 
-    def __init__(self, messages: list[bytes], indices: list[int]) -> None:
-        """`messages`: all messages of a frame (the last is T); `indices`: those of this bundle, in order."""
+    def __init__(self, messages: list[bytes], indices: list[int], poses: int, blends: range) -> None:
+        """`messages`: all messages of a frame (`poses` pose messages first, the blend messages at `blends`, the
+        last is T); `indices`: those of this bundle, in order."""
         self._buffer = bytearray(encode_bundle(messages[index] for index in indices))
         self._view = np.frombuffer(self._buffer, dtype=np.uint8)
-        poses, slots, offset = [], [], len(BUNDLE_HEAD) + 8
+        pose_rows, slots, blend_rows, blend_slots, offset = [], [], [], [], len(BUNDLE_HEAD) + 8
         self._time_offset: int | None = None
         for index in indices:
             offset += 4  # the element's size
             end = offset + len(messages[index])
-            if index < len(messages) - 2:
-                poses.append(index)
+            if index < poses:
+                pose_rows.append(index)
                 slots.append(np.arange(end - POSE_BYTES, end))
+            elif index in blends:
+                blend_rows.append(index - blends.start)
+                blend_slots.append(np.arange(end - 4, end))
             elif index == len(messages) - 1:
                 self._time_offset = end - 4
             offset = end
-        self._rows = np.array(poses, dtype=np.intp)
-        self._slots = np.array(slots, dtype=np.intp).reshape(len(poses), POSE_BYTES)
+        self._rows = np.array(pose_rows, dtype=np.intp)
+        self._slots = np.array(slots, dtype=np.intp).reshape(len(pose_rows), POSE_BYTES)
+        self._blend_rows = np.array(blend_rows, dtype=np.intp)
+        self._blend_slots = np.array(blend_slots, dtype=np.intp).reshape(len(blend_rows), 4)
 
-    def fill(self, data: np.ndarray, time: float) -> bytes:
-        """The bundle for pose rows `data` (messages, POSE_BYTES) uint8 and the frame time."""
+    def fill(self, data: np.ndarray, blends: np.ndarray, time: float) -> bytes:
+        """The bundle for pose rows `data` (messages, POSE_BYTES) uint8, blend values `blends` (expressions, 4)
+        uint8 and the frame time."""
         self._view[self._slots] = data[self._rows]
+        if len(self._blend_rows):
+            self._view[self._blend_slots] = blends[self._blend_rows]
         if self._time_offset is not None:
             struct.pack_into(">f", self._buffer, self._time_offset, time)
         return bytes(self._buffer)
@@ -127,8 +142,12 @@ class VmcPublisher:
         info: StreamInfo | None = None,
         send_positions: bool = True,
         max_datagram: int = MAX_DATAGRAM,
+        vrm1_names: bool = False,
     ) -> None:
         """`send_positions=False` leaves out /VMC/Ext/Root/Pos so the receiver keeps the avatar where it is.
+        The face's expressions go out under their VRM 0.x preset names (A, I, U, E, O, Blink, LookUp, ...), or
+        their VRM 1.0 names (aa, ih, ..., blink, lookUp, ...) with `vrm1_names`; channels without a VRM preset
+        (mouthOpen) are not sent.
 
         Bone messages always carry the rest local offsets (frame.humanoid_positions): receivers apply bone
         positions as they are, zeros would collapse the avatar, and a shorter message breaks EVMC4U.
@@ -141,11 +160,21 @@ class VmcPublisher:
         if send_positions:
             prefixes.insert(0, message_prefix(ROOT_ADDRESS, "root"))
             groups.insert(0, 0)
-        # every message of a frame with zero floats: the templates' bytes (pose floats and the time are overwritten)
+        face = tuple(info.face) if info is not None else ()
+        self._blend = np.array([k for k, name in enumerate(face) if name in VRM0_NAMES], dtype=np.intp)
+        self.blend_names = [name if vrm1_names else VRM0_NAMES[name] for name in face if name in VRM0_NAMES]
+        # every message of a frame with zero floats: the templates' bytes (pose floats, blend values and the time
+        # are overwritten)
         messages = pose_messages(prefixes, np.zeros((len(prefixes), 7), ">f4"))
+        blends = range(len(messages), len(messages) + len(self.blend_names))
+        messages += [encode_message(BLEND_ADDRESS, name, 0.0) for name in self.blend_names]
+        groups += [2] * len(self.blend_names)
+        if self.blend_names:
+            messages.append(encode_message(APPLY_ADDRESS))
+            groups.append(2)
         messages += [encode_message(OK_ADDRESS, LOADED), encode_message(TIME_ADDRESS, 0.0)]
         self._bundles = [
-            _BundleTemplate(messages, bundle)
+            _BundleTemplate(messages, bundle, len(prefixes), blends)
             for bundle in plan_bundles([len(m) for m in messages], groups + [None, None], max_datagram)
         ]
         self._gather, self._signs = _conversion_plan(np.array(self._order, dtype=np.intp), len(bones), send_positions)
@@ -167,7 +196,8 @@ class VmcPublisher:
             )
         )
         data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
-        return [bundle.fill(data, float(frame.time)) for bundle in self._bundles]
+        blends = np.clip(frame.face[self._blend], 0.0, 1.0).astype(">f4").view(np.uint8).reshape(-1, 4)
+        return [bundle.fill(data, blends, float(frame.time)) for bundle in self._bundles]
 
     def publish(self, frame: Frame) -> None:
         """Send one frame; send errors are counted in `stats`, never raised."""

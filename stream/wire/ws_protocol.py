@@ -6,6 +6,10 @@ Binary frame (little-endian), one WebSocket binary message per pose:
     then float32: root position (3), root rotation w,x,y,z (4), joint local rotations w,x,y,z (J*4),
     joint world positions in metres (J*3), humanoid local rotations w,x,y,z (H*4).
 Size = 24 + 4 * (7 + 7J + 4H) bytes. The hello (JSON text, first message) describes the same layout.
+Face: a client that connects with `?face=1` (and a stream that has a face) gets the face too: its hello lists the
+channels under "face" (VRM 1.0 expression names, model/core/expressions.py) and describes frames with the magic
+b"GCF2", which are the GCF1 frame followed by float32 face values (F, in [0, 1]), 24 + 4 * (7 + 7J + 4H + F) bytes.
+Any other client gets exactly the GCF1 hello and frames, as before the face existed.
 Control messages (JSON text from a client, at most 4096 bytes):
     {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
     {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
@@ -17,7 +21,7 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,6 +29,7 @@ from gesturecast.stream.wire.frame import Frame, StreamInfo
 
 PROTOCOL_VERSION = 1
 MAGIC = b"GCF1"
+FACE_MAGIC = b"GCF2"  # a GCF1 frame followed by the face values
 HEADER = struct.Struct("<4sIdHHf")
 MAX_CONTROL_BYTES = 4096
 MAX_NAME_LENGTH = 128
@@ -82,6 +87,7 @@ class DecodedFrame:
     local_rotations: np.ndarray
     world_positions: np.ndarray
     humanoid_rotations: np.ndarray
+    face: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
 
 _BODY_FIELDS = (
@@ -98,11 +104,14 @@ def frame_size(joints: int, humanoid: int) -> int:
     return HEADER.size + 4 * (7 + 7 * joints + 4 * humanoid)
 
 
-def binary_layout(info: StreamInfo) -> dict[str, object]:
-    """The binary frame layout as JSON-able data, for the hello."""
+def binary_layout(info: StreamInfo, face: bool = False) -> dict[str, object]:
+    """The binary frame layout as JSON-able data, for the hello (with the face values when `face`)."""
+    body = [{"name": name, "type": "float32", "shape": list(shape)} for name, shape in _BODY_FIELDS]
+    if face:
+        body.append({"name": "face", "type": "float32", "shape": [len(info.face)]})
     return {
         "endianness": "little",
-        "magic": MAGIC.decode("ascii"),
+        "magic": (FACE_MAGIC if face else MAGIC).decode("ascii"),
         "header_bytes": HEADER.size,
         "header": [
             {"name": "magic", "type": "bytes", "count": 4},
@@ -112,14 +121,17 @@ def binary_layout(info: StreamInfo) -> dict[str, object]:
             {"name": "humanoid_count", "type": "uint16"},
             {"name": "audio_level", "type": "float32"},
         ],
-        "body": [{"name": name, "type": "float32", "shape": list(shape)} for name, shape in _BODY_FIELDS],
+        "body": body,
         "quaternion_order": "wxyz",
-        "frame_bytes": frame_size(info.joint_count, len(info.humanoid_bones)),
+        "frame_bytes": frame_size(info.joint_count, len(info.humanoid_bones)) + (4 * len(info.face) if face else 0),
     }
 
 
-def hello_message(info: StreamInfo) -> str:
-    """The JSON text a client receives first: skeleton, units, rate, conventions, styles and frame layout."""
+def hello_message(info: StreamInfo, face: bool = False) -> str:
+    """The JSON text a client receives first: skeleton, units, rate, conventions, styles and frame layout; with
+    `face` (a client that asked for it, on a stream that has one) also the face channels, in GCF2 frames."""
+    face = face and bool(info.face)
+    extra = {"face": list(info.face)} if face else {}
     return json.dumps(
         {
             "type": "hello",
@@ -132,8 +144,9 @@ def hello_message(info: StreamInfo) -> str:
             "coordinates": info.coordinates,
             "styles": list(info.styles),
             "humanoid_bones": list(info.humanoid_bones),
-            "binary": binary_layout(info),
+            "binary": binary_layout(info, face),
             "controls": ["style", "blend", "variation", "pause"],
+            **extra,
         },
         allow_nan=False,
     )
@@ -167,17 +180,24 @@ def encode_frame(frame: Frame) -> bytes:
     return header + body.tobytes()
 
 
-def decode_frame(data: bytes) -> DecodedFrame:
-    """Decode a binary frame; raises ProtocolError on a wrong magic or length."""
+def face_frame(data: bytes, face: np.ndarray) -> bytes:
+    """The GCF2 frame of an encoded GCF1 frame `data` and the frame's face values."""
+    return FACE_MAGIC + data[4:] + np.clip(face, 0.0, 1.0).astype("<f4").tobytes()
+
+
+def decode_frame(data: bytes, face_count: int = 0) -> DecodedFrame:
+    """Decode a binary frame (GCF2 when `face_count`, the hello's face channels, is not 0); raises ProtocolError
+    on a wrong magic or length."""
     if len(data) < HEADER.size:
         raise ProtocolError(f"frame of {len(data)} bytes is shorter than its {HEADER.size}-byte header")
     magic, index, time, joints, humanoid, level = HEADER.unpack_from(data)
-    if magic != MAGIC:
+    if magic != (FACE_MAGIC if face_count else MAGIC):
         raise ProtocolError(f"bad magic {magic!r}")
-    if len(data) != frame_size(joints, humanoid):
-        raise ProtocolError(f"frame of {len(data)} bytes, expected {frame_size(joints, humanoid)} for J={joints}")
+    expected = frame_size(joints, humanoid) + 4 * face_count
+    if len(data) != expected:
+        raise ProtocolError(f"frame of {len(data)} bytes, expected {expected} for J={joints}")
     values = np.frombuffer(data, dtype="<f4", offset=HEADER.size).astype(np.float32)
-    bounds = np.cumsum([0, 3, 4, 4 * joints, 3 * joints, 4 * humanoid])
+    bounds = np.cumsum([0, 3, 4, 4 * joints, 3 * joints, 4 * humanoid, face_count])
     parts = [values[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
     return DecodedFrame(
         index=index,
@@ -188,6 +208,7 @@ def decode_frame(data: bytes) -> DecodedFrame:
         local_rotations=parts[2].reshape(joints, 4),
         world_positions=parts[3].reshape(joints, 3),
         humanoid_rotations=parts[4].reshape(humanoid, 4),
+        face=parts[5],
     )
 
 

@@ -1,4 +1,5 @@
-"""WebSocket server in its own asyncio thread: hello + one binary message per frame to every client.
+"""WebSocket server in its own asyncio thread: hello + one binary message per frame to every client (GCF2 frames,
+with the face, to a client that connected with `?face=1`: ws_protocol.py).
 
 The frame loop is not async: `publish()` encodes a frame once and hands the bytes to the server's loop.
 A client whose write buffer is over `buffer_limit` skips frames (the latest frame wins), so a client that
@@ -11,6 +12,7 @@ completes. Browsers are held to the same origin (a page served by this server) a
 a loopback Host header (no DNS rebinding). Control messages are rate-limited per client, and at most
 `max_clients` connect at once (later ones get 503 until one leaves). A style or blend control must name one of
 the hello's styles; any other name is refused with an error message to that client alone, never passed on.
+Given an audio sink, the path /audio takes an agent's speech as PCM (ws_audio.py), with the same access rules.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import logging
 import socket
 import threading
 import time
+import urllib.parse
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
@@ -45,6 +48,7 @@ from gesturecast.stream.wire.ws_access import (
     split_host_header,
     static_response,
 )
+from gesturecast.stream.wire.ws_audio import AUDIO_PATH, AudioInput, AudioSink, refuse_audio
 from gesturecast.stream.wire.ws_protocol import (
     BlendControl,
     Control,
@@ -52,6 +56,7 @@ from gesturecast.stream.wire.ws_protocol import (
     StyleControl,
     encode_frame,
     error_message,
+    face_frame,
     hello_message,
     parse_control,
     style_message,
@@ -123,6 +128,7 @@ class _Client:
     connection: ServerConnection
     stats: ClientStats
     limit: RateLimit
+    face: bool = False  # connected with ?face=1: GCF2 frames, which carry the face
 
 
 class WebSocketServer:
@@ -141,10 +147,14 @@ class WebSocketServer:
         allowed_origins: tuple[str, ...] = (),
         control_rate: float = CONTROL_RATE,
         max_clients: int = MAX_CLIENTS,
+        audio: AudioSink | None = None,
+        audio_realtime: bool = True,
     ) -> None:
         """`on_control` runs in the server thread for every valid control message: keep it short, thread-safe.
         A host other than loopback requires `token`; `allowed_origins` adds browser origins (e.g. a dev server);
-        at most `max_clients` are connected at once (each costs a send buffer and a share of every frame)."""
+        at most `max_clients` are connected at once (each costs a send buffer and a share of every frame);
+        `audio`: where PCM sent on /audio goes (None: that path is refused), played in real time unless not
+        `audio_realtime` (only said in the audio client's ready message)."""
         check_exposure(host, token)
         self.host = host
         self.port = port
@@ -155,6 +165,7 @@ class WebSocketServer:
         self._refused: dict[int, int] = {}
         self._refusal_log = RateLimitedLog(log, LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL)
         self._hello = hello_message(info)
+        self._hello_face = hello_message(info, face=True) if info.face else None
         self._styles = frozenset(info.styles)  # the only names a style or blend control may give
         self._styles_refused = 0
         self._static_dir = Path(static_dir) if static_dir is not None else None
@@ -162,7 +173,7 @@ class WebSocketServer:
         self._buffer_limit = buffer_limit
         self._clients: dict[int, _Client] = {}
         self._lock = threading.Lock()
-        self._pending: tuple[bytes, str] | None = None
+        self._pending: tuple[bytes, bytes | None, str] | None = None
         self._scheduled = False
         self._published = 0
         self._coalesced = 0
@@ -170,6 +181,7 @@ class WebSocketServer:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._stopping: asyncio.Event | None = None
+        self.audio = AudioInput(audio, realtime=audio_realtime) if audio is not None else None
 
     def start(self) -> None:
         """Listen and serve in a background thread; raises GesturecastError when the address is unusable."""
@@ -202,11 +214,12 @@ class WebSocketServer:
         if loop is None or self._stopping is None:
             return
         data = encode_frame(frame)
+        with_face = face_frame(data, frame.face) if self._hello_face is not None else None
         with self._lock:
             self._published += 1
             if self._pending is not None:
                 self._coalesced += 1
-            self._pending = (data, frame.style)
+            self._pending = (data, with_face, frame.style)
             schedule, self._scheduled = not self._scheduled, True
         if schedule:
             try:
@@ -320,10 +333,15 @@ class WebSocketServer:
 
     async def _handle(self, connection: ServerConnection) -> None:
         """One client: send the hello (and current style), then read control messages until it leaves."""
+        if urllib.parse.urlsplit(connection.request.path).path == AUDIO_PATH:
+            await (self.audio.handle(connection) if self.audio is not None else refuse_audio(connection))
+            return
         client = _Client(connection, ClientStats(address=_peer(connection)), RateLimit(self._control_rate))
+        query = urllib.parse.parse_qs(urllib.parse.urlsplit(connection.request.path).query)
+        client.face = self._hello_face is not None and query.get("face") == ["1"]
         _limit_send_buffer(connection)
         try:
-            await connection.send(self._hello)
+            await connection.send(self._hello_face if client.face else self._hello)
             if self._style:
                 await connection.send(style_message(self._style))
             self._clients[id(client)] = client
@@ -375,12 +393,12 @@ class WebSocketServer:
             pending, self._pending, self._scheduled = self._pending, None, False
         if pending is None:
             return
-        data, style = pending
+        data, with_face, style = pending
         clients = list(self._clients.values())
         if style != self._style:
             self._style = style
             broadcast([client.connection for client in clients], style_message(style))
-        ready = []
+        ready, ready_face = [], []
         for client in clients:
             buffered = client.connection.transport.get_write_buffer_size()
             client.stats.max_buffered = max(client.stats.max_buffered, buffered)
@@ -388,8 +406,10 @@ class WebSocketServer:
                 client.stats.frames_skipped += 1
             else:
                 client.stats.frames_sent += 1
-                ready.append(client.connection)
+                (ready_face if client.face else ready).append(client.connection)
         broadcast(ready, data)
+        if ready_face:
+            broadcast(ready_face, with_face)
 
 
 def _bound_port(server: Server, requested: int) -> int:

@@ -22,7 +22,7 @@ from gesturecast.stream.tools.bench.rig import FrameRig
 from gesturecast.stream.tools.bench.settings import BenchSettings
 from gesturecast.stream.tools.bench.timing import FRAME_BUDGET_MS, percentiles
 
-COMPONENTS = ("audio_features", "speech_encoder", "generator", "model_step", "decode", "retarget", "publish")
+COMPONENTS = ("audio_features", "speech_encoder", "generator", "model_step", "decode", "face", "retarget", "publish")
 
 
 def _clock(timings: dict[str, list[float]], name: str, start: float) -> float:
@@ -64,6 +64,10 @@ def component_costs(
             now = _clock(timings, "model_step", step_start)
             pose = decoder.decode(index, y[0], 0.0)
             now = _clock(timings, "decode", now)
+            if rig.engine.face is not None:  # the face of this frame; fill below then only copies it
+                rig.engine.face.hear(chunk)
+                rig.engine.face.fill(pose.index, rig.engine.frame.face)
+            now = _clock(timings, "face", now)
             frame = rig.engine.fill(pose)
             now = _clock(timings, "retarget", now)
             for publisher in rig.publishers:
@@ -72,6 +76,8 @@ def component_costs(
             rig.sink.drain()
     if not rig.retargets:
         timings["retarget"] = []
+    if rig.engine.face is None:
+        timings["face"] = []
     return {name: percentiles(values[warmup:]) if values[warmup:] else None for name, values in timings.items()}
 
 
@@ -105,7 +111,7 @@ def frame_report(model: PretrainedModel, backend: StepBackend, settings: BenchSe
         total = whole_frame_costs(generator, chunks, settings.warmup, rig)
     finally:
         rig.close()
-    parts = ("audio_features", "model_step", "decode", "retarget", "publish")
+    parts = ("audio_features", "model_step", "decode", "face", "retarget", "publish")
     return {
         "components": components,
         "component_sum_p50_ms": sum(components[p]["p50_ms"] for p in parts if components[p] is not None),
@@ -115,7 +121,8 @@ def frame_report(model: PretrainedModel, backend: StepBackend, settings: BenchSe
 
 
 def per_stream_p50_ms(
-    frame: dict[str, Any], parts: tuple[str, ...] = ("audio_features", "decode", "retarget", "publish")
+    frame: dict[str, Any], parts: tuple[str, ...] = ("audio_features", "decode", "face", "retarget", "publish")
 ) -> float:
-    """The per-stream (not batched) part of a frame: by default audio features, decode, retarget, publish (p50)."""
+    """The per-stream (not batched) part of a frame: by default audio features, decode, face, retarget, publish
+    (p50)."""
     return sum(frame["components"][p]["p50_ms"] for p in parts if frame["components"][p] is not None)

@@ -11,6 +11,7 @@ import numpy as np
 from gesturecast.stream.tools.monitor.frames import RESTART_BACKWARDS, FrameArrival, JointSelection
 from gesturecast.stream.wire.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
 from gesturecast.stream.wire.osc_publisher import (
+    FACE_ADDRESS,
     FRAME_ADDRESS,
     POSITIONS_ADDRESS,
     ROOT_ADDRESS,
@@ -79,6 +80,8 @@ class OscAssembler:
         done: list[FrameArrival] = []
         counted = False
         for message in messages:
+            if message.address == FACE_ADDRESS:  # the face: not part of the pose a frame is assembled from
+                continue
             layout = _OSC_LAYOUTS.get(message.address)
             if layout is None or not tags_match(message.typetags, *layout):
                 self.foreign += 1

@@ -36,7 +36,7 @@ def bad_files(tmp_path, data_dir, trained_run, prepared_take):
         "corrupt": tmp_path / "corrupt.pt",
         "pickled": tmp_path / "pickled.pt",
         "marker": tmp_path / "pwned",
-        "otherbvh": data_dir / "bvh/test_freebvh.bvh",
+        "otherbvh": data_dir / "bvh/test_mocapbank.bvh",  # no shipped skeleton map covers it
         "badtoml": tmp_path / "bad.toml",
         "emptywav": tmp_path / "empty.wav",
         "out": tmp_path / "out.bvh",
@@ -73,7 +73,7 @@ CASES = [
     (
         "generate foreign skeleton",
         ["generate", "--model", "{model}", "--wav", "{wav}", "--style", "{otherbvh}", "--out", "{out}"],
-        "test_freebvh.bvh",
+        "test_mocapbank.bvh",
     ),
     (
         "generate bad blend",

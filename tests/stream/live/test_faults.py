@@ -335,4 +335,4 @@ def test_signals_leave_a_complete_recording(
     motion = read_bvh(out)
     assert motion.num_frames >= FPS and f"recorded {motion.num_frames} frames" in stdout
     assert np.isfinite(motion.rotations).all()
-    assert [p.name for p in tmp_path.iterdir()] == ["rec.bvh"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.bvh", "rec.face.csv"]

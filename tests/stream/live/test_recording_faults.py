@@ -130,7 +130,7 @@ def test_stream_record_past_a_file_size_limit_keeps_the_frames_and_exits_1(tmp_p
     assert "streamed 121 frames" in done.stdout, done.stdout
     kept = read_bvh(out).num_frames
     assert 0 < kept < 121 and f"the {kept} frames before it are saved in {out}" in done.stdout, done.stdout
-    assert [p.name for p in tmp_path.iterdir()] == ["rec.bvh"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.bvh", "rec.face.csv"]  # the small face track fits
 
 
 def test_an_avatar_whose_recording_is_incomplete_makes_the_run_exit_1(tmp_path: Path) -> None:
