@@ -18,6 +18,7 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.progress import Progress
 from gesturecast.model.evaluation.decoding import generate_batch, hand_indices, root_positions, style_statistics
 from gesturecast.model.evaluation.diversity import diversity
+from gesturecast.model.evaluation.humanlike_split import humanlike_split
 from gesturecast.model.evaluation.metrics import position_error
 from gesturecast.model.evaluation.plots import write_plots
 from gesturecast.model.evaluation.real_speech import real_speech_check
@@ -103,6 +104,7 @@ def evaluate(
             Progress(math.ceil(options.stability_minutes), "stability (minutes)") if options.show_progress else None,
         ),
         "style_projection": style_projection(takes, distributions),
+        "humanlike": humanlike_split(model, truth, generated),
         "real_speech": None,
     }
     if options.real_speech is not None:

@@ -10,7 +10,9 @@ from typing import Any
 from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.evaluation.targets import (
     TARGET_BC_RATIO,
+    TARGET_HEAD_SPEED_SHARE,
     TARGET_HELLINGER,
+    TARGET_LR_CORR_GAP,
     TARGET_REAL_SPEECH,
     TARGET_STABILITY,
 )
@@ -84,6 +86,18 @@ def format_table(report: dict[str, Any]) -> str:
         + "; |r| with PC1/PC2: "
         + ", ".join(f"{a} {fmt(v)}" for a, v in proj["axis_abs_r_with_pc"].items())
     )
+    human = report.get("humanlike")
+    if human:
+        truth, made = human["truth"], human["generated"]
+        lines.append(
+            f"human-likeness over {human['takes']} takes, generated / ground truth: L/R wrist-height r "
+            f"{fmt(made['lr_height_corr'])} / {fmt(truth['lr_height_corr'])} (gap {fmt(human['lr_corr_gap'])}, "
+            f"target <= {TARGET_LR_CORR_GAP}), head speed {fmt(made['head_speed'], 1)} / "
+            f"{fmt(truth['head_speed'], 1)} deg/s ({fmt(human['head_speed_share'])}x, target >= "
+            f"{TARGET_HEAD_SPEED_SHARE}x), wrist sideways std {fmt(made['wrist_sideways_std'], 1)} / "
+            f"{fmt(truth['wrist_sideways_std'], 1)} cm, near-copies {fmt(made['near_copy'], 0)} / "
+            f"{fmt(truth['near_copy'], 0)} %"
+        )
     real = report.get("real_speech")
     if real:
         lines.append(

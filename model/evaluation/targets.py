@@ -15,6 +15,10 @@ TARGET_HELLINGER = 0.15
 TARGET_STABILITY = 0.05
 #: Real speech: mean hand speed while speaking over that in the pauses.
 TARGET_REAL_SPEECH = 1.5
+#: Test split: generated left/right wrist-height correlation at most this far from the data's.
+TARGET_LR_CORR_GAP = 0.15
+#: Test split: generated head speed relative to the chest at least this share of the data's.
+TARGET_HEAD_SPEED_SHARE = 0.8
 
 
 def targets(report: dict[str, Any]) -> dict[str, Any]:
@@ -28,6 +32,8 @@ def targets(report: dict[str, Any]) -> dict[str, Any]:
         "hellinger_hand_speed": bool(timing["hellinger_hand_speed"] <= TARGET_HELLINGER),
         "stability": bool(report["stability"]["passed"]),
     }
+    if report.get("humanlike"):
+        out["humanlike"] = bool(report["humanlike"]["passed"])
     if report.get("real_speech"):
         out["real_speech_ratio"] = bool(report["real_speech"]["passed"])
     return out

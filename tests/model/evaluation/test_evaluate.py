@@ -24,6 +24,7 @@ REPORT_KEYS = {
     "diversity",
     "stability",
     "style_projection",
+    "humanlike",
     "real_speech",
     "targets",
 }
@@ -135,8 +136,13 @@ def test_evaluate_quick_end_to_end(tiny_split, capsys):
         "bc_ratio",
         "hellinger_hand_speed",
         "stability",
+        "humanlike",
         "real_speech_ratio",
     }
+    human = report["humanlike"]
+    assert human["takes"] == 6 and set(human["truth"]) == set(human["generated"])
+    assert -1.0 <= human["truth"]["lr_height_corr"] <= 1.0 and human["truth"]["head_speed"] > 0
+    assert "human-likeness over 6 takes" in printed
     for name in ("style_fidelity.png", "style_pca.png", "speed_profile.png", "stability.png"):
         image = read_png((root / "plots" / name).read_bytes())
         assert image.shape[0] > 100 and (image != 255).any()
