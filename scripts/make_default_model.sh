@@ -12,5 +12,5 @@ python "$scripts/split_corpus.py" "$work/corpus" --train "$work/train" --held-ou
 python "$scripts/add_room_noise.py" "$work/train" --out "$work/train_noisy"
 gesturecast prepare "$work/train_noisy" --format folder --config default --out "$work/prepared" \
     --min-hand-speed 2 --max-silence inf
-gesturecast train --config default --data "$work/prepared" --out "$work/run" --threads 2 --max-steps 8400
+gesturecast train --config default --data "$work/prepared" --out "$work/run" --threads 2 --max-steps 3000
 cp "$work/run/model.pt" "$scripts/../model/assets/default.pt"
