@@ -86,7 +86,7 @@ class StepGraph(nn.Module):
         x = torch.cat([encoder.out(F.elu(h2)), prev_pose], dim=-1)
         new_hidden = []
         for layer, (cell, film) in enumerate(zip(generator.cells, generator.film)):
-            gamma, beta = film(style).chunk(2, dim=-1)
+            gamma, beta = film(generator.condition(style)).chunk(2, dim=-1)
             h = _gru_cell(cell, x, hidden[layer])
             new_hidden.append(h)
             x = (1.0 + gamma) * h + beta

@@ -164,7 +164,7 @@ ERRORS = [
     (
         "model-other-config",
         _with(GENERATE, model="{paper_weights_small_config_pt}"),
-        "paper_weights_small_config.pt: inconsistent checkpoint: weights do not fit its config 'small'",
+        "paper_weights_small_config.pt: inconsistent checkpoint: weights do not fit its config 'default'",
     ),
     (
         "model-huge-config",

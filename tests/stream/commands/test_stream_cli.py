@@ -193,7 +193,7 @@ def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
         (["--osc", "localhost:notaport"], "notaport"),
         (["--vmc", "127.0.0.1:70000"], "70000"),
         (["--style", "no_such_style"], "no_such_style"),
-        (["--style", "{freebvh}"], "test_freebvh.bvh"),
+        (["--style", "{foreignbvh}"], "test_mocapbank.bvh"),  # no shipped skeleton map covers it
         (["--wav", "{missing}"], "missing.wav"),
         (["--record", "{nofolder}/x.bvh"], "x.bvh"),
         (["--temperature", "-1"], "temperature"),
@@ -210,7 +210,7 @@ def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
 )
 def test_bad_input_is_one_line(data_dir, trained_run, tmp_path, capsys, extra, needle):
     values = {
-        "freebvh": data_dir / "bvh/test_freebvh.bvh",
+        "foreignbvh": data_dir / "bvh/test_mocapbank.bvh",
         "missing": tmp_path / "missing.wav",
         "nofolder": tmp_path / "nofolder",
     }
