@@ -40,26 +40,27 @@ def choice_path(latents: Tensor, frames: int, segment: int, blend: int) -> Tenso
     return before + weight * (now - before)
 
 
+def _draw(rng: np.random.Generator, dim: int) -> np.ndarray:
+    """One segment's latent from the prior N(0, I), in float32 (the one draw both the live and offline sides use)."""
+    return rng.standard_normal(dim).astype(np.float32)
+
+
 class ChoiceSchedule:
     """The live side of the choice latent for one stream: a seeded N(0, I) draw at every segment start, and the
     crossfaded latent of each frame, equal to `choice_path` over the same draws."""
 
-    def __init__(self, dim: int, segment: int, blend: int, seed: int = 0, temperature: float = 1.0) -> None:
+    def __init__(self, dim: int, segment: int, blend: int, seed: int = 0) -> None:
         if segment < 1 or blend < 1:
             raise GesturecastError(f"choice segment and blend must be >= 1, got {segment} and {blend}")
-        self.dim, self.segment, self.blend, self.seed, self.temperature = dim, segment, blend, seed, temperature
+        self.dim, self.segment, self.blend, self.seed = dim, segment, blend, seed
         self.reset()
 
     def reset(self) -> None:
         """Back to frame 0 with the seed's first draw (a restarted stream repeats its choices)."""
         self._rng = np.random.default_rng(self.seed)
         self._frame = 0
-        self._before = self._now = self._draw()
+        self._before = self._now = _draw(self._rng, self.dim)
         self.latent = self._now.copy()
-
-    def _draw(self) -> np.ndarray:
-        """The next segment's latent, scaled by the temperature."""
-        return (self.temperature * self._rng.standard_normal(self.dim)).astype(np.float32)
 
     def advance(self) -> bool:
         """Move to the latent of the next frame to step (`latent`, updated in place; frame 0's is the first draw,
@@ -67,7 +68,7 @@ class ChoiceSchedule:
         frame = self._frame
         self._frame += 1
         if frame > 0 and frame % self.segment == 0:
-            self._before, self._now = self._now, self._draw()
+            self._before, self._now = self._now, _draw(self._rng, self.dim)
         if frame < self.segment or frame % self.segment >= self.blend:
             return False
         weight = float(blend_weight(frame, self.segment, self.blend))
@@ -77,8 +78,7 @@ class ChoiceSchedule:
     def segments(self, frames: int) -> np.ndarray:
         """The per-segment draws (S, dim) a fresh schedule makes over `frames` frames (offline generation)."""
         rng = np.random.default_rng(self.seed)
-        count = -(-frames // self.segment)
-        return np.stack([(self.temperature * rng.standard_normal(self.dim)).astype(np.float32) for _ in range(count)])
+        return np.stack([_draw(rng, self.dim) for _ in range(-(-frames // self.segment))])
 
 
 class ChoiceEncoder(nn.Module):
