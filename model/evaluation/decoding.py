@@ -17,9 +17,12 @@ from gesturecast.model.synth.style import measure_style
 HANDS = ("LeftHand", "RightHand")
 
 
-def batch_choices(model: PretrainedModel, seeds: Sequence[int], frames: int) -> torch.Tensor | None:
-    """The choice latents (B, frames, choice_dim) of streams seeded with `seeds`, or None (no choice latent)."""
-    paths = [model.choice_latents(seed, frames) for seed in seeds]
+def batch_choices(
+    model: PretrainedModel, seeds: Sequence[int], frames: int, embeddings: torch.Tensor
+) -> torch.Tensor | None:
+    """The choice latents (B, frames, choice_dim) of streams seeded with `seeds` under the style embeddings
+    (B, latent), or None (no choice latent)."""
+    paths = [model.choice_latents(seed, frames, embedding) for seed, embedding in zip(seeds, embeddings)]
     return None if not paths or paths[0] is None else torch.stack(paths)
 
 
@@ -32,7 +35,7 @@ def generate_batch(
     feats = torch.zeros(len(audio), max(lengths), model.audio_norm.mean.shape[0])
     for i, a in enumerate(audio):
         feats[i, : len(a)] = model.audio_features(a)
-    choices = batch_choices(model, range(len(audio)) if seeds is None else seeds, max(lengths))
+    choices = batch_choices(model, range(len(audio)) if seeds is None else seeds, max(lengths), embeddings)
     with torch.no_grad():
         pred = model.inference_model.generate(feats, embeddings, model.initial_pose(), choices)
     return [model.motion_norm.invert(pred[i, :n].double().numpy()) for i, n in enumerate(lengths)]

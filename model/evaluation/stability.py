@@ -79,7 +79,7 @@ def stability(
     with torch.no_grad():
         speech = model.inference_model.speech_encoder(feats[None]).expand(streams, -1, -1)
         generator = model.inference_model.generator
-        choices = batch_choices(model, range(streams), frames)
+        choices = batch_choices(model, range(streams), frames, embeddings)
         state = generator.init_state(streams, embeddings, model.initial_pose())
         chunk = torch.empty(streams, minute, model.layout.dim)
         for t in range(frames):

@@ -21,7 +21,7 @@ def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torc
     """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed` (same
     math as a stream with that seed)."""
     feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
-    choices = model.choice_latents(seed, feats.shape[0])
+    choices = model.choice_latents(seed, feats.shape[0], embedding)
     with torch.no_grad():
         pred = model.inference_model.generate(
             feats[None], embedding, model.initial_pose(), None if choices is None else choices[None]

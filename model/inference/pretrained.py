@@ -241,15 +241,17 @@ class PretrainedModel:
         g = self.config.generator
         return ChoiceSchedule(g.choice_dim, g.choice_frames, g.choice_blend, seed) if g.choice_dim > 0 else None
 
-    def choice_latents(self, seed: int, frames: int) -> torch.Tensor | None:
+    def choice_latents(self, seed: int, frames: int, embedding: torch.Tensor) -> torch.Tensor | None:
         """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
-        with, or None when the model has none: offline generation equals streaming."""
+        with under the style `embedding` (latent,), or None when the model has none: offline generation equals
+        streaming."""
         schedule = self.choice_schedule(seed)
         if schedule is None or frames < 1:
             return None
         g = self.config.generator
-        segments = torch.from_numpy(schedule.segments(frames))[None]
-        return choice_path(segments, frames, g.choice_frames, g.choice_blend)[0]
+        noise = choice_path(torch.from_numpy(schedule.segments(frames))[None], frames, g.choice_frames, g.choice_blend)
+        with torch.no_grad():
+            return self.inference_model.choice_latent(embedding.to(noise.dtype), noise[0])
 
     def audio_features(self, features: np.ndarray) -> torch.Tensor:
         """Normalised speech features (T, 81) as a float tensor (normalised in numpy: cheaper per frame, same

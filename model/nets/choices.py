@@ -4,9 +4,14 @@ random vector per segment of frames that the generator is conditioned on.
 A deterministic regressor trained on many equally good gestures for the same audio learns their average: both
 hands halfway up, small and alike. Here, in training, a posterior encoder reads each segment of the target motion
 and hands its summary z_k ~ q(z_k | motion) to the generator (a conditional VAE, with a KL term towards N(0, I));
-live, z_k is drawn from N(0, I) by a seeded generator, so the model picks one of the gestures instead of
-averaging them. A new z starts every `segment` frames and is crossfaded in over `blend` frames, in training and
-live alike, so a change never snaps the pose.
+live, z_k is drawn by a seeded generator, so the model picks one of the gestures instead of averaging them. A new z
+starts every `segment` frames and is crossfaded in over `blend` frames, in training and live alike, so a change
+never snaps the pose.
+
+What the posterior reads from a segment includes its style (a tired take's segments sit elsewhere in z than an
+energetic one's), so a draw from N(0, I) mixes the styles. A `ChoicePrior`, fitted after training to the posteriors
+of each style (model/training/choice_prior.py), maps the style embedding to where that style's choices lie: live,
+z = mean(style) + scale(style) * noise, with the seeded noise ~ N(0, I) that `ChoiceSchedule` draws.
 """
 
 from __future__ import annotations
@@ -41,13 +46,14 @@ def choice_path(latents: Tensor, frames: int, segment: int, blend: int) -> Tenso
 
 
 def _draw(rng: np.random.Generator, dim: int) -> np.ndarray:
-    """One segment's latent from the prior N(0, I), in float32 (the one draw both the live and offline sides use)."""
+    """One segment's noise from N(0, I), in float32 (the one draw both the live and offline sides use)."""
     return rng.standard_normal(dim).astype(np.float32)
 
 
 class ChoiceSchedule:
     """The live side of the choice latent for one stream: a seeded N(0, I) draw at every segment start, and the
-    crossfaded latent of each frame, equal to `choice_path` over the same draws."""
+    crossfaded noise of each frame, equal to `choice_path` over the same draws (the style's prior turns it into the
+    latent: `GestureModel.choice_latent`)."""
 
     def __init__(self, dim: int, segment: int, blend: int, seed: int = 0) -> None:
         if segment < 1 or blend < 1:
@@ -60,10 +66,10 @@ class ChoiceSchedule:
         self._rng = np.random.default_rng(self.seed)
         self._frame = 0
         self._before = self._now = _draw(self._rng, self.dim)
-        self.latent = self._now.copy()
+        self.noise = self._now.copy()
 
     def advance(self) -> bool:
-        """Move to the latent of the next frame to step (`latent`, updated in place; frame 0's is the first draw,
+        """Move to the noise of the next frame to step (`noise`, updated in place; frame 0's is the first draw,
         already there after `reset`); True when it changed."""
         frame = self._frame
         self._frame += 1
@@ -72,13 +78,36 @@ class ChoiceSchedule:
         if frame < self.segment or frame % self.segment >= self.blend:
             return False
         weight = float(blend_weight(frame, self.segment, self.blend))
-        self.latent[:] = self._before + np.float32(weight) * (self._now - self._before)
+        self.noise[:] = self._before + np.float32(weight) * (self._now - self._before)
         return True
 
     def segments(self, frames: int) -> np.ndarray:
         """The per-segment draws (S, dim) a fresh schedule makes over `frames` frames (offline generation)."""
         rng = np.random.default_rng(self.seed)
         return np.stack([_draw(rng, self.dim) for _ in range(-(-frames // self.segment))])
+
+
+class ChoicePrior(nn.Module):
+    """p(z | style) = N(mean, scale^2), diagonal: a small MLP from the style embedding. Its last layer starts at zero,
+    so an unfitted prior is N(0, I), the prior the generator was trained towards."""
+
+    def __init__(self, latent_dim: int, channels: int, dim: int) -> None:
+        super().__init__()
+        self.hidden = nn.Linear(latent_dim, channels)
+        self.head = nn.Linear(channels, 2 * dim)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, style: Tensor) -> tuple[Tensor, Tensor]:
+        """Style embeddings (..., latent) -> (mean, logvar), each (..., dim)."""
+        mean, logvar = self.head(F.elu(self.hidden(style))).chunk(2, dim=-1)
+        return mean, logvar
+
+    def latent(self, style: Tensor, noise: Tensor) -> Tensor:
+        """The choice latent mean + scale * noise for standard-normal `noise` (..., dim), broadcast against the
+        style's prior (a per-frame noise path keeps its crossfades: the map is affine)."""
+        mean, logvar = self(style)
+        return mean + (0.5 * logvar).exp() * noise
 
 
 class ChoiceEncoder(nn.Module):

@@ -83,11 +83,14 @@ class GeneratorConfig:
     choice_frames: int = 30
     choice_blend: int = 8
     choice_channels: int = 128
+    #: Width of the learned prior of the choice latent given the style (ChoicePrior); 0 draws from N(0, I).
+    choice_prior_channels: int = 0
 
     def __post_init__(self) -> None:
         _require(self.gru_size >= 1 and self.layers >= 1, "generator.gru_size and generator.layers must be >= 1")
         _require(0.0 <= self.dropout < 1.0, "generator.dropout must be in [0, 1)")
         _require(self.choice_dim >= 0, "generator.choice_dim must be >= 0")
+        _require(self.choice_prior_channels >= 0, "generator.choice_prior_channels must be >= 0")
         _require(
             min(self.choice_frames, self.choice_blend, self.choice_channels) >= 1
             and self.choice_blend <= self.choice_frames,
@@ -147,12 +150,15 @@ class TrainConfig:
     log_every: int = 100
     checkpoint_every: int = 5000
     seed: int = 1234
+    #: Training windows whose choice posteriors the prior is fitted to once training ends (training/choice_prior.py).
+    choice_prior_windows: int = 4096
 
     def __post_init__(self) -> None:
         _require(self.lr > 0.0 and 0.0 < self.lr_decay <= 1.0, "train.lr must be > 0 and train.lr_decay in (0, 1]")
         _require(
-            min(self.decay_every, self.batch, self.window, self.steps, self.log_every, self.checkpoint_every) >= 1,
-            "train counts and sizes must be >= 1",
+            min(self.decay_every, self.batch, self.window, self.steps, self.log_every, self.checkpoint_every) >= 1
+            and self.choice_prior_windows >= 0,
+            "train counts and sizes must be >= 1 (choice_prior_windows >= 0)",
         )
         _require(
             self.window <= self.style_min <= self.style_max,

@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.choices import ChoiceEncoder, choice_path
+from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior, choice_path
 from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.nets.streaming import StreamingModule, StreamState, new_zeros
 
@@ -283,6 +283,16 @@ class GestureModel(StreamingModule[GestureState]):
         self.choice_encoder = (
             ChoiceEncoder(pose_dim, g.choice_channels, g.choice_dim, g.choice_frames) if g.choice_dim > 0 else None
         )
+        self.choice_prior = (
+            ChoicePrior(cfg.style_encoder.latent_dim, g.choice_prior_channels, g.choice_dim)
+            if g.choice_dim > 0 and g.choice_prior_channels > 0
+            else None
+        )
+
+    def choice_latent(self, style: Tensor, noise: Tensor) -> Tensor:
+        """The choice latent (..., choice_dim) a stream with this style embedding (..., latent) steps with, from its
+        seeded standard-normal noise: through the learned prior when the model has one, else the noise itself."""
+        return noise if self.choice_prior is None else self.choice_prior.latent(style, noise)
 
     def encode_style(self, style_clip: Tensor) -> tuple[Tensor, Tensor]:
         """Style clip motion features (B, M, D) -> (mu, logvar); at inference mu is the embedding."""

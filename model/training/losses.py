@@ -33,6 +33,14 @@ def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
     return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(dim=-1)).mean()
 
 
+def gaussian_kl(mu: Tensor, logvar: Tensor, prior_mu: Tensor, prior_logvar: Tensor) -> Tensor:
+    """KL(N(mu, sigma^2) || N(prior_mu, prior_sigma^2)), diagonal, summed over latent dims, averaged over the rest
+    (with a zero prior it equals `kl_divergence`)."""
+    ratio = (logvar - prior_logvar).exp()
+    gap = (mu - prior_mu).pow(2) / prior_logvar.exp()
+    return (0.5 * (ratio + gap - 1.0 - (logvar - prior_logvar)).sum(dim=-1)).mean()
+
+
 def kl_weight(cfg: LossConfig, step: int, weight: float | None = None) -> float:
     """Linear KL cost annealing from 0 to `weight` (default `cfg.kl`) over `cfg.kl_anneal_steps` steps."""
     weight = cfg.kl if weight is None else weight

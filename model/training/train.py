@@ -29,6 +29,7 @@ from gesturecast.model.inference.pretrained import weights_mismatch
 from gesturecast.model.nets.checkpoint import load_checkpoint, save_checkpoint
 from gesturecast.model.nets.config import ModelConfig
 from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.training.choice_prior import fit_choice_prior
 from gesturecast.model.training.dataset import PreparedData, WindowSampler
 from gesturecast.model.training.losses import GestureLoss, WorldScales
 
@@ -189,16 +190,16 @@ def _train(
     model = model.to(dev)
     optimizer = torch.optim.RAdam(model.parameters(), lr=tc.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
-    sampler = WindowSampler(
-        setup.data,
-        tc.window,
-        tc.style_min,
-        tc.style_max,
-        setup.audio_norm,
-        setup.motion_norm,
-        seed=tc.seed + rank,
-        style_clip=tc.style_clip,
-    )
+    windows = {
+        "data": setup.data,
+        "window": tc.window,
+        "style_min": tc.style_min,
+        "style_max": tc.style_max,
+        "audio_norm": setup.audio_norm,
+        "motion_norm": setup.motion_norm,
+        "style_clip": tc.style_clip,
+    }
+    sampler = WindowSampler(**windows, seed=tc.seed + rank)
     rest = setup.rest.to(dev)
     loss_fn = GestureLoss(
         cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales, float(setup.data.manifest["fps"])
@@ -249,6 +250,9 @@ def _train(
                     _save(run, cfg, model, optimizer, schedule, sampler, setup, step)
     if rank == 0:
         progress.close()
+        if fit_choice_prior(model, windows, tc.choice_prior_windows, tc.seed) is not None:
+            with signals_deferred():
+                _save(run, cfg, model, optimizer, schedule, sampler, setup, step)
     if world > 1:
         dist.barrier()
         dist.destroy_process_group()

@@ -226,10 +226,13 @@ class StreamingGenerator:
         return self._condition(self._embedding)
 
     def _condition(self, embedding: torch.Tensor) -> torch.Tensor:
-        """`embedding` with the current choice latent appended (model/nets/choices.py), or a copy of it alone."""
+        """`embedding` with the current choice latent appended (its seeded noise through the style's prior,
+        model/nets/choices.py), or a copy of it alone."""
         if self._choices is None:
             return embedding.clone()
-        return torch.cat([embedding, torch.from_numpy(self._choices.latent).to(embedding.dtype)])
+        noise = torch.from_numpy(self._choices.noise).to(embedding.dtype)
+        with torch.no_grad():
+            return torch.cat([embedding, self.model.inference_model.choice_latent(embedding, noise)])
 
     @property
     def paused(self) -> bool:

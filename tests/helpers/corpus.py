@@ -65,6 +65,6 @@ def train_small(prepared: Path, run: Path, steps: int = TRAIN_STEPS) -> Path:
     from gesturecast.model.training.train import train, with_overrides
 
     torch.set_num_threads(1)
-    cfg = with_overrides(load_config("default"), batch=8, log_every=1, checkpoint_every=15)
+    cfg = with_overrides(load_config("default"), batch=8, log_every=1, checkpoint_every=15, choice_prior_windows=128)
     train(cfg, prepared, run, max_steps=steps)
     return run

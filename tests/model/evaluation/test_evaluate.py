@@ -81,7 +81,9 @@ def tiny_split(tmp_path_factory):
     prepare_dataset(
         "folder", root / "corpus", root / "prepared", cfg.data, PrepareOptions(min_hand_speed=2.0, workers=1)
     )
-    cfg = with_overrides(cfg, batch=4, window=32, style_min=32, style_max=48, log_every=1, checkpoint_every=3)
+    cfg = with_overrides(
+        cfg, batch=4, window=32, style_min=32, style_max=48, log_every=1, checkpoint_every=3, choice_prior_windows=64
+    )
     model = train(cfg, root / "prepared", root / "run", max_steps=3)
     speech = root / "speech"
     speech.mkdir()

@@ -36,10 +36,10 @@ def test_the_live_schedule_steps_through_the_offline_path(segment: int, blend: i
     live = ChoiceSchedule(3, segment, blend, seed=11)
     rows = []
     for _ in range(frames):  # as a stream does: advance, then step with the latent
-        before = live.latent.copy()
+        before = live.noise.copy()
         changed = live.advance()
-        assert changed == (not np.array_equal(before, live.latent))
-        rows.append(live.latent.copy())
+        assert changed == (not np.array_equal(before, live.noise))
+        rows.append(live.noise.copy())
     offline = choice_path(torch.from_numpy(live.segments(frames))[None], frames, segment, blend)[0]
     np.testing.assert_array_equal(np.stack(rows), offline.numpy())
 
@@ -50,7 +50,7 @@ def test_seeds_repeat_and_differ() -> None:
     assert not np.allclose(one.segments(100), other.segments(100))
     one.advance()
     one.reset()
-    np.testing.assert_array_equal(one.latent, two.latent)
+    np.testing.assert_array_equal(one.noise, two.noise)
 
 
 def test_a_path_needs_a_latent_per_segment() -> None:
@@ -110,3 +110,50 @@ def test_training_forward_returns_the_posterior_per_segment() -> None:
     assert choices is not None and choices[0].shape == (2, 4, 4)
     pred.abs().mean().backward()
     assert model.choice_encoder.head.weight.grad is not None
+
+
+def test_an_unfitted_prior_is_n01_and_a_fitted_one_maps_the_noise_affinely() -> None:
+    model = _choice_model()
+    assert model.choice_prior is None
+    generator = dataclasses.replace(model.cfg.generator, choice_prior_channels=16)
+    with_prior = GestureModel(dataclasses.replace(model.cfg, generator=generator), POSE_DIM).eval()
+    style, noise = torch.randn(3, 64), torch.randn(3, 10, 4)
+    with torch.no_grad():
+        torch.testing.assert_close(with_prior.choice_latent(style[:, None], noise), noise)
+        torch.nn.init.normal_(with_prior.choice_prior.head.weight)
+        mean, logvar = with_prior.choice_prior(style)
+        latent = with_prior.choice_latent(style[:, None], noise)
+    torch.testing.assert_close(latent, mean[:, None] + (0.5 * logvar[:, None]).exp() * noise)
+    assert not torch.allclose(mean[0], mean[1])  # the prior depends on the style
+
+
+def test_fitting_the_prior_moves_each_style_to_its_posteriors(prepared_take) -> None:
+    from gesturecast.model.training.choice_prior import collect_posteriors, fit_choice_prior
+    from gesturecast.model.training.dataset import PreparedData, WindowSampler
+    from gesturecast.model.training.losses import gaussian_kl, kl_divergence
+    from gesturecast.model.training.train import TrainingSetup
+
+    torch.manual_seed(0)
+    cfg = load_config("default")
+    setup = TrainingSetup.from_data(PreparedData.load(prepared_take))
+    model = GestureModel(cfg, setup.layout.dim)
+    with torch.no_grad():
+        model.choice_encoder.head.bias[:4] += 1.5  # posteriors far from N(0, I), as a style's can be
+    tc = cfg.train
+    windows = {
+        "data": setup.data,
+        "window": tc.window,
+        "style_min": tc.style_min,
+        "style_max": tc.style_max,
+        "audio_norm": setup.audio_norm,
+        "motion_norm": setup.motion_norm,
+        "style_clip": tc.style_clip,
+    }
+    kl = fit_choice_prior(model, windows, 64, seed=5)
+    style, mu, logvar = collect_posteriors(model, WindowSampler(**windows, seed=77), 64)  # other windows
+    with torch.no_grad():
+        assert kl is not None and float(gaussian_kl(mu, logvar, *model.choice_prior(style))) < 0.5 * float(
+            kl_divergence(mu, logvar)
+        )
+        mean, _ = model.choice_prior(style[:1])
+    assert mean[0, :4].min() > 1.0 and mean[0, 4:].abs().max() < 0.5

@@ -1,4 +1,5 @@
-"""The profile loss terms (speed, acceleration, place, turn, mirror) on hand-made motion with known answers."""
+"""The profile loss terms (speed, acceleration, place, turn, mirror) and the Gaussian KLs on hand-made inputs with
+known answers."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ import torch
 
 from gesturecast.model.features.motion_features import FeatureLayout
 from gesturecast.model.geometry.rotations import matrix_to_sixd
-from gesturecast.model.training.losses import mirror_agreement, motion_profiles, pose_profiles, turn_speeds
+from gesturecast.model.training.losses import (
+    gaussian_kl,
+    kl_divergence,
+    mirror_agreement,
+    motion_profiles,
+    pose_profiles,
+    turn_speeds,
+)
 
 FPS = 30.0
 
@@ -95,3 +103,12 @@ def test_mirror_agreement_of_mirrored_parallel_and_independent_hands() -> None:
         world = torch.stack([left, right], dim=1)[None]  # (1, T, 2, 3)
         value = mirror_agreement(world, [0], [1], FPS, lateral_axis=0)
         assert value.shape == (1, 1) and abs(value.item() - expected) < 1e-6, name
+
+
+def test_gaussian_kl_is_zero_for_the_prior_itself_and_equals_the_standard_kl_against_n01() -> None:
+    mu, logvar = torch.randn(5, 3, 8), torch.randn(5, 3, 8) * 0.5
+    zeros = torch.zeros_like(mu)
+    torch.testing.assert_close(gaussian_kl(mu, logvar, zeros, zeros), kl_divergence(mu, logvar))
+    torch.testing.assert_close(gaussian_kl(mu, logvar, mu, logvar), torch.zeros(()))
+    shifted = gaussian_kl(mu, logvar, mu + 1.0, logvar)
+    torch.testing.assert_close(shifted, (0.5 * (-logvar).exp()).sum(-1).mean())  # (1 / sigma^2) / 2 per dim

@@ -144,7 +144,7 @@ def test_training_lowers_the_loss_and_logs_every_term(trained_run):
 
 def test_resume_continues_exactly(prepared_take, trained_run, tmp_path):
     torch.set_num_threads(1)
-    cfg = with_overrides(load_config("default"), batch=8, log_every=1, checkpoint_every=15)
+    cfg = with_overrides(load_config("default"), batch=8, log_every=1, checkpoint_every=15, choice_prior_windows=128)
     run = tmp_path / "run"
     train(cfg, prepared_take, run, max_steps=15)
     with pytest.raises(InputFileError, match="different config"):
@@ -158,7 +158,7 @@ def test_resume_continues_exactly(prepared_take, trained_run, tmp_path):
 
 def test_init_starts_from_another_runs_weights(prepared_take, trained_run, tmp_path):
     torch.set_num_threads(1)
-    cfg = with_overrides(load_config("default"), batch=8, log_every=1)
+    cfg = with_overrides(load_config("default"), batch=8, log_every=1, choice_prior_windows=64)
     train(cfg, prepared_take, tmp_path / "fresh", max_steps=1)
     train(cfg, prepared_take, tmp_path / "tuned", max_steps=1, init=trained_run / "model.pt")
     fresh, tuned = _metrics(tmp_path / "fresh")[0], _metrics(tmp_path / "tuned")[0]

@@ -41,7 +41,7 @@ def _one_thread() -> None:
 def tiny_model(prepared_take: Path, tmp_path_factory: pytest.TempPathFactory) -> PretrainedModel:
     """The default config (with the choice latent) trained for two steps on the synthesised take (weights nearly
     random, which is fine here)."""
-    cfg = with_overrides(load_config("default"), batch=2, log_every=1, checkpoint_every=2)
+    cfg = with_overrides(load_config("default"), batch=2, log_every=1, checkpoint_every=2, choice_prior_windows=64)
     return PretrainedModel.load(train(cfg, prepared_take, tmp_path_factory.mktemp("tiny_model") / "run", max_steps=2))
 
 
