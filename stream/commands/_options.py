@@ -22,3 +22,10 @@ def check_threads(threads: int) -> int:
     if threads < 1:
         raise GesturecastError(f"--threads must be at least 1, got {threads}")
     return threads
+
+
+def check_range(flag: str, value: float, high: float, low: float = 0.0) -> float:
+    """`value` when it is a number from `low` to `high` (not NaN), else GesturecastError naming `flag`."""
+    if not low <= value <= high:
+        raise GesturecastError(f"{flag} must be a number from {low:g} to {high:g}, got {value}")
+    return value

@@ -5,10 +5,19 @@ from __future__ import annotations
 import argparse
 
 from gesturecast.model.inference.backends import BACKENDS, PRECISIONS
-from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, TOKEN_VARIABLE, VMC_PORT, WS_PORT
+from gesturecast.stream.wire.addresses import (
+    CONTROL_OSC_PORT,
+    DEFAULT_HOST,
+    OSC_PORT,
+    TOKEN_VARIABLE,
+    VMC_PORT,
+    WS_PORT,
+)
 
 #: Flags that belong to one avatar: with --avatars each avatar sets them in the file.
 SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map", "style_dir")
+#: Live controls of a single stream, not (yet) offered with --avatars.
+SINGLE_STREAM_FLAGS = ("energy", "mouth_gain", "control_osc")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -17,9 +26,10 @@ def run(args: argparse.Namespace) -> int:
         return _run_avatars(args)
     import os
 
-    from gesturecast.stream.commands._options import check_seed
+    from gesturecast.stream.commands._options import check_range, check_seed
     from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.live.session import SessionOptions, build_engine
+    from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_MOUTH_GAIN
 
     check_temperature(args.temperature)
     check_pcm_flags(args)
@@ -47,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
         temperature=args.temperature,
         skeleton_map=args.skeleton_map,
         style_dir=args.style_dir,
+        energy=check_range("--energy", 1.0 if args.energy is None else args.energy, MAX_ENERGY),
+        mouth_gain=check_range("--mouth-gain", 1.0 if args.mouth_gain is None else args.mouth_gain, MAX_MOUTH_GAIN),
+        control_osc=args.control_osc,
         vmc_root=not args.no_vmc_root,
         face=not args.no_face,
         backend=args.backend,
@@ -95,6 +108,9 @@ def _run_avatars(args: argparse.Namespace) -> int:
         raise GesturecastError("--no-face is for one stream: with --avatars every avatar sends its face")
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
+    live = [flag for flag in SINGLE_STREAM_FLAGS if getattr(args, flag, None) is not None]
+    if live:
+        raise GesturecastError(f"--{live[0].replace('_', '-')} is for one stream: it does not go with --avatars")
     runner = AvatarRunner(
         args.avatars,
         model=args.model,
@@ -192,6 +208,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.0,
         help="start from a sample of the style, mu + T sigma eps (0: its mean, as `generate` without "
         "--variations; 1: as one of `generate --variations`)",
+    )
+    p.add_argument(
+        "--energy",
+        type=float,
+        metavar="F",
+        help="gesture amplitude, 0 (still: the rest pose) to 1.5 (larger); default 1, the motion as generated "
+        "(a live control too: docs/drive-your-avatar.md)",
+    )
+    p.add_argument(
+        "--mouth-gain",
+        type=float,
+        metavar="F",
+        help="multiply the mouth's opening and visemes, 0 to 2 (default 1; a live control too)",
+    )
+    p.add_argument(
+        "--control-osc",
+        nargs="?",
+        const="",
+        metavar="[HOST:]PORT",
+        help="listen for OSC controls (/gesturecast/style s, /gesturecast/energy f, /gesturecast/mouth_gain f) on "
+        f"UDP (default {DEFAULT_HOST}:{CONTROL_OSC_PORT})",
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")

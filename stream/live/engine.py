@@ -2,7 +2,8 @@
 Each pose is filled into one preallocated Frame (metres, humanoid rotations), held until its slot on a steady
 1/fps clock when paced, and handed to every publisher and the recorder; latency is measured from the audio's
 arrival to the moment the frame's datagrams have left. Control messages from clients arrive through a bounded
-queue and are applied between blocks, so nothing outside the loop ever touches the generator."""
+queue, or are polled from control sources (the OSC control input) without blocking, and are applied between
+blocks, so nothing outside the loop ever touches the generator."""
 
 from __future__ import annotations
 
@@ -25,7 +26,15 @@ from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.sources import AudioBlock, AudioSource
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
-from gesturecast.stream.wire.ws_protocol import BlendControl, Control, PauseControl, StyleControl, VariationControl
+from gesturecast.stream.wire.ws_protocol import (
+    BlendControl,
+    Control,
+    EnergyControl,
+    MouthGainControl,
+    PauseControl,
+    StyleControl,
+    VariationControl,
+)
 
 LATENCY_WINDOW = 1024
 CONTROL_QUEUE = 64
@@ -53,6 +62,14 @@ class Publisher(Protocol):
     """What the engine needs of a publisher (OSC, VMC, WebSocket)."""
 
     def publish(self, frame: Frame) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ControlSource(Protocol):
+    """Controls the frame loop reads itself (the OSC control input): `poll` returns what came, never blocks."""
+
+    def poll(self) -> list[Control]: ...
 
     def close(self) -> None: ...
 
@@ -150,12 +167,14 @@ class Engine:
         progress: bool = True,
         face: LiveFace | None = None,
         face_track: FaceTrack | None = None,
+        control_sources: Sequence[ControlSource] = (),
     ) -> None:
         """`status`: where the progress line and a recording failure go ("stderr": sys.stderr as it is when the
         engine is made); `progress`: whether the progress line is printed there (one avatar of many: not).
         `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S.
         `face`: computes each frame's face when `info` has face channels (default: a LiveFace of seed 0);
-        `face_track`: records it beside the recording."""
+        `face_track`: records it beside the recording. `control_sources` are polled for controls with the inbox
+        (the engine closes them)."""
         self.source, self.generator, self.info = source, generator, info
         self.publishers, self.retargeter, self.recorder = publishers, retargeter, recorder
         self.face = (face or LiveFace(generator.fps)) if info.face else None
@@ -166,6 +185,7 @@ class Engine:
         self.scale = metres_per_unit(generator.model.skeleton.units)
         self.latency = LatencyStats()
         self.inbox = inbox or ControlInbox()
+        self.control_sources = list(control_sources)
         self.summary = RunSummary()
         if retargeter is not None:
             self.frame.humanoid_positions[:] = retargeter.rest_positions
@@ -177,7 +197,10 @@ class Engine:
 
     def apply_controls(self) -> None:
         """Apply the control messages queued since the last call (called by the frame loop between blocks)."""
-        for control in self.inbox.drain():
+        controls = self.inbox.drain()
+        for source in self.control_sources:
+            controls += source.poll()
+        for control in controls:
             try:
                 if isinstance(control, StyleControl):
                     self.generator.set_style(self._known(control.name))
@@ -187,6 +210,12 @@ class Engine:
                     self.generator.vary(control.seed, control.temperature)
                 elif isinstance(control, PauseControl):
                     self.generator.set_paused(control.paused)
+                elif isinstance(control, EnergyControl):
+                    self.generator.set_energy(control.value)
+                elif isinstance(control, MouthGainControl):
+                    if self.face is None:
+                        raise GesturecastError("this stream sends no face")
+                    self.face.set_mouth_gain(control.value)
                 self.summary.controls_applied += 1
             except Exception as exc:  # a control naming an unknown style must not stop the stream
                 self.summary.controls_ignored += 1
@@ -350,6 +379,9 @@ class Engine:
         for publisher in self.publishers:
             publisher.close()
         self.publishers = []
+        for source in self.control_sources:
+            source.close()
+        self.control_sources = []
         if self.recorder is not None:
             self.recorder.close()
             if not self.recorder.complete:

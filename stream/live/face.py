@@ -3,17 +3,20 @@
 The engine hands every audio block here as it hears it (before the generator), and asks for frame k's face when
 it fills frame k: the visemes read the 50 ms of audio ending at the frame's last sample, the same samples its
 pose and audio level depend on, so the face adds no look-ahead. Samples are kept in a fixed mirrored ring
-(RING_S seconds, so a window is always contiguous); nothing grows with the stream's length.
+(RING_S seconds, so a window is always contiguous); nothing grows with the stream's length. The mouth gain (a live
+control) scales the published mouth opening and visemes, clipped to [0, 1]; blinks and gaze follow the ungained mouth.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.expressions import FACE_NAMES, VOWELS
 from gesturecast.model.features.eyes import EYE_NAMES, EyeModel
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, pose_frame_index_scalar
 from gesturecast.model.features.visemes import VisemeTracker, window_cues
+from gesturecast.stream.wire.ws_protocol import MAX_MOUTH_GAIN
 
 #: Seconds of audio kept: more than any frame waits between being heard and being filled.
 RING_S = 2.0
@@ -22,10 +25,21 @@ _EYES = slice(len(VOWELS), len(VOWELS) + len(EYE_NAMES))
 _OPEN = FACE_NAMES.index("mouthOpen")
 
 
-class LiveFace:
-    """One avatar's face: `hear` its audio as it comes, `fill` frame k's FACE_NAMES values into an array."""
+def check_mouth_gain(value: float) -> float:
+    """`value` as a float when it is a number in [0, MAX_MOUTH_GAIN], else GesturecastError (NaN included)."""
+    if isinstance(value, bool) or not 0.0 <= float(value) <= MAX_MOUTH_GAIN:
+        raise GesturecastError(f"mouth gain must be a number from 0 to {MAX_MOUTH_GAIN:g}, got {value}")
+    return float(value)
 
-    def __init__(self, fps: float, seed: int = 0, cfg: SpeechFeatureConfig | None = None) -> None:
+
+class LiveFace:
+    """One avatar's face: `hear` its audio as it comes, `fill` frame k's FACE_NAMES values into an array;
+    `mouth_gain` (see `set_mouth_gain`) multiplies the mouth's values it fills."""
+
+    def __init__(
+        self, fps: float, seed: int = 0, cfg: SpeechFeatureConfig | None = None, mouth_gain: float = 1.0
+    ) -> None:
+        self.mouth_gain = check_mouth_gain(mouth_gain)
         self.cfg = cfg or SpeechFeatureConfig(fps=int(fps))
         self.visemes = VisemeTracker(fps, self.cfg)
         self.eyes = EyeModel(fps, seed)
@@ -43,6 +57,10 @@ class LiveFace:
         self.visemes.reset()
         self.eyes.reset()
         self.values[:] = 0.0
+
+    def set_mouth_gain(self, gain: float) -> None:
+        """Multiply the mouth opening and the visemes by `gain` in [0, MAX_MOUTH_GAIN] from the next fill on."""
+        self.mouth_gain = check_mouth_gain(gain)
 
     def hear(self, samples: np.ndarray) -> None:
         """Keep the latest samples (16 kHz mono) of a block the engine heard (non-finite ones as silence, so one bad
@@ -74,7 +92,8 @@ class LiveFace:
         return self._ring[offset : offset + end - start]
 
     def fill(self, index: int, out: np.ndarray) -> np.ndarray:
-        """Frame `index`'s face into `out` (FACE_NAMES order); a frame already filled gets the same values again."""
+        """Frame `index`'s face into `out` (FACE_NAMES order), the mouth's values times the mouth gain and clipped to
+        [0, 1]; a frame already filled gets the same values again."""
         if index > self._last:
             self._last = index
             end = pose_frame_index_scalar(index, self.cfg)[1] * self.cfg.hop
@@ -83,4 +102,8 @@ class LiveFace:
             self.values[_OPEN] = mouth[-1]
             self.values[_EYES] = self.eyes.step(mouth[-1])
         out[:] = self.values
+        if self.mouth_gain != 1.0:
+            for mouth in (out[_VOWELS], out[_OPEN : _OPEN + 1]):  # views: scaled in place
+                mouth *= self.mouth_gain
+                np.clip(mouth, 0.0, 1.0, out=mouth)
         return out

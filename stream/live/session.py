@@ -20,11 +20,19 @@ from gesturecast.model.geometry.skeleton_maps import load_skeleton_map
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.stream.live.engine import ControlInbox, Engine, Publisher
-from gesturecast.stream.live.face import LiveFace
+from gesturecast.stream.live.energy import check_energy
+from gesturecast.stream.live.engine import ControlInbox, ControlSource, Engine, Publisher
+from gesturecast.stream.live.face import LiveFace, check_mouth_gain
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
-from gesturecast.stream.wire.addresses import DEFAULT_HOST, OSC_PORT, VMC_PORT, WS_PORT, parse_hostport
+from gesturecast.stream.wire.addresses import (
+    CONTROL_OSC_PORT,
+    DEFAULT_HOST,
+    OSC_PORT,
+    VMC_PORT,
+    WS_PORT,
+    parse_hostport,
+)
 from gesturecast.stream.wire.frame import StreamInfo
 from gesturecast.stream.wire.ws_protocol import MAX_NAME_LENGTH
 
@@ -69,6 +77,9 @@ class SessionOptions:
     vmc_root: bool = True
     face: bool = True  # visemes, blinks and gaze on every wire and beside the recording (--no-face: none)
     style_dir: str | None = None  # BVH clips remote clients may switch to, by file stem
+    energy: float = 1.0  # gesture amplitude about the rest pose (0: still, 1: as generated; a live control too)
+    mouth_gain: float = 1.0  # multiplies the mouth's opening and visemes (a live control too)
+    control_osc: str | None = None  # [HOST:]PORT of the OSC control input (stream/wire/control_osc.py)
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
     backend: str | None = None  # None: backends.default_backend(precision)
@@ -141,6 +152,7 @@ class Endpoints:
     viewer_url: str | None = None
     token: bool = False
     audio_url: str | None = None  # where an agent sends its speech (--ws-audio)
+    control_osc: tuple[str, int] | None = None  # where the OSC control input listens
 
     def lines(self) -> list[str]:
         """The lines printed when the session starts, one per transport."""
@@ -157,6 +169,9 @@ class Endpoints:
             )
         if self.audio_url:
             lines.append(f"audio     <- {self.audio_url}  (PCM from an agent: docs/agent-audio.md)")
+        if self.control_osc:
+            host, port = self.control_osc
+            lines.append(f"controls  <- udp://{host}:{port}  (OSC /gesturecast/style, energy, mouth_gain)")
         return lines
 
 
@@ -209,6 +224,13 @@ def build_engine(
         "vmc": parse_hostport(options.vmc, DEFAULT_HOST, VMC_PORT) if options.vmc is not None else None,
         "ws": parse_hostport(options.ws, DEFAULT_HOST, WS_PORT) if options.ws is not None else None,
     }
+    control_osc = (
+        parse_hostport(options.control_osc, DEFAULT_HOST, CONTROL_OSC_PORT) if options.control_osc is not None else None
+    )
+    if options.mouth_gain != 1.0 and not options.face:
+        raise GesturecastError("--mouth-gain scales the face: it cannot go with --no-face")
+    check_energy(options.energy)
+    check_mouth_gain(options.mouth_gain)
     if addresses["ws"] is not None:
         from gesturecast.stream.wire.ws_access import check_exposure
 
@@ -227,7 +249,13 @@ def build_engine(
     if style is None:
         raise GesturecastError(f"{model.path} has no named styles: give --style CLIP.bvh")
     generator = StreamingGenerator(
-        model, style, seed=options.seed, temperature=options.temperature, root_mode=options.root, backend=shared.backend
+        model,
+        style,
+        seed=options.seed,
+        temperature=options.temperature,
+        root_mode=options.root,
+        backend=shared.backend,
+        energy=options.energy,
     )
     retargeter = shared.retargeter(options.skeleton_map)
     if addresses["vmc"] is not None and retargeter is None:
@@ -285,6 +313,13 @@ def build_engine(
             publishers.append(ws_server)
             ws_url = f"ws://{ws_server.host}:{ws_server.port}/"
             viewer_url = f"http://{ws_server.host}:{ws_server.port}/" if options.static_dir else None
+        control_sources: list[ControlSource] = []
+        if control_osc is not None:
+            from gesturecast.stream.wire.control_osc import OscControlListener
+
+            listener = opened.enter_context(closing(OscControlListener(*control_osc, styles=info.styles)))
+            control_sources.append(listener)
+            control_osc = (listener.host, listener.port)
         source = source if source is not None else opened.enter_context(open_source(options))
         pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
         engine = Engine(
@@ -298,11 +333,12 @@ def build_engine(
             status=status,
             pace=pace,
             progress=progress,
-            face=LiveFace(model.fps, seed=options.seed) if options.face else None,
+            face=LiveFace(model.fps, seed=options.seed, mouth_gain=options.mouth_gain) if options.face else None,
             face_track=face_track,
+            control_sources=control_sources,
         )
         opened.pop_all()  # the engine owns them now
     audio_url = f"{ws_url.rstrip('/')}/audio" if options.ws_audio and ws_url else None
     return engine, Endpoints(
-        addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None, audio_url
+        addresses["osc"], addresses["vmc"], ws_url, viewer_url, options.token is not None, audio_url, control_osc
     )

@@ -30,6 +30,7 @@ from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.stream.live.energy import EnergyRamp, EnergyScaler
 from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_M
 from gesturecast.stream.live.root_modes import ROOT_MODES as ROOT_MODES
 from gesturecast.stream.live.root_modes import RootMode
@@ -80,6 +81,8 @@ def decode_streams(
         model = generators[active[0]].model
         features = model.motion_norm.invert(outputs[active].double().numpy())
         streams = [generators[k] for k in active]
+        for row, generator in enumerate(streams):
+            generator.apply_energy(features[row])
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
             root_rotations[row], root_positions[row] = generator.apply_root_mode(
@@ -143,8 +146,8 @@ class StreamingGenerator:
 
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
     intra-op and numpy's BLAS threads for the process (one is best for latency: docs/design.md, "Performance").
-    `backend` steps the networks (default: the numpy fp32 step; see `make_step_backend`). Deterministic for given
-    inputs.
+    `backend` steps the networks (default: the numpy fp32 step; see `make_step_backend`). `energy` scales the
+    joints' motion about the rest pose (energy.py; 1: as generated). Deterministic for given inputs.
     """
 
     def __init__(
@@ -158,6 +161,7 @@ class StreamingGenerator:
         crossfade_frames: int = 15,
         threads: int = 1,
         backend: StepBackend | None = None,
+        energy: float = 1.0,
     ) -> None:
         if root_mode not in ROOT_MODES:
             raise GesturecastError(f"unknown root mode {root_mode!r}: use one of {', '.join(ROOT_MODES)}")
@@ -181,6 +185,9 @@ class StreamingGenerator:
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self._choices = model.choice_schedule(seed)
+        self._initial_energy = energy
+        self._energy = EnergyRamp(model.fps, energy)
+        self._energy_scaler = EnergyScaler(model.layout, self._rest_features())
         self.reset()
 
     def reset(self) -> None:
@@ -196,6 +203,7 @@ class StreamingGenerator:
         self._style, self._blend = self._initial_style, ()
         self._label = self._style
         self._paused = False
+        self._energy.reset(self._initial_energy)
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
         self._root_mode.reset()
@@ -254,6 +262,20 @@ class StreamingGenerator:
         """Hold the pose (audio is still consumed and the model still steps, so time runs on and the
         speech context stays current); unpausing resumes from the model's current motion."""
         self._paused = bool(paused)
+
+    @property
+    def energy(self) -> float:
+        """The energy asked for (the value a ramp under way is heading to): see `set_energy`."""
+        return self._energy.target
+
+    def set_energy(self, energy: float) -> None:
+        """Ramp the motion's energy to `energy` in [0, MAX_ENERGY] over energy.RAMP_S: 0 holds the joints at the rest
+        pose, 1 is the motion as generated, above 1 larger (GesturecastError outside the range)."""
+        self._energy.set(energy)
+
+    def apply_energy(self, features: np.ndarray) -> None:
+        """One frame of the energy ramp on this frame's raw pose features (D,), in place, before they are decoded."""
+        self._energy_scaler.apply(features, self._energy.step())
 
     def push(self, samples: np.ndarray) -> list[Pose]:
         """Feed 16 kHz mono float samples (any length); returns the poses that became complete."""
@@ -358,11 +380,15 @@ class StreamingGenerator:
 
     def _rest_pose(self) -> Pose:
         """What a stream paused before its first frame holds: the initial (rest) pose at the origin."""
-        features = self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
+        features = self._rest_features()
         rotation, position = quat_identity((1,)), np.zeros((1, 3))
         transforms = pose_transforms(features[None], self.model.layout, self.model.skeleton, rotation, position)
         _read_only(features, rotation, position, *transforms)
         return self.finish_pose(-1, features, rotation[0], position[0], *(t[0] for t in transforms), SILENCE_DBFS)
+
+    def _rest_features(self) -> np.ndarray:
+        """The model's rest pose as raw (denormalised) pose features (D,), a new array."""
+        return self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
 
     def decode(self, index: int, y: torch.Tensor, level: float) -> Pose:
         """The Pose of frame `index` from the model's normalised output y (D,) (advancing the root), or

@@ -13,6 +13,8 @@ OSC_PORT = 9000
 VMC_PORT = 39539
 #: WebSocket server (and browser viewer) port.
 WS_PORT = 8765
+#: UDP port the OSC control input (`--control-osc`) listens on.
+CONTROL_OSC_PORT = 9001
 #: Default port of each transport, by its flag name.
 DEFAULT_PORTS: dict[str, int] = {"osc": OSC_PORT, "vmc": VMC_PORT, "ws": WS_PORT}
 #: Environment variable read for the WebSocket token when --token is not given (keeps it out of the process list).

@@ -13,8 +13,11 @@ Any other client gets exactly the GCF1 hello and frames, as before the face exis
 Control messages (JSON text from a client, at most 4096 bytes):
     {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
     {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
+    {"type": "energy", "value": 0..1.5}      {"type": "mouth_gain", "value": 0..2}
 A style or blend names one of the hello's styles; any other name is refused with {"type": "error", "message": str}
-to that client alone (a name is never a file path: the server opens no file on a client's behalf).
+to that client alone (a name is never a file path: the server opens no file on a client's behalf). Energy scales
+the gestures about the rest pose (0: still, 1: as generated); mouth_gain multiplies the mouth's opening and visemes.
+A value out of its range is refused with the same error message.
 """
 
 from __future__ import annotations
@@ -35,7 +38,11 @@ MAX_CONTROL_BYTES = 4096
 MAX_NAME_LENGTH = 128
 MAX_SEED = 2**63 - 1
 MAX_TEMPERATURE = 10.0
+MAX_ENERGY = 1.5
+MAX_MOUTH_GAIN = 2.0
 MAX_BRACKETS = 32  # '[' and '{' in one control message, names included
+#: The control types a client may send, in the order the hello lists them.
+CONTROL_TYPES = ("style", "blend", "variation", "pause", "energy", "mouth_gain")
 
 
 class ProtocolError(ValueError):
@@ -72,7 +79,21 @@ class PauseControl:
     paused: bool
 
 
-Control = StyleControl | BlendControl | VariationControl | PauseControl
+@dataclass(frozen=True)
+class EnergyControl:
+    """Scale the gestures about the rest pose by `value` in [0, MAX_ENERGY] (ramped by the generator)."""
+
+    value: float
+
+
+@dataclass(frozen=True)
+class MouthGainControl:
+    """Multiply the mouth's opening and visemes by `value` in [0, MAX_MOUTH_GAIN]."""
+
+    value: float
+
+
+Control = StyleControl | BlendControl | VariationControl | PauseControl | EnergyControl | MouthGainControl
 
 
 @dataclass(frozen=True)
@@ -145,7 +166,7 @@ def hello_message(info: StreamInfo, face: bool = False) -> str:
             "styles": list(info.styles),
             "humanoid_bones": list(info.humanoid_bones),
             "binary": binary_layout(info, face),
-            "controls": ["style", "blend", "variation", "pause"],
+            "controls": list(CONTROL_TYPES),
             **extra,
         },
         allow_nan=False,
@@ -222,7 +243,7 @@ def parse_control(text: str | bytes) -> Control | None:
         return None
     message = _load_json(text)
     kind = message.get("type")
-    builders = {"style": _style, "blend": _blend, "variation": _variation, "pause": _pause}
+    builders = dict(zip(CONTROL_TYPES, (_style, _blend, _variation, _pause, _energy, _mouth_gain)))
     if not isinstance(kind, str) or kind not in builders:
         raise ProtocolError(f"unknown control type {kind!r}; expected one of {', '.join(builders)}")
     return builders[kind](message)
@@ -263,11 +284,11 @@ def _name(message: dict[str, object]) -> str:
     return name
 
 
-def _number(message: dict[str, object], key: str, low: float, high: float) -> float:
-    """A finite number (not a bool) within [low, high]."""
+def _number(message: dict[str, object], key: str, low: float, high: float, label: str | None = None) -> float:
+    """A finite number (not a bool) within [low, high]; the error names it `label` (default: `key`)."""
     value = message[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
-        raise ProtocolError(f"{key} must be a number in [{low}, {high}]")  # NaN fails the range test too
+        raise ProtocolError(f"{label or key} must be a number in [{low}, {high}]")  # NaN fails the range test too
     return float(value)
 
 
@@ -299,3 +320,15 @@ def _pause(message: dict[str, object]) -> PauseControl:
     if not isinstance(paused, bool):
         raise ProtocolError("paused must be true or false")
     return PauseControl(paused)
+
+
+def _energy(message: dict[str, object]) -> EnergyControl:
+    """{"type": "energy", "value": number in [0, MAX_ENERGY]}."""
+    _check_keys(message, {"value"})
+    return EnergyControl(_number(message, "value", 0.0, MAX_ENERGY, "energy value"))
+
+
+def _mouth_gain(message: dict[str, object]) -> MouthGainControl:
+    """{"type": "mouth_gain", "value": number in [0, MAX_MOUTH_GAIN]}."""
+    _check_keys(message, {"value"})
+    return MouthGainControl(_number(message, "value", 0.0, MAX_MOUTH_GAIN, "mouth_gain value"))

@@ -11,7 +11,8 @@ present it (`?token=` or `Authorization: Bearer`) or is refused with 401/403 bef
 completes. Browsers are held to the same origin (a page served by this server) and, on loopback, to
 a loopback Host header (no DNS rebinding). Control messages are rate-limited per client, and at most
 `max_clients` connect at once (later ones get 503 until one leaves). A style or blend control must name one of
-the hello's styles; any other name is refused with an error message to that client alone, never passed on.
+the hello's styles; any other name, and a malformed control or a value out of its range, is refused with an error
+message to that client alone (the first few of each client's refusals), never passed on.
 Given an audio sink, the path /audio takes an agent's speech as PCM (ws_audio.py), with the same access rules.
 """
 
@@ -365,8 +366,9 @@ class WebSocketServer:
             control = parse_control(message)
         except ProtocolError as exc:
             client.stats.controls_rejected += 1
-            if client.stats.controls_rejected <= LOGGED_REJECTIONS:
+            if client.stats.controls_rejected <= LOGGED_REJECTIONS:  # a flood is logged and answered a few times
                 log.warning("ignored control message from %s: %s", client.stats.address, exc)
+                self._tell(client, f"refused control: {exc}")
             return
         if control is None or self._on_control is None:
             return

@@ -1,0 +1,69 @@
+"""`gesturecast stream --energy F --mouth-gain F --control-osc PORT`: values out of range, a busy control port and the
+controls beside --avatars or --no-face are one line and exit code 2, no traceback; good values stream and reach the
+generator and the face."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from gesturecast.stream.cli import main
+from gesturecast.stream.live.session import SessionOptions, build_engine
+from helpers.data import ARCTIC
+
+WAV = str(ARCTIC[0])
+
+
+def _one_line_error(argv: list[str], capsys: pytest.CaptureFixture[str], expected: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and expected in err, err
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--energy", "1.6"], "--energy must be a number from 0 to 1.5, got 1.6"),
+        (["--energy", "-0.1"], "--energy must be a number from 0 to 1.5, got -0.1"),
+        (["--energy", "nan"], "--energy must be a number from 0 to 1.5, got nan"),
+        (["--mouth-gain", "2.5"], "--mouth-gain must be a number from 0 to 2, got 2.5"),
+        (["--mouth-gain", "inf"], "--mouth-gain must be a number from 0 to 2, got inf"),
+        (["--mouth-gain", "1.5", "--no-face"], "--mouth-gain scales the face: it cannot go with --no-face"),
+        (["--control-osc", "70000"], "'70000': port 70000 is outside 1..65535"),
+    ],
+)
+def test_bad_values_are_one_line(flags: list[str], expected: str, capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_error(["stream", "--wav", WAV, "--fast", "--duration", "0.2", *flags], capsys, expected)
+
+
+def test_a_busy_control_port_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        expected = f"--control-osc: cannot listen on udp://127.0.0.1:{port}: the port is in use"
+        _one_line_error(["stream", "--wav", WAV, "--fast", "--control-osc", str(port)], capsys, expected)
+
+
+def test_the_controls_do_not_go_with_avatars(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    avatars = tmp_path / "avatars.toml"
+    avatars.write_text("", encoding="utf-8")
+    expected = "--energy is for one stream: it does not go with --avatars"
+    _one_line_error(["stream", "--avatars", str(avatars), "--energy", "0.5"], capsys, expected)
+
+
+def test_a_bad_value_in_a_subprocess_prints_no_traceback() -> None:
+    command = [sys.executable, "-m", "gesturecast.stream.cli", "stream", "--wav", WAV, "--energy", "9"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip() == "gesturecast stream: error: --energy must be a number from 0 to 1.5, got 9.0"
+
+
+def test_good_values_reach_the_generator_and_the_face(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["stream", "--wav", WAV, "--fast", "--duration", "0.3", "--energy", "0", "--mouth-gain", "2"]) == 0
+    assert "streamed" in capsys.readouterr().out
+    engine, _ = build_engine(SessionOptions(wav=WAV, fast=True, energy=0.25, mouth_gain=0.5, static_dir=None), None)
+    engine.close()
+    assert engine.generator.energy == 0.25 and engine.face.mouth_gain == 0.5
