@@ -78,6 +78,11 @@ def format_table(report: dict[str, Any]) -> str:
         f"stability: {stab['minutes']:.0f} min closed loop x {stab['streams']} styles: finite {stab['finite']}, "
         f"minute 1 vs {compared}: Hellinger {fmt(stab['hellinger_first_same_audio'], 3)} (target <= "
         f"{TARGET_STABILITY}); vs the last minute {fmt(stab['hellinger_first_last'], 3)}"
+        + (
+            ""
+            if stab["hellinger_between_seeds"] is None
+            else f"; two seeds' minute 1 (no drift) {fmt(stab['hellinger_between_seeds'], 3)}"
+        )
     )
     proj = report["style_projection"]
     lines.append(

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from gesturecast.model.core.progress import Progress
-from gesturecast.model.evaluation.decoding import batch_choices, hand_indices, root_positions
+from gesturecast.model.evaluation.decoding import batch_choices, generate_batch, hand_indices, root_positions
 from gesturecast.model.evaluation.metrics import SPEED_EDGES, hellinger, joint_speed, speed_histogram
 from gesturecast.model.evaluation.split import EvalTake
 from gesturecast.model.evaluation.targets import TARGET_STABILITY
@@ -55,6 +55,30 @@ def matching_minute(whole: int, loop: int) -> int | None:
     return (whole - 1) // loop * loop if loop > 0 and whole > loop else None
 
 
+def _histograms(model: PretrainedModel, features: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """The hand-speed histogram of each stream's raw pose features (T, D)."""
+    hands = hand_indices(model)
+    return [
+        speed_histogram(joint_speed(root_positions(model, f)[:, hands], model.fps).ravel(), SPEED_EDGES)
+        for f in features
+    ]
+
+
+def seed_floor(
+    model: PretrainedModel, first_minute: np.ndarray, embeddings: torch.Tensor, histograms: np.ndarray
+) -> float | None:
+    """The largest Hellinger distance between each stream's first-minute hand-speed histogram (`histograms`, seeds
+    0 .. B-1) and that of the same minute drawn with other seeds (B .. 2B-1): what two draws of the choices differ
+    by on the same audio with no drift at all, the floor of the drift figure for a model with a choice latent
+    (None without one)."""
+    streams = embeddings.shape[0]
+    if model.choice_schedule(0) is None:
+        return None
+    other = generate_batch(model, [first_minute] * streams, embeddings, seeds=range(streams, 2 * streams))
+    raw = [np.nan_to_num(f, nan=0.0, posinf=0.0, neginf=0.0) for f in other]
+    return max(hellinger(a, b) for a, b in zip(histograms, _histograms(model, raw)))
+
+
 def stability(
     model: PretrainedModel,
     audio: Sequence[np.ndarray],
@@ -72,7 +96,8 @@ def stability(
     frames = max(minute, int(round(minutes * minute)))
     streams = embeddings.shape[0]
     loop = loop_periods(audio, frames, minute)  # minutes before the audio repeats (0: under a minute of it)
-    feats = model.audio_features(looped_features(audio, frames, minute))
+    looped = looped_features(audio, frames, minute)
+    feats = model.audio_features(looped)
     speeds: list[np.ndarray] = []
     histograms: list[np.ndarray] = []
     peak = torch.zeros(())
@@ -99,6 +124,7 @@ def stability(
                     progress.update()
     if progress:
         progress.close()
+    floor = seed_floor(model, looped[:minute], embeddings, histograms[0])
     matching = matching_minute(frames // minute, loop)
     same = len(histograms) - 1 if matching is None else matching
     distances = [hellinger(a, b) for a, b in zip(histograms[0], histograms[same])]
@@ -114,6 +140,7 @@ def stability(
         "same_audio": matching is not None,
         "hellinger_first_same_audio": max(distances),
         "hellinger_first_last": max(literal),
+        "hellinger_between_seeds": floor,
         "hellinger_per_stream": distances,
         "hand_speed_per_minute": np.stack(speeds).T.tolist(),
         "first_minute_histogram": histograms[0].tolist(),

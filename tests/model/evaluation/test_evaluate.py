@@ -130,6 +130,8 @@ def test_evaluate_quick_end_to_end(tiny_split, capsys):
     assert set(report["timing"]["all"]) == TIMING_KEYS and set(report["timing"]["held_out"]) == TIMING_KEYS
     assert report["diversity"]["variations"] == 3 and report["diversity"]["takes"] == 4
     assert report["stability"]["minutes"] == pytest.approx(1.0) and report["stability"]["finite"] is True
+    assert report["stability"]["hellinger_between_seeds"] > 0  # the default config draws choices: seeds differ
+    assert "two seeds' minute 1 (no drift)" in printed
     assert len(report["style_projection"]["points"]) == 6
     assert report["real_speech"]["files"] == ["clip.wav"] and report["real_speech"]["ratio"] > 0
     assert set(report["targets"]) == {
