@@ -1,9 +1,11 @@
-// The viewer page: connects to the server that served it (or ?ws=URL), draws the streamed skeleton,
-// shows the live figures and sends the style controls. window.__gesturecast exposes its state to tests.
+// The viewer page: connects to the server that served it (or ?ws=URL), asking for the face, draws the
+// streamed skeleton, shows the live figures and the face's values, and sends the style controls.
+// window.__gesturecast exposes its state to tests.
 
 import { OrbitCamera } from "./camera.js";
 import { StreamConnection } from "./connection.js";
 import { StylePanel } from "./controls.js";
+import { FaceReadout } from "./face-readout.js";
 import { SkeletonView } from "./skeleton-view.js";
 import { FrameStats } from "./stats.js";
 
@@ -13,11 +15,13 @@ const LEVEL_FLOOR_DB = -60;
 const $ = (id) => document.getElementById(id);
 
 /** The WebSocket URL: ?ws=URL when given, else the host and port this page came from; a ?token= of the
- *  page's own URL is passed on (a server started with --token refuses clients without it). */
+ *  page's own URL is passed on (a server started with --token refuses clients without it), and face=1 asks
+ *  for the face (GCF2 frames; a stream without one sends GCF1 frames all the same). */
 export function socketUrl(location) {
   const query = new URLSearchParams(location.search);
   const url = new URL(query.get("ws") || `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/`);
   if (query.get("token") && !url.searchParams.has("token")) url.searchParams.set("token", query.get("token"));
+  if (!url.searchParams.has("face")) url.searchParams.set("face", "1");
   return url.href;
 }
 
@@ -41,6 +45,7 @@ function describeLevel(db) {
 const camera = new OrbitCamera();
 const view = new SkeletonView($("grid"), $("view"), camera);
 const stats = new FrameStats();
+const face = new FaceReadout($("face"), $("face-bars"));
 const state = { hello: null, frame: null, connected: false, status: "connecting", style: "", framed: false, lastRoot: null };
 const panel = new StylePanel(
   {
@@ -59,6 +64,7 @@ const connection = new StreamConnection(socketUrl(window.location), {
     stats.reset();
     view.setSkeleton(hello);
     panel.setStyles(hello.styles);
+    face.setChannels(hello.face);
     $("skeleton-info").textContent = `${hello.jointNames.length} joints, ${hello.humanoidBones.length} humanoid, ${hello.fps} fps`;
     overlays.forEach((overlay) => overlay.setStream(hello));
   },
@@ -113,6 +119,7 @@ function updatePanel() {
 function render() {
   const drawSkeleton = $("show-skeleton").checked;
   view.draw(state.frame, drawSkeleton);
+  face.show(state.frame);
   overlays.forEach((overlay) => overlay.render(state.frame, camera));
   requestAnimationFrame(render);
 }
@@ -194,4 +201,4 @@ setInterval(updatePanel, PANEL_INTERVAL_MS);
 requestAnimationFrame(render);
 connection.open();
 
-window.__gesturecast = { state, stats, camera, view, connection, overlays, reframe, get avatar() { return avatar; } };
+window.__gesturecast = { state, stats, camera, view, face, connection, overlays, reframe, get avatar() { return avatar; } };

@@ -1,8 +1,11 @@
 // The gesturecast WebSocket protocol, read side: the JSON hello and the little-endian binary frames
 // (layout in stream/wire/ws_protocol.py: 24-byte header, then float32 root, joint rotations and positions,
-// humanoid rotations). Pure functions, no DOM, so they can be reasoned about (and tested) alone.
+// humanoid rotations; a client that asked for the face with ?face=1 gets GCF2 frames, the same followed by
+// the face's expression values, named by the hello's "face"). Pure functions, no DOM, so they can be
+// reasoned about (and tested) alone.
 
 export const MAGIC = "GCF1";
+export const FACE_MAGIC = "GCF2"; // a GCF1 frame followed by float32 face values in [0, 1]
 export const HEADER_BYTES = 24;
 export const PROTOCOL_VERSION = 1;
 
@@ -18,7 +21,11 @@ export function parseHello(text) {
   hello.parents.forEach((parent, index) => {
     if (!(parent >= -1 && parent < index)) throw new Error(`hello: joint ${index} has parent ${parent}`);
   });
-  if (hello.binary.magic !== MAGIC || hello.binary.endianness !== "little") throw new Error("hello: unknown binary layout");
+  if (![MAGIC, FACE_MAGIC].includes(hello.binary.magic) || hello.binary.endianness !== "little") {
+    throw new Error("hello: unknown binary layout");
+  }
+  const face = hello.binary.magic === FACE_MAGIC ? hello.face : [];
+  if (!Array.isArray(face) || !face.every((name) => typeof name === "string")) throw new Error("hello: face is not a list of names");
   return {
     jointNames: hello.joint_names,
     parents: Int32Array.from(hello.parents),
@@ -29,6 +36,7 @@ export function parseHello(text) {
     styles: hello.styles ?? [],
     humanoidBones: hello.humanoid_bones ?? [],
     controls: hello.controls ?? [],
+    face, // expression names (VRM 1.0) of the values each frame carries; empty for GCF1 frames
     frameBytes: hello.binary.frame_bytes,
   };
 }
@@ -45,19 +53,21 @@ function bodyFloats(buffer, count) {
   return Float32Array.from({ length: count }, (_, i) => view.getFloat32(i * 4, true));
 }
 
-/** Decode one binary frame (an ArrayBuffer); throws on a wrong magic or length. Quaternions stay w,x,y,z. */
-export function decodeFrame(buffer) {
+/** Decode one binary frame (an ArrayBuffer): GCF2 with `faceCount` face values when that (the length of the
+ *  hello's face) is not 0, else GCF1; throws on a wrong magic or length. Quaternions stay w,x,y,z. */
+export function decodeFrame(buffer, faceCount = 0) {
   if (buffer.byteLength < HEADER_BYTES) throw new Error(`frame of ${buffer.byteLength} bytes is shorter than its header`);
   const view = new DataView(buffer);
   const magic = String.fromCharCode(...new Uint8Array(buffer, 0, 4));
-  if (magic !== MAGIC) throw new Error(`bad frame magic ${JSON.stringify(magic)}`);
+  if (magic !== (faceCount ? FACE_MAGIC : MAGIC)) throw new Error(`bad frame magic ${JSON.stringify(magic)}`);
   const joints = view.getUint16(16, true);
   const humanoid = view.getUint16(18, true);
-  if (buffer.byteLength !== frameSize(joints, humanoid)) {
-    throw new Error(`frame of ${buffer.byteLength} bytes, expected ${frameSize(joints, humanoid)}`);
-  }
-  const values = bodyFloats(buffer, 7 + 7 * joints + 4 * humanoid);
-  const ends = [3, 7, 7 + 4 * joints, 7 + 7 * joints, 7 + 7 * joints + 4 * humanoid];
+  const expected = frameSize(joints, humanoid) + 4 * faceCount;
+  if (buffer.byteLength !== expected) throw new Error(`frame of ${buffer.byteLength} bytes, expected ${expected}`);
+  const ends = []; // where each part of the body ends, in floats
+  let end = 0;
+  for (const count of [3, 4, 4 * joints, 3 * joints, 4 * humanoid, faceCount]) ends.push((end += count));
+  const values = bodyFloats(buffer, ends[5]);
   return {
     index: view.getUint32(4, true),
     time: view.getFloat64(8, true),
@@ -69,6 +79,7 @@ export function decodeFrame(buffer) {
     localRotations: values.subarray(ends[1], ends[2]),
     worldPositions: values.subarray(ends[2], ends[3]),
     humanoidRotations: values.subarray(ends[3], ends[4]),
+    face: values.subarray(ends[4], ends[5]), // empty without a face
   };
 }
 

@@ -14,6 +14,11 @@
 // way (conjugated by 180° about Y: x and z negate).
 // Unity's thumb names are shifted against VRM 1.0's (which three-vrm uses for both versions):
 // ThumbProximal -> thumbMetacarpal, ThumbIntermediate -> thumbProximal, ThumbDistal -> thumbDistal.
+// The face (a stream's GCF2 frames) drives the avatar's expressions, named as VRM 1.0 names them; three-vrm's
+// loader gives a VRM 0.x model's preset blend shapes (a, i, u, e, o, blink, lookup...) those names too, and a
+// 0.x group left without a preset but named like one (A, Blink...) is found by that name. Each received frame
+// sets every value the avatar has an expression for (names it lacks, e.g. mouthOpen, are skipped), and
+// vrm.update() applies them to the morph targets.
 
 import { pointsExtent } from "./camera.js";
 
@@ -21,6 +26,11 @@ const VENDOR = "./vendor/three-vrm.js";
 const THUMB_NAMES = { Proximal: "Metacarpal", Intermediate: "Proximal", Distal: "Distal" };
 const SIDES = ["left", "right"];
 const MIN_BONE_LENGTH = 1e-6; // metres: shorter bones keep their parent's calibration
+// VRM 0.x blend shape names of the stream's expressions (as VMC receivers know them).
+const VRM0_NAMES = {
+  aa: "A", ih: "I", ou: "U", ee: "E", oh: "O", blink: "Blink",
+  lookUp: "LookUp", lookDown: "LookDown", lookLeft: "LookLeft", lookRight: "LookRight",
+};
 
 /** three-vrm's (VRM 1.0) bone name for a Unity HumanBodyBones name: lowerCamelCase, thumbs shifted. */
 export function vrmBoneName(unityName) {
@@ -145,7 +155,10 @@ export class VrmPreview {
     this.restBox = null; // the avatar's box in its rest pose, in the root's frame: {low, high}
     this.plan = []; // HUMANOID_TREE with each bone's stream index, normalized node and parent in the avatar
     this.targets = []; // the avatar's bones the stream drives: {index, node}
+    this.expressions = []; // the avatar's expressions the face drives: {index (in the frame's face), name}
     this.framesApplied = 0;
+    this.faceFrame = null; // the last frame whose face was applied
+    this.faceFramesApplied = 0;
     this.framePending = false; // fit the orbit camera to the avatar at the next render
     this.boxInView = () => this.worldBox(); // kept in view by the orbit camera's framing
   }
@@ -176,11 +189,15 @@ export class VrmPreview {
     this.framePending = true;
     this.plan = [];
     this.targets = [];
+    this.expressions = [];
+    this.faceFrame = null;
+    this.faceFramesApplied = 0;
     if (this.hello) this.setStream(this.hello);
     const title = vrm.meta?.name ?? vrm.meta?.title ?? "avatar";
     const off = this.restPoseAngle();
     const pose = off > 2 ? `, rest pose up to ${off.toFixed(0)}° off T-pose, calibrated` : "";
-    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven${pose})`;
+    const face = this.expressions.length ? `, ${this.expressions.length} expressions` : "";
+    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven${face}${pose})`;
   }
 
   /** The box around the avatar's meshes and bones (in the frame of vrm.scene's parent), in its rest pose. */
@@ -218,12 +235,14 @@ export class VrmPreview {
     return this.vrm ? this.vrm.meta?.metaVersion ?? "1" : null;
   }
 
-  /** Map the stream's humanoid bones (from the hello) onto the avatar's normalized bones. */
+  /** Map the stream's humanoid bones (from the hello) onto the avatar's normalized bones, and its face
+   *  channels onto the avatar's expressions (the previous stream's expressions are reset first). */
   setStream(hello) {
     this.hello = hello;
     this.plan = [];
     this.targets = [];
     if (!this.vrm) return;
+    this.mapExpressions(hello.face);
     const streamed = new Map(hello.humanoidBones.map((unityName, index) => [vrmBoneName(unityName), index]));
     const parentOf = Object.fromEntries(HUMANOID_TREE);
     for (const [bone, parent] of HUMANOID_TREE) {
@@ -234,6 +253,27 @@ export class VrmPreview {
       this.plan.push({ bone, parent, index, node, avatarParent, inverse: qconj(this.calibration[bone]) });
       if (node && index >= 0) this.targets.push({ index, node });
     }
+  }
+
+  /** The stream's face channels (VRM 1.0 names) that the avatar has an expression for, under its name. */
+  mapExpressions(names) {
+    const manager = this.vrm.expressionManager;
+    this.expressions.forEach(({ name }) => manager.setValue(name, 0));
+    this.expressions = [];
+    this.faceFrame = null;
+    if (!manager) return;
+    names.forEach((channel, index) => {
+      const name = [channel, VRM0_NAMES[channel]].find((candidate) => candidate && manager.getExpression(candidate));
+      if (name) this.expressions.push({ index, name });
+    });
+  }
+
+  /** Set the avatar's expressions to a frame's face values, once per received frame. */
+  applyFace(frame) {
+    if (frame === this.faceFrame || frame.face.length === 0) return;
+    for (const { index, name } of this.expressions) this.vrm.expressionManager.setValue(name, frame.face[index]);
+    this.faceFrame = frame;
+    this.faceFramesApplied += 1;
   }
 
   /** Pose the avatar as in `frame`: root transform, then every normalized bone's local rotation. */
@@ -269,6 +309,7 @@ export class VrmPreview {
       this.renderer.setSize(width, height, false);
     }
     if (this.vrm && frame && this.plan.length) this.applyFrame(frame);
+    if (this.vrm && frame && this.expressions.length) this.applyFace(frame);
     if (this.vrm) this.vrm.update(this.clock.getDelta());
     if (this.vrm && this.framePending) {
       this.framePending = false;
@@ -335,6 +376,22 @@ export class VrmPreview {
   normalizedQuaternion(name) {
     const node = this.vrm?.humanoid.getNormalizedBoneNode(name);
     return node ? node.quaternion.toArray() : null;
+  }
+
+  /** For tests: the value of the avatar's expression `name` (as set from the face), or null without one. */
+  expressionValue(name) {
+    const manager = this.vrm?.expressionManager;
+    return manager?.getExpression(name) ? manager.getValue(name) : null;
+  }
+
+  /** For tests: the morph target influences of the mesh at the avatar's node `name` (its glTF node name, or
+   *  the first mesh below it: a node of several primitives loads as a group), or null. */
+  morphInfluences(name) {
+    let mesh = null;
+    this.vrm?.scene.getObjectByName(name)?.traverse((object) => {
+      if (!mesh && object.morphTargetInfluences) mesh = object;
+    });
+    return mesh ? Array.from(mesh.morphTargetInfluences) : null;
   }
 
   /** For tests: the [x, y, z, w] rest calibration C(b) of a bone (three-vrm name), or null. */

@@ -4,7 +4,6 @@ humanoid rotations and skeleton, framed in view; and the vendored three-vrm bund
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import threading
@@ -12,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from vrm_builder import AVATAR, baked_pose, build_vrm, scaled, vrm_name
 
 from helpers.browser import Browser
 
@@ -24,38 +24,6 @@ SCREENSHOTS = {
 
 # ---------------------------------------------------------------- the VRM preview, on a known pose
 
-# A small humanoid in the T-pose of VRM 1.0 (character faces +Z, its left on +X), metres: bone, parent, offset.
-AVATAR: tuple[tuple[str, str | None, tuple[float, float, float]], ...] = (
-    ("Hips", None, (0.0, 0.95, 0.0)),
-    ("Spine", "Hips", (0.0, 0.1, 0.0)),
-    ("Chest", "Spine", (0.0, 0.12, 0.0)),
-    ("UpperChest", "Chest", (0.0, 0.12, 0.0)),
-    ("Neck", "UpperChest", (0.0, 0.12, 0.0)),
-    ("Head", "Neck", (0.0, 0.1, 0.0)),
-    *(
-        (f"{side}{name}", f"{side}{parent}" if parent != "UpperChest" else parent, (sign * x, y, z))
-        for side, sign in (("Left", 1.0), ("Right", -1.0))
-        for name, parent, (x, y, z) in (
-            ("Shoulder", "UpperChest", (0.04, 0.08, 0.0)),
-            ("UpperArm", "Shoulder", (0.1, 0.0, 0.0)),
-            ("LowerArm", "UpperArm", (0.26, 0.0, 0.0)),
-            ("Hand", "LowerArm", (0.24, 0.0, 0.0)),
-            ("ThumbProximal", "Hand", (0.02, 0.0, 0.02)),
-            ("ThumbIntermediate", "ThumbProximal", (0.03, 0.0, 0.01)),
-            ("ThumbDistal", "ThumbIntermediate", (0.025, 0.0, 0.0)),
-        )
-    ),
-    *(
-        (f"{side}{name}", f"{side}{parent}" if parent != "Hips" else parent, (sign * x, y, z))
-        for side, sign in (("Left", 1.0), ("Right", -1.0))
-        for name, parent, (x, y, z) in (
-            ("UpperLeg", "Hips", (0.09, -0.05, 0.0)),
-            ("LowerLeg", "UpperLeg", (0.0, -0.42, 0.0)),
-            ("Foot", "LowerLeg", (0.0, -0.42, 0.0)),
-            ("Toes", "Foot", (0.0, -0.05, 0.12)),
-        )
-    ),
-)
 # The known pose: local rotations (axis, degrees) of some bones, the rest at identity, and the root.
 POSE = {
     "Spine": ((1, 0, 0), 12.0),
@@ -86,188 +54,6 @@ def axis_angle(axis: tuple[float, ...], degrees: float) -> np.ndarray:
 
     direction = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     return np.asarray(quat_from_axis_angle(direction, np.radians(degrees)), dtype=float)
-
-
-def vrm_name(unity: str, version: str) -> str:
-    """The bone's name in a VRM file: lowerCamelCase; VRM 1.0 shifts the thumb names (Proximal -> Metacarpal...)."""
-    if version == "1.0" and "Thumb" in unity:
-        for old, new in (("Proximal", "Metacarpal"), ("Intermediate", "Proximal")):
-            if unity.endswith(old):
-                unity = unity[: -len(old)] + new
-                break
-    return unity[0].lower() + unity[1:]
-
-
-Avatar = tuple[tuple[str, str | None, tuple[float, float, float]], ...]
-# Mesh colours (RGBA) by side: the avatar's left, right and middle.
-COLOURS = {"Left": (0.25, 0.55, 0.95, 1.0), "Right": (0.95, 0.6, 0.2, 1.0), "": (0.8, 0.8, 0.82, 1.0)}
-
-
-def segment_box(end: np.ndarray, radius: float) -> np.ndarray:
-    """The 8 corners (8, 3) of a square box of half-width `radius` from the origin to `end`."""
-    along = end / np.linalg.norm(end)
-    side = np.cross(along, (0.0, 0.0, 1.0) if abs(along[2]) < 0.9 else (1.0, 0.0, 0.0))
-    side /= np.linalg.norm(side)
-    other = np.cross(along, side)
-    return np.array(
-        [t * end + a * radius * side + b * radius * other for t in (0.0, 1.0) for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
-    )
-
-
-BOX_TRIANGLES = np.array(
-    [
-        [0, 1, 3],
-        [0, 3, 2],
-        [4, 6, 7],
-        [4, 7, 5],
-        [0, 4, 5],
-        [0, 5, 1],
-        [2, 3, 7],
-        [2, 7, 6],
-        [0, 2, 6],
-        [0, 6, 4],
-        [1, 5, 7],
-        [1, 7, 3],
-    ],
-    dtype=np.uint16,
-)
-
-
-def build_vrm(
-    version: str, avatar: Avatar = AVATAR, node_rotations: dict[str, np.ndarray] | None = None, meshes: bool = False
-) -> bytes:
-    """A glTF 2.0 binary (.vrm) of `avatar` with the VRMC_vrm 1.0 or the VRM 0.x extension; nodes carry the
-    Unity names. `node_rotations` (w, x, y, z) go on the bones' nodes (offsets stay in each parent's frame).
-    VRM 0.x models face -Z, so their offsets (and rotations) are the avatar's turned 180 degrees about Y. With
-    `meshes`, every bone gets a box to each child (and the head a cube), rigidly attached, so the avatar shows."""
-    index = {bone: i for i, (bone, _, _) in enumerate(avatar)}
-    turn = np.array([1.0, 1.0, 1.0]) if version == "1.0" else np.array([-1.0, 1.0, -1.0])
-    nodes: list[dict[str, Any]] = [
-        {
-            "name": bone,
-            "translation": (np.asarray(offset) * turn).tolist(),
-            "children": [index[child] for child, parent, _ in avatar if parent == bone],
-        }
-        for bone, _, offset in avatar
-    ]
-    for bone, (w, x, y, z) in (node_rotations or {}).items():
-        nodes[index[bone]]["rotation"] = [x, y, z, w] if version == "1.0" else [-x, y, -z, w]
-    document: dict[str, Any] = {
-        "asset": {"version": "2.0", "generator": "gesturecast tests"},
-        "scene": 0,
-        "scenes": [{"nodes": [index["Hips"]]}],
-        "nodes": nodes,
-    }
-    binary = b""
-    if meshes:
-        document.update(
-            materials=[
-                {
-                    "name": name or "Middle",
-                    "pbrMetallicRoughness": {
-                        "baseColorFactor": list(colour),
-                        "metallicFactor": 0.0,
-                        "roughnessFactor": 0.8,
-                    },
-                }
-                for name, colour in COLOURS.items()
-            ],
-            meshes=[],
-            accessors=[],
-            bufferViews=[],
-        )
-        scale = float(np.linalg.norm(dict((b, o) for b, _, o in avatar)["Spine"])) / 0.1  # the avatar's size
-        pieces = [(bone, np.asarray(offset) * turn, 0.025 * scale) for child, bone, offset in avatar if bone]
-        pieces += [("Head", np.array([0.0, 0.22, 0.0]) * scale, 0.09 * scale)]
-        for bone, end, radius in pieces:
-            corners = segment_box(end, radius).astype(np.float32)
-            side = next((s for s in ("Left", "Right") if bone.startswith(s)), "")
-            for data, target in ((corners.tobytes(), 34962), (BOX_TRIANGLES.tobytes(), 34963)):
-                document["bufferViews"].append(
-                    {"buffer": 0, "byteOffset": len(binary), "byteLength": len(data), "target": target}
-                )
-                binary += data + b"\0" * (-len(data) % 4)
-            views = len(document["bufferViews"])
-            document["accessors"] += [
-                {
-                    "bufferView": views - 2,
-                    "componentType": 5126,
-                    "count": 8,
-                    "type": "VEC3",
-                    "min": corners.min(axis=0).tolist(),
-                    "max": corners.max(axis=0).tolist(),
-                },
-                {"bufferView": views - 1, "componentType": 5123, "count": BOX_TRIANGLES.size, "type": "SCALAR"},
-            ]
-            accessors = len(document["accessors"])
-            primitive = {
-                "attributes": {"POSITION": accessors - 2},
-                "indices": accessors - 1,
-                "material": list(COLOURS).index(side),
-            }
-            document["meshes"].append({"primitives": [primitive]})
-            nodes[index[bone]]["children"].append(len(nodes))
-            nodes.append({"name": f"{bone} mesh {len(document['meshes'])}", "mesh": len(document["meshes"]) - 1})
-        document["buffers"] = [{"byteLength": len(binary)}]
-    for node in nodes:
-        if "children" in node and not node["children"]:
-            del node["children"]
-    if version == "1.0":
-        extension = {
-            "VRMC_vrm": {
-                "specVersion": "1.0",
-                "meta": {
-                    "name": "gesturecast test avatar",
-                    "version": "1",
-                    "authors": ["gesturecast tests"],
-                    "licenseUrl": "https://vrm.dev/licenses/1.0/",
-                },
-                "humanoid": {
-                    "humanBones": {vrm_name(bone, version): {"node": i} for i, (bone, _, _) in enumerate(avatar)}
-                },
-            }
-        }
-    else:
-        extension = {
-            "VRM": {
-                "specVersion": "0.0",
-                "meta": {"title": "gesturecast test avatar", "version": "1", "author": "gesturecast tests"},
-                "humanoid": {
-                    "humanBones": [
-                        {"bone": vrm_name(bone, version), "node": i, "useDefaultValues": True}
-                        for i, (bone, _, _) in enumerate(avatar)
-                    ]
-                },
-            }
-        }
-    document.update(extensionsUsed=list(extension), extensions=extension)
-    payload = json.dumps(document).encode()
-    payload += b" " * (-len(payload) % 4)
-    chunks = len(payload).to_bytes(4, "little") + b"JSON" + payload
-    if binary:
-        chunks += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
-    return b"glTF" + (2).to_bytes(4, "little") + (12 + len(chunks)).to_bytes(4, "little") + chunks
-
-
-def baked_pose(avatar: Avatar, rotations: dict[str, np.ndarray]) -> Avatar:
-    """`avatar` with a pose baked into its offsets: the same bones, rest positions posed by `rotations`
-    (local, w x y z), no node rotations (as exporters write an A-pose)."""
-    from gesturecast.model.geometry.rotations import quat_apply, quat_mul
-
-    identity = np.array([1.0, 0.0, 0.0, 0.0])
-    world: dict[str | None, np.ndarray] = {None: identity}
-    position: dict[str | None, np.ndarray] = {None: np.zeros(3)}
-    baked = []
-    for bone, parent, offset in avatar:
-        position[bone] = position[parent] + quat_apply(world[parent], np.asarray(offset, dtype=float))
-        world[bone] = quat_mul(world[parent], rotations.get(bone, identity))
-        baked.append((bone, parent, tuple((position[bone] - position[parent]).tolist())))
-    return tuple(baked)
-
-
-def scaled(avatar: Avatar, factor: float) -> Avatar:
-    """`avatar` `factor` times as tall."""
-    return tuple((bone, parent, tuple(factor * v for v in offset)) for bone, parent, offset in avatar)
 
 
 # Arms 45 degrees down from the T-pose, legs a little apart: an A-pose.
@@ -363,6 +149,9 @@ def test_vrm_preview_follows_the_humanoid_rotations(browser: Browser, tmp_path: 
     with WebSocketServer("127.0.0.1", 0, info=info, static_dir=packaged_viewer()) as server, Publishing(server, frame):
         browser.open(f"http://127.0.0.1:{server.port}/")
         browser.wait_for("window.__gesturecast && window.__gesturecast.state.frame !== null", timeout=20)
+        # A stream without a face (as `--no-face`): the viewer asked for one, gets GCF1 frames, shows no readout.
+        assert browser.js("window.__gesturecast.state.hello.face") == []
+        assert browser.js("document.getElementById('face').hidden") is True
         for version, label in (("1.0", "VRM 1.0"), ("0.0", "VRM 0.x")):
             path = tmp_path / f"avatar-{version}.vrm"
             path.write_bytes(build_vrm(version))
@@ -400,6 +189,7 @@ def test_vrm_preview_follows_the_humanoid_rotations(browser: Browser, tmp_path: 
                 " g.camera.view(stage.clientWidth, stage.clientHeight).project(p).slice(0, 2)]; })()"
             )
             np.testing.assert_allclose(drawn[0], drawn[1], atol=0.5, err_msg="avatar and skeleton views disagree")
+        assert browser.js("window.__gesturecast.connection.badMessages") == 0
         assert browser.call("page_errors") == []
 
 
