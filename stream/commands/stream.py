@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         control_osc=args.control_osc,
         vmc_root=not args.no_vmc_root,
         face=not args.no_face,
+        listening=not args.no_listening,
+        fingers=not args.no_fingers,
         backend=args.backend,
         precision=args.precision,
         token=args.token or os.environ.get(TOKEN_VARIABLE),
@@ -106,6 +108,10 @@ def _run_avatars(args: argparse.Namespace) -> int:
     given = [flag for flag in SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
     if args.no_face:
         raise GesturecastError("--no-face is for one stream: with --avatars every avatar sends its face")
+    if args.no_listening:
+        raise GesturecastError("--no-listening is for one stream: with --avatars every avatar listens in silence")
+    if args.no_fingers:
+        raise GesturecastError("--no-fingers is for one stream: with --avatars every avatar moves its fingers")
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
     live = [flag for flag in SINGLE_STREAM_FLAGS if getattr(args, flag, None) is not None]
@@ -238,6 +244,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="send no face (visemes, blinks, gaze) on any wire nor beside --record: for receivers that do their "
         "own lip-sync",
+    )
+    p.add_argument(
+        "--no-fingers",
+        action="store_true",
+        help="VMC: send no finger bones (by default the fingers are posed from the arm motion: a relaxed curl, an "
+        "open palm when presenting, a looser curl on beats, sometimes pointing)",
+    )
+    p.add_argument(
+        "--no-listening",
+        action="store_true",
+        help="no listening state: by default, after 5 s of silence the avatar nods now and then and shifts its "
+        "weight, and leaves that within 0.3 s of speech",
     )
     p.add_argument(
         "--backend",

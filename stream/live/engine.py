@@ -22,6 +22,7 @@ from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.stream.live.face import LiveFace
 from gesturecast.stream.live.face_track import FaceTrack
+from gesturecast.stream.live.hands import FINGER_REST_OFFSETS, LiveHands
 from gesturecast.stream.live.recorder import BvhRecorder
 from gesturecast.stream.live.sources import AudioBlock, AudioSource
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
@@ -168,13 +169,15 @@ class Engine:
         face: LiveFace | None = None,
         face_track: FaceTrack | None = None,
         control_sources: Sequence[ControlSource] = (),
+        hands: LiveHands | None = None,
     ) -> None:
         """`status`: where the progress line and a recording failure go ("stderr": sys.stderr as it is when the
         engine is made); `progress`: whether the progress line is printed there (one avatar of many: not).
         `pace`: hold each frame until its slot on a steady 1/fps clock (real-time sources), see PACE_DELAY_S.
         `face`: computes each frame's face when `info` has face channels (default: a LiveFace of seed 0);
         `face_track`: records it beside the recording. `control_sources` are polled for controls with the inbox
-        (the engine closes them)."""
+        (the engine closes them). `hands`: poses each frame's fingers when `info` has procedural fingers (default:
+        LiveHands of seed 0 on the retargeter's arms)."""
         self.source, self.generator, self.info = source, generator, info
         self.publishers, self.retargeter, self.recorder = publishers, retargeter, recorder
         self.face = (face or LiveFace(generator.fps)) if info.face else None
@@ -189,6 +192,10 @@ class Engine:
         self.summary = RunSummary()
         if retargeter is not None:
             self.frame.humanoid_positions[:] = retargeter.rest_positions
+        self.hands = None
+        if info.fingers:
+            self.hands = hands or LiveHands.for_retargeter(retargeter, generator.fps)
+            self.frame.finger_positions[:] = FINGER_REST_OFFSETS
         self._in_root = np.zeros((len(generator.model.skeleton.names), 4))
         self._good: Pose | None = None  # the last finite pose published
         self.pace = pace
@@ -254,6 +261,8 @@ class Engine:
         frame.audio_level, frame.style = pose.audio_level, pose.style
         if self.face is not None:
             self.face.fill(pose.index, frame.face)
+        if self.hands is not None:
+            self.hands.fill(frame.world_positions, frame.finger_rotations)
         return frame
 
     def run(self, duration: float | None = None, stop: threading.Event | None = None) -> RunSummary:

@@ -13,6 +13,7 @@ from typing import Literal, TextIO
 from gesturecast.model.core.atomic import is_stream
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.expressions import FACE_NAMES
+from gesturecast.model.core.humanoid_bones import is_finger_bone
 from gesturecast.model.core.input_files import refuse_output_among_inputs
 from gesturecast.model.geometry.clip_retarget import covering_retargeter
 from gesturecast.model.geometry.retarget import Retargeter
@@ -23,6 +24,7 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.energy import check_energy
 from gesturecast.stream.live.engine import ControlInbox, ControlSource, Engine, Publisher
 from gesturecast.stream.live.face import LiveFace, check_mouth_gain
+from gesturecast.stream.live.hands import BODY_BONES, LiveHands
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from gesturecast.stream.wire.addresses import (
@@ -33,7 +35,7 @@ from gesturecast.stream.wire.addresses import (
     WS_PORT,
     parse_hostport,
 )
-from gesturecast.stream.wire.frame import StreamInfo
+from gesturecast.stream.wire.frame import FINGER_BONES, StreamInfo
 from gesturecast.stream.wire.ws_protocol import MAX_NAME_LENGTH
 
 VIEWER_PACKAGE = "gesturecast.web"
@@ -76,6 +78,8 @@ class SessionOptions:
     skeleton_map: str | None = None
     vmc_root: bool = True
     face: bool = True  # visemes, blinks and gaze on every wire and beside the recording (--no-face: none)
+    listening: bool = True  # nods and a weight shift after 5 s of silence (--no-listening: the model's output as is)
+    fingers: bool = True  # procedural finger bones over VMC (--no-fingers: the fingers stay at rest)
     style_dir: str | None = None  # BVH clips remote clients may switch to, by file stem
     energy: float = 1.0  # gesture amplitude about the rest pose (0: still, 1: as generated; a live control too)
     mouth_gain: float = 1.0  # multiplies the mouth's opening and visemes (a live control too)
@@ -176,10 +180,15 @@ class Endpoints:
 
 
 def stream_info(
-    model: PretrainedModel, retargeter: Retargeter | None, clips: tuple[str, ...] = (), face: bool = True
+    model: PretrainedModel,
+    retargeter: Retargeter | None,
+    clips: tuple[str, ...] = (),
+    face: bool = True,
+    fingers: bool = True,
 ) -> StreamInfo:
     """The stream description every receiver gets (metres); its styles, the model's and then `clips`, are the only
-    names a remote control may give; `face`: whether frames carry the face channels."""
+    names a remote control may give; `face`: whether frames carry the face channels; `fingers`: whether they carry
+    procedural fingers (only where the humanoid bones have none of their own)."""
     skeleton = model.skeleton
     scale = metres_per_unit(skeleton.units)
     return StreamInfo(
@@ -190,7 +199,16 @@ def stream_info(
         styles=tuple(model.styles) + clips,
         humanoid_bones=retargeter.bone_names if retargeter is not None else (),
         face=FACE_NAMES if face else (),
+        fingers=FINGER_BONES if fingers and has_procedural_fingers(retargeter) else (),
     )
+
+
+def has_procedural_fingers(retargeter: Retargeter | None) -> bool:
+    """Whether a stream of these humanoid bones can carry procedural fingers: it has the arms and hips they read
+    and no finger bones of its own."""
+    if retargeter is None or any(is_finger_bone(name) for name in retargeter.bone_names):
+        return False
+    return all(bone in retargeter.bone_names for bone in BODY_BONES)
 
 
 def open_source(options: SessionOptions) -> AudioSource:
@@ -256,6 +274,7 @@ def build_engine(
         root_mode=options.root,
         backend=shared.backend,
         energy=options.energy,
+        listening=options.listening,
     )
     retargeter = shared.retargeter(options.skeleton_map)
     if addresses["vmc"] is not None and retargeter is None:
@@ -263,7 +282,7 @@ def build_engine(
             f"no skeleton map fits the model's skeleton ({model.skeleton.names[:4]}...): "
             "give --skeleton-map FILE.toml for VMC"
         )
-    info = stream_info(model, retargeter, clips, options.face)
+    info = stream_info(model, retargeter, clips, options.face, options.fingers)
     inbox = ControlInbox()
     with ExitStack() as opened:
         from gesturecast.stream.live.recorder import BvhRecorder
@@ -336,6 +355,7 @@ def build_engine(
             face=LiveFace(model.fps, seed=options.seed, mouth_gain=options.mouth_gain) if options.face else None,
             face_track=face_track,
             control_sources=control_sources,
+            hands=LiveHands.for_retargeter(retargeter, model.fps, seed=options.seed) if info.fingers else None,
         )
         opened.pop_all()  # the engine owns them now
     audio_url = f"{ws_url.rstrip('/')}/audio" if options.ws_audio and ws_url else None

@@ -31,6 +31,7 @@ from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.energy import EnergyRamp, EnergyScaler
+from gesturecast.stream.live.listening import ListeningLayer
 from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_M
 from gesturecast.stream.live.root_modes import ROOT_MODES as ROOT_MODES
 from gesturecast.stream.live.root_modes import RootMode
@@ -73,6 +74,7 @@ def decode_streams(
     poses: list[Pose | None] = [None] * len(generators)
     active = []
     for k, generator in enumerate(generators):
+        generator.track_listening(levels[k])
         if generator.paused:
             poses[k] = generator.held_pose(indices[k], levels[k])
         else:
@@ -82,6 +84,7 @@ def decode_streams(
         features = model.motion_norm.invert(outputs[active].double().numpy())
         streams = [generators[k] for k in active]
         for row, generator in enumerate(streams):
+            generator.apply_listening(features[row])
             generator.apply_energy(features[row])
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
@@ -147,7 +150,8 @@ class StreamingGenerator:
     The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
     intra-op and numpy's BLAS threads for the process (one is best for latency: docs/design.md, "Performance").
     `backend` steps the networks (default: the numpy fp32 step; see `make_step_backend`). `energy` scales the
-    joints' motion about the rest pose (energy.py; 1: as generated). Deterministic for given inputs.
+    joints' motion about the rest pose (energy.py; 1: as generated). `listening` adds seeded nods and a weight shift
+    after a long silence (listening.py; False: the model's output as is). Deterministic for given inputs.
     """
 
     def __init__(
@@ -162,6 +166,7 @@ class StreamingGenerator:
         threads: int = 1,
         backend: StepBackend | None = None,
         energy: float = 1.0,
+        listening: bool = True,
     ) -> None:
         if root_mode not in ROOT_MODES:
             raise GesturecastError(f"unknown root mode {root_mode!r}: use one of {', '.join(ROOT_MODES)}")
@@ -188,6 +193,7 @@ class StreamingGenerator:
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
         self._energy_scaler = EnergyScaler(model.layout, self._rest_features())
+        self._listening = ListeningLayer(model.layout, model.skeleton.names, model.fps, seed) if listening else None
         self.reset()
 
     def reset(self) -> None:
@@ -204,6 +210,8 @@ class StreamingGenerator:
         self._label = self._style
         self._paused = False
         self._energy.reset(self._initial_energy)
+        if self._listening is not None:
+            self._listening.reset()
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
         self._root_mode.reset()
@@ -276,6 +284,26 @@ class StreamingGenerator:
     def apply_energy(self, features: np.ndarray) -> None:
         """One frame of the energy ramp on this frame's raw pose features (D,), in place, before they are decoded."""
         self._energy_scaler.apply(features, self._energy.step())
+
+    @property
+    def listening(self) -> bool:
+        """Whether the stream is in the listening state (a long silence: listening.py) at its last frame."""
+        return self._listening is not None and self._listening.listening
+
+    @property
+    def listening_weight(self) -> float:
+        """How much of the listening motion the last frame got, 0 to 1 (0 when listening is off)."""
+        return 0.0 if self._listening is None else self._listening.weight
+
+    def track_listening(self, level: float) -> None:
+        """One frame of the listening state from this frame's audio level, paused or not (silence counts while held)."""
+        if self._listening is not None:
+            self._listening.step(level)
+
+    def apply_listening(self, features: np.ndarray) -> None:
+        """This frame's listening motion on its raw pose features (D,), in place, before energy and decoding."""
+        if self._listening is not None:
+            self._listening.apply(features)
 
     def push(self, samples: np.ndarray) -> list[Pose]:
         """Feed 16 kHz mono float samples (any length); returns the poses that became complete."""

@@ -9,7 +9,10 @@ import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.expressions import FACE_NAMES
-from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
+from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES, is_finger_bone
+
+#: The 30 finger bones (HumanBodyBones order: left then right, thumb to little, proximal to distal).
+FINGER_BONES: tuple[str, ...] = tuple(name for name in HUMAN_BODY_BONES if is_finger_bone(name))
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,6 +28,7 @@ class StreamInfo:
     styles: tuple[str, ...] = ()
     humanoid_bones: tuple[str, ...] = field(default=())  # HumanBodyBones names the VMC publisher sends
     face: tuple[str, ...] = ()  # the face channels every frame carries (FACE_NAMES order), none with --no-face
+    fingers: tuple[str, ...] = ()  # FINGER_BONES when frames carry procedural fingers (VMC), none with --no-fingers
 
     def __post_init__(self) -> None:
         offsets = np.array(self.rest_offsets, dtype=np.float64)
@@ -57,6 +61,10 @@ def check_stream_info(info: StreamInfo) -> None:
         raise GesturecastError("a humanoid bone is listed twice")
     if info.face not in ((), FACE_NAMES):
         raise GesturecastError(f"face channels must be all of {', '.join(FACE_NAMES)} in that order, or none")
+    if info.fingers not in ((), FINGER_BONES):
+        raise GesturecastError("procedural fingers must be all of the 30 finger bones in HumanBodyBones order, or none")
+    if info.fingers and any(is_finger_bone(name) for name in info.humanoid_bones):
+        raise GesturecastError("procedural fingers cannot go with humanoid bones that already have fingers")
 
 
 @dataclass
@@ -74,12 +82,15 @@ class Frame:
     audio_level: float = 0.0
     style: str = ""
     face: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) StreamInfo.face values in [0, 1]
+    finger_rotations: np.ndarray | None = None  # (30, 4) w, x, y, z of StreamInfo.fingers, like humanoid_rotations
+    finger_positions: np.ndarray | None = None  # (30, 3) their local rest offsets, metres, like humanoid_positions
 
 
 def allocate_frame(info: StreamInfo) -> Frame:
     """Return a frame of the right shapes for `info`, at rest (identity rotations, zero positions)."""
     joints, bones = info.joint_count, len(info.humanoid_bones)
     identity = np.array([1.0, 0.0, 0.0, 0.0])
+    fingers = len(info.fingers)
     return Frame(
         index=0,
         time=0.0,
@@ -90,4 +101,6 @@ def allocate_frame(info: StreamInfo) -> Frame:
         humanoid_rotations=np.tile(identity, (bones, 1)),
         humanoid_positions=np.zeros((bones, 3)),
         face=np.zeros(len(info.face)),
+        finger_rotations=np.tile(identity, (fingers, 1)) if fingers else None,
+        finger_positions=np.zeros((fingers, 3)) if fingers else None,
     )

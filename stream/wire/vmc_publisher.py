@@ -1,8 +1,9 @@
 """VMC protocol, Performer side: humanoid bone rotations as OSC bundles for VSeeFace, Warudo, EVMC4U and friends.
 
 Per frame: /VMC/Ext/Root/Pos, one /VMC/Ext/Bone/Pos per humanoid bone (body bones first, fingers in their own
-bundles), then, when the stream has a face, one /VMC/Ext/Blend/Val per expression (VRM 0.x preset names by
-default) and one /VMC/Ext/Blend/Apply in their own bundle, then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle.
+bundles; a stream with procedural fingers, StreamInfo.fingers, adds its 30 finger bones there), then, when the
+stream has a face, one /VMC/Ext/Blend/Val per expression (VRM 0.x preset names by default) and one
+/VMC/Ext/Blend/Apply in their own bundle, then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle.
 Each bundle is at most 1400 bytes (a 55-bone bundle is ~4.5 KB and would fragment). Every float is `f` float32 and
 every int `i`: EVMC4U drops `d` arguments and stops for good after a too-short message. Coordinates are converted
 to Unity's left-handed Y-up frame.
@@ -149,10 +150,12 @@ class VmcPublisher:
         their VRM 1.0 names (aa, ih, ..., blink, lookUp, ...) with `vrm1_names`; channels without a VRM preset
         (mouthOpen) are not sent.
 
-        Bone messages always carry the rest local offsets (frame.humanoid_positions): receivers apply bone
-        positions as they are, zeros would collapse the avatar, and a shorter message breaks EVMC4U.
+        Bone messages always carry the rest local offsets (frame.humanoid_positions, frame.finger_positions):
+        receivers apply bone positions as they are, zeros would collapse the avatar, and a shorter message breaks
+        EVMC4U. When `info.fingers` is set, every frame's finger_rotations go out as those finger bones.
         """
-        bones = tuple(info.humanoid_bones) if info is not None else ()
+        bones = (tuple(info.humanoid_bones) + tuple(info.fingers)) if info is not None else ()
+        self._fingers = bool(info.fingers) if info is not None else False
         self._order = sorted(range(len(bones)), key=lambda index: is_finger_bone(bones[index]))
         self._names = [bones[index] for index in self._order]
         prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
@@ -187,14 +190,11 @@ class VmcPublisher:
 
     def frame_bundles(self, frame: Frame) -> list[bytes]:
         """Encode one frame as VMC bundles, each <= the datagram limit (the floats written into fixed templates)."""
-        source = np.concatenate(
-            (
-                frame.root_position,
-                frame.root_rotation,
-                frame.humanoid_positions.reshape(-1),
-                frame.humanoid_rotations.reshape(-1),
-            )
-        )
+        positions, rotations = [frame.humanoid_positions.reshape(-1)], [frame.humanoid_rotations.reshape(-1)]
+        if self._fingers:
+            positions.append(frame.finger_positions.reshape(-1))
+            rotations.append(frame.finger_rotations.reshape(-1))
+        source = np.concatenate((frame.root_position, frame.root_rotation, *positions, *rotations))
         data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
         blends = np.clip(frame.face[self._blend], 0.0, 1.0).astype(">f4").view(np.uint8).reshape(-1, 4)
         return [bundle.fill(data, blends, float(frame.time)) for bundle in self._bundles]
