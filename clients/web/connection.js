@@ -44,7 +44,7 @@ export class StreamConnection {
     const arrival = performance.now();
     try {
       if (typeof data !== "string") {
-        if (this.hello) this.handlers.onFrame(decodeFrame(data, this.hello.face.length), arrival);
+        if (this.hello) this.handlers.onFrame(decodeFrame(data, this.hello.face.length, this.hello.fingers.length), arrival);
       } else if (this.hello === null) {
         this.hello = parseHello(data);
         this.attempt = 0;

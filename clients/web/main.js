@@ -1,5 +1,5 @@
-// The viewer page: connects to the server that served it (or ?ws=URL), asking for the face, draws the
-// streamed skeleton, shows the live figures and the face's values, and sends the style controls.
+// The viewer page: connects to the server that served it (or ?ws=URL), asking for the face and the fingers,
+// draws the streamed skeleton, shows the live figures and the face's values, and sends the style controls.
 // window.__gesturecast exposes its state to tests.
 
 import { OrbitCamera } from "./camera.js";
@@ -15,13 +15,14 @@ const LEVEL_FLOOR_DB = -60;
 const $ = (id) => document.getElementById(id);
 
 /** The WebSocket URL: ?ws=URL when given, else the host and port this page came from; a ?token= of the
- *  page's own URL is passed on (a server started with --token refuses clients without it), and face=1 asks
- *  for the face (GCF2 frames; a stream without one sends GCF1 frames all the same). */
+ *  page's own URL is passed on (a server started with --token refuses clients without it), face=1 asks for
+ *  the face and fingers=1 for the fingers (GCF2 or GCF3 frames; a stream without them sends the frames it has). */
 export function socketUrl(location) {
   const query = new URLSearchParams(location.search);
   const url = new URL(query.get("ws") || `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/`);
   if (query.get("token") && !url.searchParams.has("token")) url.searchParams.set("token", query.get("token"));
   if (!url.searchParams.has("face")) url.searchParams.set("face", "1");
+  if (!url.searchParams.has("fingers")) url.searchParams.set("fingers", "1");
   return url.href;
 }
 
@@ -65,7 +66,7 @@ const connection = new StreamConnection(socketUrl(window.location), {
     view.setSkeleton(hello);
     panel.setStyles(hello.styles);
     face.setChannels(hello.face);
-    $("skeleton-info").textContent = `${hello.jointNames.length} joints, ${hello.humanoidBones.length} humanoid, ${hello.fps} fps`;
+    $("skeleton-info").textContent = `${hello.jointNames.length} joints, ${hello.humanoidBones.length + hello.fingers.length} humanoid, ${hello.fps} fps`;
     overlays.forEach((overlay) => overlay.setStream(hello));
   },
   onFrame(frame, arrival) {

@@ -1,11 +1,14 @@
 // The gesturecast WebSocket protocol, read side: the JSON hello and the little-endian binary frames
 // (layout in stream/wire/ws_protocol.py: 24-byte header, then float32 root, joint rotations and positions,
 // humanoid rotations; a client that asked for the face with ?face=1 gets GCF2 frames, the same followed by
-// the face's expression values, named by the hello's "face"). Pure functions, no DOM, so they can be
-// reasoned about (and tested) alone.
+// the face's expression values, named by the hello's "face"; one that asked for the fingers with ?fingers=1
+// gets GCF3 frames: the same as GCF1, then the face values if it asked for them too, then the finger bones'
+// local rotations, named by the hello's "fingers"). Pure functions, no DOM, so they can be reasoned about
+// (and tested) alone.
 
 export const MAGIC = "GCF1";
 export const FACE_MAGIC = "GCF2"; // a GCF1 frame followed by float32 face values in [0, 1]
+export const FINGERS_MAGIC = "GCF3"; // a GCF1 frame, the face values (when asked for), the finger rotations w,x,y,z
 export const HEADER_BYTES = 24;
 export const PROTOCOL_VERSION = 1;
 
@@ -21,11 +24,15 @@ export function parseHello(text) {
   hello.parents.forEach((parent, index) => {
     if (!(parent >= -1 && parent < index)) throw new Error(`hello: joint ${index} has parent ${parent}`);
   });
-  if (![MAGIC, FACE_MAGIC].includes(hello.binary.magic) || hello.binary.endianness !== "little") {
+  const magic = hello.binary.magic;
+  if (![MAGIC, FACE_MAGIC, FINGERS_MAGIC].includes(magic) || hello.binary.endianness !== "little") {
     throw new Error("hello: unknown binary layout");
   }
-  const face = hello.binary.magic === FACE_MAGIC ? hello.face : [];
-  if (!Array.isArray(face) || !face.every((name) => typeof name === "string")) throw new Error("hello: face is not a list of names");
+  const face = magic === FACE_MAGIC ? hello.face : magic === FINGERS_MAGIC ? hello.face ?? [] : [];
+  const fingers = magic === FINGERS_MAGIC ? hello.fingers : [];
+  const names = (list) => Array.isArray(list) && list.every((name) => typeof name === "string");
+  if (!names(face)) throw new Error("hello: face is not a list of names");
+  if (!names(fingers) || (magic === FINGERS_MAGIC && fingers.length === 0)) throw new Error("hello: fingers is not a list of bone names");
   return {
     jointNames: hello.joint_names,
     parents: Int32Array.from(hello.parents),
@@ -37,6 +44,7 @@ export function parseHello(text) {
     humanoidBones: hello.humanoid_bones ?? [],
     controls: hello.controls ?? [],
     face, // expression names (VRM 1.0) of the values each frame carries; empty for GCF1 frames
+    fingers, // Unity HumanBodyBones names of the finger rotations each frame carries; empty but for GCF3 frames
     frameBytes: hello.binary.frame_bytes,
   };
 }
@@ -53,21 +61,22 @@ function bodyFloats(buffer, count) {
   return Float32Array.from({ length: count }, (_, i) => view.getFloat32(i * 4, true));
 }
 
-/** Decode one binary frame (an ArrayBuffer): GCF2 with `faceCount` face values when that (the length of the
- *  hello's face) is not 0, else GCF1; throws on a wrong magic or length. Quaternions stay w,x,y,z. */
-export function decodeFrame(buffer, faceCount = 0) {
+/** Decode one binary frame (an ArrayBuffer) of a stream whose hello listed `faceCount` face channels and
+ *  `fingerCount` finger bones: GCF3 when fingerCount is not 0, else GCF2 when faceCount is not 0, else GCF1;
+ *  throws on a wrong magic or length. Quaternions stay w,x,y,z. */
+export function decodeFrame(buffer, faceCount = 0, fingerCount = 0) {
   if (buffer.byteLength < HEADER_BYTES) throw new Error(`frame of ${buffer.byteLength} bytes is shorter than its header`);
   const view = new DataView(buffer);
   const magic = String.fromCharCode(...new Uint8Array(buffer, 0, 4));
-  if (magic !== (faceCount ? FACE_MAGIC : MAGIC)) throw new Error(`bad frame magic ${JSON.stringify(magic)}`);
+  if (magic !== (fingerCount ? FINGERS_MAGIC : faceCount ? FACE_MAGIC : MAGIC)) throw new Error(`bad frame magic ${JSON.stringify(magic)}`);
   const joints = view.getUint16(16, true);
   const humanoid = view.getUint16(18, true);
-  const expected = frameSize(joints, humanoid) + 4 * faceCount;
+  const expected = frameSize(joints, humanoid) + 4 * (faceCount + 4 * fingerCount);
   if (buffer.byteLength !== expected) throw new Error(`frame of ${buffer.byteLength} bytes, expected ${expected}`);
   const ends = []; // where each part of the body ends, in floats
   let end = 0;
-  for (const count of [3, 4, 4 * joints, 3 * joints, 4 * humanoid, faceCount]) ends.push((end += count));
-  const values = bodyFloats(buffer, ends[5]);
+  for (const count of [3, 4, 4 * joints, 3 * joints, 4 * humanoid, faceCount, 4 * fingerCount]) ends.push((end += count));
+  const values = bodyFloats(buffer, ends[6]);
   return {
     index: view.getUint32(4, true),
     time: view.getFloat64(8, true),
@@ -80,6 +89,7 @@ export function decodeFrame(buffer, faceCount = 0) {
     worldPositions: values.subarray(ends[2], ends[3]),
     humanoidRotations: values.subarray(ends[3], ends[4]),
     face: values.subarray(ends[4], ends[5]), // empty without a face
+    fingerRotations: values.subarray(ends[5], ends[6]), // empty without fingers
   };
 }
 

@@ -10,6 +10,9 @@
 // avatar's W(b) C(b)^-1, so each bone points where the stream's points, and the normalized bone gets that
 // relative to its parent in the avatar. World rotations are accumulated over Unity's humanoid tree, so a
 // bone that only one side has (an avatar without UpperChest, a stream without fingers) loses nothing.
+// A stream's procedural fingers (GCF3 frames, named by the hello's "fingers") are local rotations in the same
+// normalized convention, so they join the humanoid rotations here and are converted the same way (the
+// fingers take their hand's calibration).
 // A VRM 0.x model faces −Z: VRMUtils.rotateVRM0 turns it round, and each rotation is turned the same
 // way (conjugated by 180° about Y: x and z negate).
 // Unity's thumb names are shifted against VRM 1.0's (which three-vrm uses for both versions):
@@ -85,6 +88,8 @@ const TPOSE = {
 
 // Quaternions as [x, y, z, w] arrays (three.js order), Hamilton product.
 const IDENTITY = [0, 0, 0, 1];
+/** Quaternion `k` of a frame's flat w,x,y,z array, as [x, y, z, w]. */
+const streamedQuaternion = (values, k) => [values[4 * k + 1], values[4 * k + 2], values[4 * k + 3], values[4 * k]];
 const qmul = (a, b) => [
   a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
   a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
@@ -154,9 +159,10 @@ export class VrmPreview {
     this.calibration = null; // bone -> C(b), see the top of this file
     this.restBox = null; // the avatar's box in its rest pose, in the root's frame: {low, high}
     this.plan = []; // HUMANOID_TREE with each bone's stream index, normalized node and parent in the avatar
-    this.targets = []; // the avatar's bones the stream drives: {index, node}
+    this.targets = []; // the avatar's bones the stream drives: {index (humanoid) or finger, node}
     this.expressions = []; // the avatar's expressions the face drives: {index (in the frame's face), name}
     this.framesApplied = 0;
+    this.frame = null; // the last frame the avatar was posed as
     this.faceFrame = null; // the last frame whose face was applied
     this.faceFramesApplied = 0;
     this.framePending = false; // fit the orbit camera to the avatar at the next render
@@ -186,6 +192,7 @@ export class VrmPreview {
     this.vrm = vrm;
     this.root.add(vrm.scene);
     this.framesApplied = 0;
+    this.frame = null;
     this.framePending = true;
     this.plan = [];
     this.targets = [];
@@ -235,8 +242,8 @@ export class VrmPreview {
     return this.vrm ? this.vrm.meta?.metaVersion ?? "1" : null;
   }
 
-  /** Map the stream's humanoid bones (from the hello) onto the avatar's normalized bones, and its face
-   *  channels onto the avatar's expressions (the previous stream's expressions are reset first). */
+  /** Map the stream's humanoid and finger bones (from the hello) onto the avatar's normalized bones, and its
+   *  face channels onto the avatar's expressions (the previous stream's expressions are reset first). */
   setStream(hello) {
     this.hello = hello;
     this.plan = [];
@@ -244,14 +251,16 @@ export class VrmPreview {
     if (!this.vrm) return;
     this.mapExpressions(hello.face);
     const streamed = new Map(hello.humanoidBones.map((unityName, index) => [vrmBoneName(unityName), index]));
+    const fingers = new Map((hello.fingers ?? []).map((unityName, index) => [vrmBoneName(unityName), index]));
     const parentOf = Object.fromEntries(HUMANOID_TREE);
     for (const [bone, parent] of HUMANOID_TREE) {
       const node = this.vrm.humanoid.getNormalizedBoneNode(bone);
       let avatarParent = parent;
       while (avatarParent && !this.vrm.humanoid.getNormalizedBoneNode(avatarParent)) avatarParent = parentOf[avatarParent];
       const index = streamed.has(bone) ? streamed.get(bone) : -1;
-      this.plan.push({ bone, parent, index, node, avatarParent, inverse: qconj(this.calibration[bone]) });
-      if (node && index >= 0) this.targets.push({ index, node });
+      const finger = index < 0 && fingers.has(bone) ? fingers.get(bone) : -1;
+      this.plan.push({ bone, parent, index, finger, node, avatarParent, inverse: qconj(this.calibration[bone]) });
+      if (node && (index >= 0 || finger >= 0)) this.targets.push({ index, finger, node });
     }
   }
 
@@ -276,14 +285,18 @@ export class VrmPreview {
     this.faceFramesApplied += 1;
   }
 
-  /** Pose the avatar as in `frame`: root transform, then every normalized bone's local rotation. */
+  /** Pose the avatar as in `frame`: root transform, then every normalized bone's local rotation (the fingers
+   *  from the frame's finger rotations when it has them). */
   applyFrame(frame) {
     const flip = this.metaVersion === "0" ? -1 : 1;
     const q = frame.humanoidRotations;
+    const f = frame.fingerRotations ?? [];
     const streamWorld = {}; // the streamed bones' world rotations below the root (missing bones: identity locally)
     const avatarWorld = {}; // the same for the avatar's normalized bones, calibrated to its rest pose
-    for (const { bone, parent, index, node, avatarParent, inverse } of this.plan) {
-      const local = index >= 0 ? [q[4 * index + 1], q[4 * index + 2], q[4 * index + 3], q[4 * index]] : IDENTITY;
+    for (const { bone, parent, index, finger, node, avatarParent, inverse } of this.plan) {
+      let local = IDENTITY;
+      if (index >= 0) local = streamedQuaternion(q, index);
+      else if (finger >= 0 && f.length) local = streamedQuaternion(f, finger);
       const world = parent ? qmul(streamWorld[parent], local) : local;
       streamWorld[bone] = world;
       if (!node) continue;
@@ -295,6 +308,7 @@ export class VrmPreview {
     const r = frame.rootRotation;
     this.root.quaternion.set(r[1], r[2], r[3], r[0]);
     this.root.position.set(frame.rootPosition[0], 0, frame.rootPosition[2]);
+    this.frame = frame;
     this.framesApplied += 1;
   }
 

@@ -37,6 +37,8 @@ ROTATIONS_ADDRESS = "/gesturecast/joints/rot"
 POSITIONS_ADDRESS = "/gesturecast/joints/pos"
 SKELETON_ADDRESS = "/gesturecast/skeleton"
 FACE_ADDRESS = "/gesturecast/face"
+FINGERS_ADDRESS = "/gesturecast/fingers"
+FINGER_SKELETON_ADDRESS = "/gesturecast/skeleton/fingers"
 _INDEX_TIME = struct.Struct(">if")  # the first two arguments of every message
 
 
@@ -154,9 +156,11 @@ class FaceMessage:
         return bytes(self._buffer)
 
 
-def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM, face: FaceMessage | None = None) -> list[bytes]:
+def frame_datagrams(
+    frame: Frame, limit: int = MAX_DATAGRAM, face: FaceMessage | None = None, fingers: bool = False
+) -> list[bytes]:
     """Encode one frame: header, root, then joint rotation and position chunks, each <= `limit` bytes, then the
-    face when `face` (the stream's face message) is given."""
+    face when `face` (the stream's face message) is given, then the finger rotation chunks with `fingers`."""
     index, time = int(frame.index), float(frame.time)
     datagrams = [
         encode_message(FRAME_ADDRESS, index, time, len(frame.local_rotations), float(frame.audio_level), frame.style),
@@ -172,6 +176,11 @@ def frame_datagrams(frame: Frame, limit: int = MAX_DATAGRAM, face: FaceMessage |
             datagrams.append(encode_fixed_message(address, "ifi", (index, time, start), chunk))
     if face is not None:
         datagrams.append(face.encode(index, time, frame.face))
+    if fingers:
+        per_chunk = items_per_chunk(FINGERS_ADDRESS, "ifi", 4, limit)
+        for start in range(0, len(frame.finger_rotations), per_chunk):
+            chunk = frame.finger_rotations[start : start + per_chunk]
+            datagrams.append(encode_fixed_message(FINGERS_ADDRESS, "ifi", (index, time, start), chunk))
     return datagrams
 
 
@@ -209,6 +218,34 @@ def skeleton_datagrams(info: StreamInfo, chunks: list[range], index: int, time: 
     return datagrams
 
 
+def finger_skeleton_datagrams(info: StreamInfo, index: int, time: float, limit: int = MAX_DATAGRAM) -> list[bytes]:
+    """The finger bones' names, as /gesturecast/skeleton/fingers messages (`i f i i` then `s` per bone: finger
+    count N, first bone k, names of bones k..), each <= `limit` bytes; none without fingers."""
+    names, datagrams, start = info.fingers, [], 0
+    while start < len(names):
+        stop = start + 1
+        message = encode_message(FINGER_SKELETON_ADDRESS, int(index), float(time), len(names), start, names[start])
+        while stop < len(names):
+            longer = encode_message(
+                FINGER_SKELETON_ADDRESS, int(index), float(time), len(names), start, *names[start : stop + 1]
+            )
+            if len(longer) > limit:
+                break
+            message, stop = longer, stop + 1
+        if len(message) > limit:
+            raise GesturecastError(f"finger bone name {names[start]!r} is too long for one OSC datagram")
+        datagrams.append(message)
+        start = stop
+    return datagrams
+
+
+def _arguments_at(message: bytes) -> int:
+    """Where the arguments of an encoded message start: after its address and type tag strings."""
+    address = len(osc_string(message[: message.index(b"\0")].decode()))
+    tags = message[address : message.index(b"\0", address)].decode()
+    return address + len(osc_string(tags))
+
+
 class OscPublisher:
     """Publishes frames as raw OSC (see docs/osc-address-space.md) to one UDP destination."""
 
@@ -226,9 +263,14 @@ class OscPublisher:
         self._stamp_at = [
             len(osc_string(SKELETON_ADDRESS)) + len(osc_string(",ifii" + "si" * len(chunk))) for chunk in chunks
         ]
+        if info is not None:
+            for datagram in finger_skeleton_datagrams(info, 0, 0.0, max_datagram):
+                self._skeleton.append(bytearray(datagram))
+                self._stamp_at.append(_arguments_at(datagram))
         self._skeleton_every = max(1, skeleton_every)
         self._limit = max_datagram
         self._face = FaceMessage(info.face) if info is not None and info.face else None
+        self._fingers = info is not None and bool(info.fingers)
         self._sender = UdpSender(host, port, "OSC")
 
     @property
@@ -237,14 +279,15 @@ class OscPublisher:
         return self._sender.stats
 
     def datagrams(self, frame: Frame) -> list[bytes]:
-        """What `publish` sends for this frame: the skeleton description every `skeleton_every` frames (when
-        `info` was given; its encoded template stamped with the frame's index and time), then the frame."""
+        """What `publish` sends for this frame: the skeleton description (and the finger bones, on a stream with
+        fingers) every `skeleton_every` frames (when `info` was given; its encoded templates stamped with the
+        frame's index and time), then the frame."""
         datagrams = []
         if self._skeleton and self._sender.stats.frames % self._skeleton_every == 0:
             for template, offset in zip(self._skeleton, self._stamp_at):
                 _INDEX_TIME.pack_into(template, offset, int(frame.index), float(frame.time))
                 datagrams.append(bytes(template))
-        return datagrams + frame_datagrams(frame, self._limit, self._face)
+        return datagrams + frame_datagrams(frame, self._limit, self._face, self._fingers)
 
     def publish(self, frame: Frame) -> None:
         """Send one frame (see `datagrams`); send errors are counted in `stats`, never raised."""

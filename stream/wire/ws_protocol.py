@@ -9,7 +9,13 @@ Size = 24 + 4 * (7 + 7J + 4H) bytes. The hello (JSON text, first message) descri
 Face: a client that connects with `?face=1` (and a stream that has a face) gets the face too: its hello lists the
 channels under "face" (VRM 1.0 expression names, model/core/expressions.py) and describes frames with the magic
 b"GCF2", which are the GCF1 frame followed by float32 face values (F, in [0, 1]), 24 + 4 * (7 + 7J + 4H + F) bytes.
-Any other client gets exactly the GCF1 hello and frames, as before the face existed.
+Fingers: a client that connects with `?fingers=1` (and a stream with procedural fingers) gets them too: its hello
+lists the 30 finger bones under "fingers" (Unity HumanBodyBones names, frame.FINGER_BONES) and describes frames with
+the magic b"GCF3": the GCF1 frame, then the face values when the client also asked for the face (F of them, the
+hello's "face"; none otherwise), then the finger local rotations w,x,y,z (N*4, N = 30, normalized humanoid axes like
+the humanoid rotations), 24 + 4 * (7 + 7J + 4H + F + 4N) bytes. So: neither asked: GCF1; face only: GCF2; fingers
+(with or without the face): GCF3, whose hello says whether "face" is there.
+Any other client gets exactly the GCF1 hello and frames, as before the face and the fingers existed.
 Control messages (JSON text from a client, at most 4096 bytes):
     {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
     {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
@@ -33,6 +39,7 @@ from gesturecast.stream.wire.frame import Frame, StreamInfo
 PROTOCOL_VERSION = 1
 MAGIC = b"GCF1"
 FACE_MAGIC = b"GCF2"  # a GCF1 frame followed by the face values
+FINGERS_MAGIC = b"GCF3"  # a GCF1 frame followed by the face values (when asked for) and the finger rotations
 HEADER = struct.Struct("<4sIdHHf")
 MAX_CONTROL_BYTES = 4096
 MAX_NAME_LENGTH = 128
@@ -109,6 +116,7 @@ class DecodedFrame:
     world_positions: np.ndarray
     humanoid_rotations: np.ndarray
     face: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    finger_rotations: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
 
 
 _BODY_FIELDS = (
@@ -125,14 +133,25 @@ def frame_size(joints: int, humanoid: int) -> int:
     return HEADER.size + 4 * (7 + 7 * joints + 4 * humanoid)
 
 
-def binary_layout(info: StreamInfo, face: bool = False) -> dict[str, object]:
-    """The binary frame layout as JSON-able data, for the hello (with the face values when `face`)."""
+def frame_magic(face: bool, fingers: bool) -> bytes:
+    """The magic of the frames a client gets: GCF3 with the fingers, else GCF2 with the face, else GCF1."""
+    return FINGERS_MAGIC if fingers else FACE_MAGIC if face else MAGIC
+
+
+def binary_layout(info: StreamInfo, face: bool = False, fingers: bool = False) -> dict[str, object]:
+    """The binary frame layout as JSON-able data, for the hello (with the face values when `face`, the finger
+    rotations when `fingers`)."""
     body = [{"name": name, "type": "float32", "shape": list(shape)} for name, shape in _BODY_FIELDS]
+    extra = 0
     if face:
         body.append({"name": "face", "type": "float32", "shape": [len(info.face)]})
+        extra += len(info.face)
+    if fingers:
+        body.append({"name": "finger_rotations", "type": "float32", "shape": [len(info.fingers), 4]})
+        extra += 4 * len(info.fingers)
     return {
         "endianness": "little",
-        "magic": (FACE_MAGIC if face else MAGIC).decode("ascii"),
+        "magic": frame_magic(face, fingers).decode("ascii"),
         "header_bytes": HEADER.size,
         "header": [
             {"name": "magic", "type": "bytes", "count": 4},
@@ -144,15 +163,18 @@ def binary_layout(info: StreamInfo, face: bool = False) -> dict[str, object]:
         ],
         "body": body,
         "quaternion_order": "wxyz",
-        "frame_bytes": frame_size(info.joint_count, len(info.humanoid_bones)) + (4 * len(info.face) if face else 0),
+        "frame_bytes": frame_size(info.joint_count, len(info.humanoid_bones)) + 4 * extra,
     }
 
 
-def hello_message(info: StreamInfo, face: bool = False) -> str:
+def hello_message(info: StreamInfo, face: bool = False, fingers: bool = False) -> str:
     """The JSON text a client receives first: skeleton, units, rate, conventions, styles and frame layout; with
-    `face` (a client that asked for it, on a stream that has one) also the face channels, in GCF2 frames."""
-    face = face and bool(info.face)
-    extra = {"face": list(info.face)} if face else {}
+    `face` (a client that asked for it, on a stream that has one) also the face channels, and with `fingers` (the
+    same for procedural fingers) the finger bones, in GCF2 or GCF3 frames."""
+    face, fingers = face and bool(info.face), fingers and bool(info.fingers)
+    extra: dict[str, object] = {"face": list(info.face)} if face else {}
+    if fingers:
+        extra["fingers"] = list(info.fingers)
     return json.dumps(
         {
             "type": "hello",
@@ -165,7 +187,7 @@ def hello_message(info: StreamInfo, face: bool = False) -> str:
             "coordinates": info.coordinates,
             "styles": list(info.styles),
             "humanoid_bones": list(info.humanoid_bones),
-            "binary": binary_layout(info, face),
+            "binary": binary_layout(info, face, fingers),
             "controls": list(CONTROL_TYPES),
             **extra,
         },
@@ -206,19 +228,27 @@ def face_frame(data: bytes, face: np.ndarray) -> bytes:
     return FACE_MAGIC + data[4:] + np.clip(face, 0.0, 1.0).astype("<f4").tobytes()
 
 
-def decode_frame(data: bytes, face_count: int = 0) -> DecodedFrame:
-    """Decode a binary frame (GCF2 when `face_count`, the hello's face channels, is not 0); raises ProtocolError
-    on a wrong magic or length."""
+def fingers_frame(data: bytes, face: np.ndarray | None, fingers: np.ndarray) -> bytes:
+    """The GCF3 frame of an encoded GCF1 frame `data`, the frame's face values (None: a client that did not ask for
+    the face) and its finger rotations (N, 4)."""
+    values = b"" if face is None else np.clip(face, 0.0, 1.0).astype("<f4").tobytes()
+    return FINGERS_MAGIC + data[4:] + values + np.ravel(fingers).astype("<f4").tobytes()
+
+
+def decode_frame(data: bytes, face_count: int = 0, finger_count: int = 0) -> DecodedFrame:
+    """Decode a binary frame whose hello listed `face_count` face channels and `finger_count` finger bones (GCF3
+    when `finger_count` is not 0, else GCF2 when `face_count` is not 0, else GCF1); raises ProtocolError on a wrong
+    magic or length."""
     if len(data) < HEADER.size:
         raise ProtocolError(f"frame of {len(data)} bytes is shorter than its {HEADER.size}-byte header")
     magic, index, time, joints, humanoid, level = HEADER.unpack_from(data)
-    if magic != (FACE_MAGIC if face_count else MAGIC):
+    if magic != frame_magic(bool(face_count), bool(finger_count)):
         raise ProtocolError(f"bad magic {magic!r}")
-    expected = frame_size(joints, humanoid) + 4 * face_count
+    expected = frame_size(joints, humanoid) + 4 * (face_count + 4 * finger_count)
     if len(data) != expected:
         raise ProtocolError(f"frame of {len(data)} bytes, expected {expected} for J={joints}")
     values = np.frombuffer(data, dtype="<f4", offset=HEADER.size).astype(np.float32)
-    bounds = np.cumsum([0, 3, 4, 4 * joints, 3 * joints, 4 * humanoid, face_count])
+    bounds = np.cumsum([0, 3, 4, 4 * joints, 3 * joints, 4 * humanoid, face_count, 4 * finger_count])
     parts = [values[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
     return DecodedFrame(
         index=index,
@@ -230,6 +260,7 @@ def decode_frame(data: bytes, face_count: int = 0) -> DecodedFrame:
         world_positions=parts[3].reshape(joints, 3),
         humanoid_rotations=parts[4].reshape(humanoid, 4),
         face=parts[5],
+        finger_rotations=parts[6].reshape(finger_count, 4),
     )
 
 

@@ -1,5 +1,6 @@
 """WebSocket server in its own asyncio thread: hello + one binary message per frame to every client (GCF2 frames,
-with the face, to a client that connected with `?face=1`: ws_protocol.py).
+with the face, to a client that connected with `?face=1`; GCF3 frames, with the fingers, to one that connected with
+`?fingers=1`, and the face too when it also asked for that: ws_protocol.py).
 
 The frame loop is not async: `publish()` encodes a frame once and hands the bytes to the server's loop.
 A client whose write buffer is over `buffer_limit` skips frames (the latest frame wins), so a client that
@@ -58,6 +59,7 @@ from gesturecast.stream.wire.ws_protocol import (
     encode_frame,
     error_message,
     face_frame,
+    fingers_frame,
     hello_message,
     parse_control,
     style_message,
@@ -74,6 +76,9 @@ SINGLE_HEADERS = ("Host", "Origin", "Upgrade", "Authorization")  # a request rep
 LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL = 10, 10.0  # refused handshakes logged per interval (s); the rest counted
 
 log = logging.getLogger(__name__)
+
+#: What a client gets besides the body, as it asked and the stream allows: (the face, the fingers).
+Variant = tuple[bool, bool]
 
 
 @dataclass
@@ -129,7 +134,7 @@ class _Client:
     connection: ServerConnection
     stats: ClientStats
     limit: RateLimit
-    face: bool = False  # connected with ?face=1: GCF2 frames, which carry the face
+    variant: Variant = (False, False)  # ?face=1 and ?fingers=1 (where the stream has them): see ws_protocol.py
 
 
 class WebSocketServer:
@@ -165,8 +170,12 @@ class WebSocketServer:
         self._max_clients = int(max_clients)
         self._refused: dict[int, int] = {}
         self._refusal_log = RateLimitedLog(log, LOGGED_REFUSALS, REFUSAL_LOG_INTERVAL)
-        self._hello = hello_message(info)
-        self._hello_face = hello_message(info, face=True) if info.face else None
+        self._has = (bool(info.face), bool(info.fingers))
+        self._hellos: dict[Variant, str] = {
+            (face, fingers): hello_message(info, face, fingers)
+            for face in {False, self._has[0]}
+            for fingers in {False, self._has[1]}
+        }
         self._styles = frozenset(info.styles)  # the only names a style or blend control may give
         self._styles_refused = 0
         self._static_dir = Path(static_dir) if static_dir is not None else None
@@ -174,7 +183,7 @@ class WebSocketServer:
         self._buffer_limit = buffer_limit
         self._clients: dict[int, _Client] = {}
         self._lock = threading.Lock()
-        self._pending: tuple[bytes, bytes | None, str] | None = None
+        self._pending: tuple[dict[Variant, bytes], str] | None = None
         self._scheduled = False
         self._published = 0
         self._coalesced = 0
@@ -215,12 +224,12 @@ class WebSocketServer:
         if loop is None or self._stopping is None:
             return
         data = encode_frame(frame)
-        with_face = face_frame(data, frame.face) if self._hello_face is not None else None
+        frames = {variant: _variant_frame(data, frame, variant) for variant in self._hellos}
         with self._lock:
             self._published += 1
             if self._pending is not None:
                 self._coalesced += 1
-            self._pending = (data, with_face, frame.style)
+            self._pending = (frames, frame.style)
             schedule, self._scheduled = not self._scheduled, True
         if schedule:
             try:
@@ -339,10 +348,10 @@ class WebSocketServer:
             return
         client = _Client(connection, ClientStats(address=_peer(connection)), RateLimit(self._control_rate))
         query = urllib.parse.parse_qs(urllib.parse.urlsplit(connection.request.path).query)
-        client.face = self._hello_face is not None and query.get("face") == ["1"]
+        client.variant = (self._has[0] and query.get("face") == ["1"], self._has[1] and query.get("fingers") == ["1"])
         _limit_send_buffer(connection)
         try:
-            await connection.send(self._hello_face if client.face else self._hello)
+            await connection.send(self._hellos[client.variant])
             if self._style:
                 await connection.send(style_message(self._style))
             self._clients[id(client)] = client
@@ -395,12 +404,12 @@ class WebSocketServer:
             pending, self._pending, self._scheduled = self._pending, None, False
         if pending is None:
             return
-        data, with_face, style = pending
+        frames, style = pending
         clients = list(self._clients.values())
         if style != self._style:
             self._style = style
             broadcast([client.connection for client in clients], style_message(style))
-        ready, ready_face = [], []
+        ready: dict[Variant, list[ServerConnection]] = {}
         for client in clients:
             buffered = client.connection.transport.get_write_buffer_size()
             client.stats.max_buffered = max(client.stats.max_buffered, buffered)
@@ -408,10 +417,17 @@ class WebSocketServer:
                 client.stats.frames_skipped += 1
             else:
                 client.stats.frames_sent += 1
-                (ready_face if client.face else ready).append(client.connection)
-        broadcast(ready, data)
-        if ready_face:
-            broadcast(ready_face, with_face)
+                ready.setdefault(client.variant, []).append(client.connection)
+        for variant, connections in ready.items():
+            broadcast(connections, frames[variant])
+
+
+def _variant_frame(data: bytes, frame: Frame, variant: Variant) -> bytes:
+    """The frame a client of `variant` gets, from the encoded GCF1 frame `data` of `frame`."""
+    face, fingers = variant
+    if fingers:
+        return fingers_frame(data, frame.face if face else None, frame.finger_rotations)
+    return face_frame(data, frame.face) if face else data
 
 
 def _bound_port(server: Server, requested: int) -> int:

@@ -43,6 +43,18 @@ AVATAR: Avatar = (
         )
     ),
 )
+#: AVATAR with the index, middle, ring and little fingers of both hands too (the middle finger straight along the
+#: hand, so that a T-pose avatar's hand keeps an identity rest calibration).
+FINGERED_AVATAR: Avatar = AVATAR + tuple(
+    (f"{side}{finger}{segment}", f"{side}{parent}", (sign * x, 0.0, z))
+    for side, sign in (("Left", 1.0), ("Right", -1.0))
+    for finger, z in (("Index", 0.02), ("Middle", 0.0), ("Ring", -0.015), ("Little", -0.03))
+    for segment, parent, x, z in (
+        ("Proximal", "Hand", 0.08, z),
+        ("Intermediate", f"{finger}Proximal", 0.035, 0.0),
+        ("Distal", f"{finger}Intermediate", 0.025, 0.0),
+    )
+)
 # Mesh colours (RGBA) by side: the avatar's left, right and middle.
 COLOURS = {"Left": (0.25, 0.55, 0.95, 1.0), "Right": (0.95, 0.6, 0.2, 1.0), "": (0.8, 0.8, 0.82, 1.0)}
 #: The glTF node (and mesh) name of the face that build_vrm's `expressions` morph.
