@@ -11,6 +11,7 @@
 // motion is smooth on any display rate; across a lost frame it extrapolates briefly, then holds.
 //
 // A restarted gesturecast (frame index going back) or another skeleton description is followed at once.
+// The face (/gesturecast/face) sets a SkinnedMeshRenderer's blendshapes through a name map: GesturecastFace.cs.
 //
 // Retargeting: gesturecast's shipped skeletons (ZEGGS, the procedural humanoid) have a T-pose rest (all local
 // rotations zero, facing +Z), so a source joint's world rotation is its rotation away from the T-pose. The
@@ -390,6 +391,12 @@ namespace Gesturecast
         [Tooltip("Interpolate between received poses (shown one frame late); off: show each pose as it arrives")]
         public bool interpolate = true;
 
+        [Tooltip("The mesh whose blendshapes show the face (visemes, blink, gaze); none: the face is ignored")]
+        public SkinnedMeshRenderer faceRenderer;
+
+        [Tooltip("Face channel -> blendshape, value x weight (0..1 -> 0..100). Defaults: VRM 0.x preset names")]
+        public List<ExpressionBinding> expressions = FaceMap.VrmDefaults();
+
         /// <summary>How far behind the newest frame the interpolated pose is shown (one frame at 30 fps).</summary>
         public const float InterpolationDelay = 1f / 30f;
         /// <summary>How long past the newest frame the motion is extrapolated before it holds.</summary>
@@ -407,8 +414,13 @@ namespace Gesturecast
         public double PlaybackTime { get; private set; }
         public int BonesBound { get { return _bones == null ? 0 : _bones.Length; } }
         public OscFrameAssembler Assembler { get { return _assembler; } }
+        /// <summary>The newest face values received, and the map that applies them.</summary>
+        public FaceValues Face { get { return _face; } }
+        public FaceMap FaceMap { get { return _faceMap; } }
 
         readonly OscFrameAssembler _assembler = new OscFrameAssembler();
+        readonly FaceValues _face = new FaceValues();
+        readonly FaceMap _faceMap = new FaceMap();
         OscServer _server;
         float[] _scratch = new float[512];
         string[] _scratchNames = new string[128];
@@ -571,6 +583,7 @@ namespace Gesturecast
             dispatcher.AddCallback("/gesturecast/joints/rot", OnRotationsMessage);
             dispatcher.AddCallback("/gesturecast/joints/pos", OnPositionsMessage);
             dispatcher.AddCallback("/gesturecast/skeleton", OnSkeletonMessage);
+            dispatcher.AddCallback("/gesturecast/face", OnFaceMessage);
         }
 
         void OnDisable()
@@ -659,6 +672,19 @@ namespace Gesturecast
             }
         }
 
+        void OnFaceMessage(string address, OscDataHandle data)
+        {
+            try
+            {
+                string rejection = _face.Read(data);
+                if (rejection != null) _assembler.Reject(rejection);
+            }
+            catch (Exception e)
+            {
+                _assembler.Reject(address + ": " + e.GetType().Name + ": " + e.Message);
+            }
+        }
+
         /// <summary>
         /// Copy the float arguments after "i f i" into the scratch buffer; the item count, or 0 (and the message
         /// counted as rejected) when the count is not a multiple of `width` or a value is not finite or exceeds `bound`.
@@ -695,6 +721,7 @@ namespace Gesturecast
                 Debug.LogWarning("GesturecastOscReceiver: ignoring malformed messages (counted in " +
                                  "Assembler.MessagesRejected); the first: " + _assembler.FirstRejection);
             }
+            if (_started) _faceMap.Apply(_face, faceRenderer, expressions);
             if (_started) UpdateSkeleton();
             OscFrame frame;
             while (_assembler.TryTake(out frame))

@@ -7,8 +7,10 @@ BLINK_OPEN_S (closing faster).
 Gaze: small yaw and pitch angles of the eyes (degrees; yaw > 0 towards the avatar's own left, pitch > 0 up). While
 speaking it holds the camera with micro-saccades (a new small target every SACCADE_MEDIAN_S or so, reached within
 SACCADE_S); after PAUSE_S of silence it may look away a little (up or aside, "thinking") and comes back to the
-camera when speech resumes or after a while. The outputs are the VRM expressions blink, lookUp, lookDown, lookLeft
-and lookRight, each in [0, 1] (an angle of FULL_LOOK_DEG is 1).
+camera when speech resumes or after a while. A gaze target (`set_target`, x and y in [-1, 1]; 0, 0 the camera)
+moves the point held, at most TARGET_SPEED_DEG_S like a saccade: x = 1 is FULL_LOOK_DEG to the avatar's own left
+(lookLeft), y = 1 as far up (lookUp); the saccades and look-aways happen around it. The outputs are the VRM
+expressions blink, lookUp, lookDown, lookLeft and lookRight, each in [0, 1] (an angle of FULL_LOOK_DEG is 1).
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ LOOK_AWAY_P = 0.6
 LOOK_AWAY_DEG = (5.0, 10.0)  # range of the look-away's size
 LOOK_AWAY_HOLD_S = (1.2, 3.0)
 FULL_LOOK_DEG = 20.0
+#: How fast the point held moves to a new gaze target (degrees per second): 20 degrees take 0.1 s.
+TARGET_SPEED_DEG_S = 200.0
 #: Voice activity over which a frame counts as speech, and under which it counts as silence (hysteresis).
 SPEAKING_ON, SPEAKING_OFF = 0.15, 0.05
 #: Output order of `EyeModel.out`.
@@ -54,7 +58,7 @@ class EyeState:
     blink_step: int = -1  # frame within the running blink, -1 when none runs
     yaw: float = 0.0
     pitch: float = 0.0
-    target_yaw: float = 0.0
+    target_yaw: float = 0.0  # of the saccade or look-away, about the point held
     target_pitch: float = 0.0
     next_saccade: int = 0
     speaking: bool = False
@@ -62,6 +66,8 @@ class EyeState:
     silent_frames: int = 0
     looking_away: bool = False
     look_back: int = 0  # frame at which a look-away ends by itself
+    centre_yaw: float = 0.0  # the point held (the camera or the gaze target), on its way to the target
+    centre_pitch: float = 0.0
 
 
 def blink_curve(fps: float) -> np.ndarray:
@@ -84,16 +90,25 @@ class EyeModel:
         self._pause = round(PAUSE_S * fps)
         self._phrase_gap = max(1, round(PHRASE_GAP_S * fps))
         self._follow = 1.0 - math.exp(-1.0 / (fps * SACCADE_S))
+        self._target_step = TARGET_SPEED_DEG_S / fps
+        self.target = (0.0, 0.0)
         self.out = np.zeros(len(EYE_NAMES))
         self.reset()
 
     def reset(self) -> None:
-        """Back to the state right after construction (same seed: the same blinks and glances again)."""
+        """Back to the state right after construction (same seed: the same blinks and glances again), holding the
+        gaze target at once."""
         self._rng = np.random.default_rng(self.seed)
         self.state = EyeState()
+        self.state.centre_yaw, self.state.centre_pitch = (FULL_LOOK_DEG * v for v in self.target)
         self.state.next_blink = self._interval(BLINK_MEDIAN_S, BLINK_SIGMA)
         self.state.next_saccade = self._interval(SACCADE_MEDIAN_S, SACCADE_SIGMA)
         self.out[:] = 0.0
+
+    def set_target(self, x: float, y: float) -> None:
+        """Hold the point (`x` towards the avatar's own left, `y` up; each in [-1, 1], clipped) instead of the camera
+        from now on; the eyes move there within a few frames."""
+        self.target = (min(max(float(x), -1.0), 1.0), min(max(float(y), -1.0), 1.0))
 
     def _interval(self, median_s: float, sigma: float) -> int:
         """A log-normal interval in frames (at least one)."""
@@ -135,7 +150,8 @@ class EyeModel:
             self.out[0] = 0.0
 
     def _gaze(self, s: EyeState) -> None:
-        """Pick new targets (micro-saccades, look-aways, looks back) and move the eyes towards the target."""
+        """Pick new targets (micro-saccades, look-aways, looks back, all about the point held), move the point held
+        towards the gaze target and the eyes towards both."""
         if s.looking_away and (s.speaking or s.frame >= s.look_back):
             s.looking_away = False
             self._retarget(s, *(self._rng.normal(0.0, FIXATION_SPREAD_DEG)))
@@ -147,8 +163,13 @@ class EyeModel:
             self._retarget(s, size * math.cos(angle), size * math.sin(angle))
         elif not s.looking_away and s.frame >= s.next_saccade:
             self._retarget(s, *(self._rng.normal(0.0, FIXATION_SPREAD_DEG)))
-        s.yaw += self._follow * (s.target_yaw - s.yaw)
-        s.pitch += self._follow * (s.target_pitch - s.pitch)
+        goal_yaw, goal_pitch = FULL_LOOK_DEG * self.target[0], FULL_LOOK_DEG * self.target[1]
+        distance = math.hypot(goal_yaw - s.centre_yaw, goal_pitch - s.centre_pitch)
+        move = min(1.0, self._target_step / distance) if distance > 0.0 else 0.0
+        s.centre_yaw += move * (goal_yaw - s.centre_yaw)
+        s.centre_pitch += move * (goal_pitch - s.centre_pitch)
+        s.yaw += self._follow * (s.centre_yaw + s.target_yaw - s.yaw)
+        s.pitch += self._follow * (s.centre_pitch + s.target_pitch - s.pitch)
 
     def _retarget(self, s: EyeState, yaw: float, pitch: float) -> None:
         """A new gaze target; a large shift may bring a blink with it; the next micro-saccade is drawn."""

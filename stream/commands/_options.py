@@ -3,6 +3,8 @@ beyond 64 bits, zero threads) is one clear line instead of a traceback from deep
 
 from __future__ import annotations
 
+import math
+
 from gesturecast.model.core.errors import GesturecastError
 
 #: Seeds must fit torch's generator (a signed 64-bit integer).
@@ -29,3 +31,15 @@ def check_range(flag: str, value: float, high: float, low: float = 0.0) -> float
     if not low <= value <= high:
         raise GesturecastError(f"{flag} must be a number from {low:g} to {high:g}, got {value}")
     return value
+
+
+def parse_point(flag: str, text: str, high: float) -> tuple[float, float]:
+    """`text` "X,Y" as two numbers each from -`high` to `high` (not NaN), else GesturecastError naming `flag`."""
+    parts = text.split(",")
+    try:
+        x, y = (float(part) for part in parts) if len(parts) == 2 else (math.nan, math.nan)
+    except ValueError:
+        x = y = math.nan
+    if not (-high <= x <= high and -high <= y <= high):
+        raise GesturecastError(f"{flag} must be X,Y with each a number from {-high:g} to {high:g}, got {text!r}")
+    return x, y

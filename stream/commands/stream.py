@@ -17,7 +17,7 @@ from gesturecast.stream.wire.addresses import (
 #: Flags that belong to one avatar: with --avatars each avatar sets them in the file.
 SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map", "style_dir")
 #: Live controls of a single stream, not (yet) offered with --avatars.
-SINGLE_STREAM_FLAGS = ("energy", "mouth_gain", "control_osc")
+SINGLE_STREAM_FLAGS = ("energy", "mouth_gain", "gaze", "control_osc")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,10 +26,10 @@ def run(args: argparse.Namespace) -> int:
         return _run_avatars(args)
     import os
 
-    from gesturecast.stream.commands._options import check_range, check_seed
+    from gesturecast.stream.commands._options import check_range, check_seed, parse_point
     from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.live.session import SessionOptions, build_engine
-    from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_MOUTH_GAIN
+    from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_GAZE, MAX_MOUTH_GAIN
 
     check_temperature(args.temperature)
     check_pcm_flags(args)
@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         style_dir=args.style_dir,
         energy=check_range("--energy", 1.0 if args.energy is None else args.energy, MAX_ENERGY),
         mouth_gain=check_range("--mouth-gain", 1.0 if args.mouth_gain is None else args.mouth_gain, MAX_MOUTH_GAIN),
+        gaze=(0.0, 0.0) if args.gaze is None else parse_point("--gaze", args.gaze, MAX_GAZE),
         control_osc=args.control_osc,
         vmc_root=not args.no_vmc_root,
         face=not args.no_face,
@@ -229,12 +230,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="multiply the mouth's opening and visemes, 0 to 2 (default 1; a live control too)",
     )
     p.add_argument(
+        "--gaze",
+        metavar="X,Y",
+        help="the point the eyes hold instead of the camera, X (towards the avatar's own left) and Y (up) each -1 "
+        "to 1; default 0,0, the camera; write a negative X as --gaze=-0.5,0 (a live control too)",
+    )
+    p.add_argument(
         "--control-osc",
         nargs="?",
         const="",
         metavar="[HOST:]PORT",
-        help="listen for OSC controls (/gesturecast/style s, /gesturecast/energy f, /gesturecast/mouth_gain f) on "
-        f"UDP (default {DEFAULT_HOST}:{CONTROL_OSC_PORT})",
+        help="listen for OSC controls (/gesturecast/style s, /gesturecast/energy f, /gesturecast/mouth_gain f, "
+        f"/gesturecast/gaze ff) on UDP (default {DEFAULT_HOST}:{CONTROL_OSC_PORT})",
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")

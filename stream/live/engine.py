@@ -31,6 +31,7 @@ from gesturecast.stream.wire.ws_protocol import (
     BlendControl,
     Control,
     EnergyControl,
+    GazeControl,
     MouthGainControl,
     PauseControl,
     StyleControl,
@@ -219,10 +220,13 @@ class Engine:
                     self.generator.set_paused(control.paused)
                 elif isinstance(control, EnergyControl):
                     self.generator.set_energy(control.value)
-                elif isinstance(control, MouthGainControl):
+                elif isinstance(control, (MouthGainControl, GazeControl)):
                     if self.face is None:
                         raise GesturecastError("this stream sends no face")
-                    self.face.set_mouth_gain(control.value)
+                    if isinstance(control, GazeControl):
+                        self.face.set_gaze(control.x, control.y)
+                    else:
+                        self.face.set_mouth_gain(control.value)
                 self.summary.controls_applied += 1
             except Exception as exc:  # a control naming an unknown style must not stop the stream
                 self.summary.controls_ignored += 1

@@ -5,6 +5,7 @@ it fills frame k: the visemes read the 50 ms of audio ending at the frame's last
 pose and audio level depend on, so the face adds no look-ahead. Samples are kept in a fixed mirrored ring
 (RING_S seconds, so a window is always contiguous); nothing grows with the stream's length. The mouth gain (a live
 control) scales the published mouth opening and visemes, clipped to [0, 1]; blinks and gaze follow the ungained mouth.
+The gaze target (a live control too) is the point in [-1, 1]² the eyes hold instead of the camera (EyeModel).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from gesturecast.model.core.expressions import FACE_NAMES, VOWELS
 from gesturecast.model.features.eyes import EYE_NAMES, EyeModel
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, pose_frame_index_scalar
 from gesturecast.model.features.visemes import VisemeTracker, window_cues
-from gesturecast.stream.wire.ws_protocol import MAX_MOUTH_GAIN
+from gesturecast.stream.wire.ws_protocol import MAX_GAZE, MAX_MOUTH_GAIN
 
 #: Seconds of audio kept: more than any frame waits between being heard and being filled.
 RING_S = 2.0
@@ -32,17 +33,32 @@ def check_mouth_gain(value: float) -> float:
     return float(value)
 
 
+def check_gaze(x: float, y: float) -> tuple[float, float]:
+    """(`x`, `y`) as floats when both are numbers in [-MAX_GAZE, MAX_GAZE], else GesturecastError (NaN included)."""
+    for value in (x, y):
+        if isinstance(value, bool) or not -MAX_GAZE <= float(value) <= MAX_GAZE:
+            raise GesturecastError(f"gaze x and y must be numbers from -{MAX_GAZE:g} to {MAX_GAZE:g}, got {x}, {y}")
+    return float(x), float(y)
+
+
 class LiveFace:
     """One avatar's face: `hear` its audio as it comes, `fill` frame k's FACE_NAMES values into an array;
-    `mouth_gain` (see `set_mouth_gain`) multiplies the mouth's values it fills."""
+    `mouth_gain` (see `set_mouth_gain`) multiplies the mouth's values it fills, `gaze` (see `set_gaze`) is the
+    point the eyes hold."""
 
     def __init__(
-        self, fps: float, seed: int = 0, cfg: SpeechFeatureConfig | None = None, mouth_gain: float = 1.0
+        self,
+        fps: float,
+        seed: int = 0,
+        cfg: SpeechFeatureConfig | None = None,
+        mouth_gain: float = 1.0,
+        gaze: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         self.mouth_gain = check_mouth_gain(mouth_gain)
         self.cfg = cfg or SpeechFeatureConfig(fps=int(fps))
         self.visemes = VisemeTracker(fps, self.cfg)
         self.eyes = EyeModel(fps, seed)
+        self.eyes.set_target(*check_gaze(*gaze))
         self._size = int(RING_S * self.cfg.sr)
         self._ring = np.zeros(2 * self._size)
         self.values = np.zeros(len(FACE_NAMES))
@@ -61,6 +77,15 @@ class LiveFace:
     def set_mouth_gain(self, gain: float) -> None:
         """Multiply the mouth opening and the visemes by `gain` in [0, MAX_MOUTH_GAIN] from the next fill on."""
         self.mouth_gain = check_mouth_gain(gain)
+
+    @property
+    def gaze(self) -> tuple[float, float]:
+        """The point the eyes hold: x towards the avatar's own left, y up, each in [-1, 1]; (0, 0) is the camera."""
+        return self.eyes.target
+
+    def set_gaze(self, x: float, y: float) -> None:
+        """Hold the point (`x`, `y`) in [-MAX_GAZE, MAX_GAZE]² from the next fill on (the eyes move there smoothly)."""
+        self.eyes.set_target(*check_gaze(x, y))
 
     def hear(self, samples: np.ndarray) -> None:
         """Keep the latest samples (16 kHz mono) of a block the engine heard (non-finite ones as silence, so one bad

@@ -23,7 +23,7 @@ from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.energy import check_energy
 from gesturecast.stream.live.engine import ControlInbox, ControlSource, Engine, Publisher
-from gesturecast.stream.live.face import LiveFace, check_mouth_gain
+from gesturecast.stream.live.face import LiveFace, check_gaze, check_mouth_gain
 from gesturecast.stream.live.hands import BODY_BONES, LiveHands
 from gesturecast.stream.live.sources import AudioSource, MicSource, WavSource
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
@@ -83,6 +83,7 @@ class SessionOptions:
     style_dir: str | None = None  # BVH clips remote clients may switch to, by file stem
     energy: float = 1.0  # gesture amplitude about the rest pose (0: still, 1: as generated; a live control too)
     mouth_gain: float = 1.0  # multiplies the mouth's opening and visemes (a live control too)
+    gaze: tuple[float, float] = (0.0, 0.0)  # the point the eyes hold, in [-1, 1]² (0, 0: the camera; a live control)
     control_osc: str | None = None  # [HOST:]PORT of the OSC control input (stream/wire/control_osc.py)
     token: str | None = None
     static_dir: Path | None = field(default_factory=packaged_viewer)
@@ -175,7 +176,7 @@ class Endpoints:
             lines.append(f"audio     <- {self.audio_url}  (PCM from an agent: docs/agent-audio.md)")
         if self.control_osc:
             host, port = self.control_osc
-            lines.append(f"controls  <- udp://{host}:{port}  (OSC /gesturecast/style, energy, mouth_gain)")
+            lines.append(f"controls  <- udp://{host}:{port}  (OSC /gesturecast/style, energy, mouth_gain, gaze)")
         return lines
 
 
@@ -248,7 +249,10 @@ def build_engine(
     if options.mouth_gain != 1.0 and not options.face:
         raise GesturecastError("--mouth-gain scales the face: it cannot go with --no-face")
     check_energy(options.energy)
+    if tuple(options.gaze) != (0.0, 0.0) and not options.face:
+        raise GesturecastError("--gaze moves the face's eyes: it cannot go with --no-face")
     check_mouth_gain(options.mouth_gain)
+    check_gaze(*options.gaze)
     if addresses["ws"] is not None:
         from gesturecast.stream.wire.ws_access import check_exposure
 
@@ -341,6 +345,11 @@ def build_engine(
             control_osc = (listener.host, listener.port)
         source = source if source is not None else opened.enter_context(open_source(options))
         pace = options.mic or not options.fast  # real-time sources get a steady 1/fps send clock
+        face = (
+            LiveFace(model.fps, options.seed, mouth_gain=options.mouth_gain, gaze=options.gaze)
+            if options.face
+            else None
+        )
         engine = Engine(
             source,
             generator,
@@ -352,7 +361,7 @@ def build_engine(
             status=status,
             pace=pace,
             progress=progress,
-            face=LiveFace(model.fps, seed=options.seed, mouth_gain=options.mouth_gain) if options.face else None,
+            face=face,
             face_track=face_track,
             control_sources=control_sources,
             hands=LiveHands.for_retargeter(retargeter, model.fps, seed=options.seed) if info.fingers else None,

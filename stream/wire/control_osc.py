@@ -4,6 +4,7 @@ Deck plugin or any OSC sender, as UDP datagrams decoded with the project's own c
     /gesturecast/style s        a style of the stream (one of the WebSocket hello's styles)
     /gesturecast/energy f       0..MAX_ENERGY (i is accepted too)
     /gesturecast/mouth_gain f   0..MAX_MOUTH_GAIN (i is accepted too)
+    /gesturecast/gaze ff        x, y in -MAX_GAZE..MAX_GAZE: the point the eyes hold (i is accepted for either)
 
 The socket is non-blocking and read by the frame loop itself (`poll`, between audio blocks): at most
 MAX_DATAGRAMS_PER_POLL datagrams per call, into one preallocated buffer, and of each control only the latest value
@@ -23,10 +24,12 @@ from gesturecast.stream.wire.log_limit import RateLimitedLog
 from gesturecast.stream.wire.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
 from gesturecast.stream.wire.ws_protocol import (
     MAX_ENERGY,
+    MAX_GAZE,
     MAX_MOUTH_GAIN,
     MAX_NAME_LENGTH,
     Control,
     EnergyControl,
+    GazeControl,
     MouthGainControl,
     StyleControl,
 )
@@ -36,6 +39,7 @@ log = logging.getLogger(__name__)
 STYLE_ADDRESS = "/gesturecast/style"
 ENERGY_ADDRESS = "/gesturecast/energy"
 MOUTH_GAIN_ADDRESS = "/gesturecast/mouth_gain"
+GAZE_ADDRESS = "/gesturecast/gaze"
 #: Datagrams read per `poll` at most (the rest wait in the socket buffer for the next call).
 MAX_DATAGRAMS_PER_POLL = 64
 #: Bytes read of a datagram; a longer one is cut off, fails to decode and is dropped.
@@ -121,4 +125,13 @@ def _control(message: OscMessage, styles: frozenset[str]) -> Control:
         if not (math.isfinite(value) and 0.0 <= value <= high):
             raise ValueError(f"{message.address} must be a number in [0, {high:g}], got {value:g}")
         return EnergyControl(value) if message.address == ENERGY_ADDRESS else MouthGainControl(value)
+    if message.address == GAZE_ADDRESS:
+        if len(message.typetags) != 2 or not set(message.typetags) <= {"f", "i"}:
+            raise ValueError(f"{GAZE_ADDRESS} takes two numbers x, y (f or i), got type tags {message.typetags!r}")
+        x, y = (float(arg) for arg in message.args)
+        if not all(math.isfinite(v) and -MAX_GAZE <= v <= MAX_GAZE for v in (x, y)):
+            raise ValueError(
+                f"{GAZE_ADDRESS} x and y must be numbers in [-{MAX_GAZE:g}, {MAX_GAZE:g}], got {x:g}, {y:g}"
+            )
+        return GazeControl(x, y)
     raise ValueError(f"unknown address {message.address[:64]!r}")

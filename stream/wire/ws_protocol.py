@@ -20,9 +20,11 @@ Control messages (JSON text from a client, at most 4096 bytes):
     {"type": "style", "name": str}           {"type": "blend", "name": str, "weight": 0..1}
     {"type": "variation", "seed": int, "temperature": float}   {"type": "pause", "paused": bool}
     {"type": "energy", "value": 0..1.5}      {"type": "mouth_gain", "value": 0..2}
+    {"type": "gaze", "x": -1..1, "y": -1..1}
 A style or blend names one of the hello's styles; any other name is refused with {"type": "error", "message": str}
 to that client alone (a name is never a file path: the server opens no file on a client's behalf). Energy scales
-the gestures about the rest pose (0: still, 1: as generated); mouth_gain multiplies the mouth's opening and visemes.
+the gestures about the rest pose (0: still, 1: as generated); mouth_gain multiplies the mouth's opening and visemes;
+gaze is the point the eyes hold instead of the camera (x towards the avatar's own left, y up; 0, 0 the camera).
 A value out of its range is refused with the same error message.
 """
 
@@ -47,9 +49,10 @@ MAX_SEED = 2**63 - 1
 MAX_TEMPERATURE = 10.0
 MAX_ENERGY = 1.5
 MAX_MOUTH_GAIN = 2.0
+MAX_GAZE = 1.0  # each gaze coordinate lies in [-MAX_GAZE, MAX_GAZE]
 MAX_BRACKETS = 32  # '[' and '{' in one control message, names included
 #: The control types a client may send, in the order the hello lists them.
-CONTROL_TYPES = ("style", "blend", "variation", "pause", "energy", "mouth_gain")
+CONTROL_TYPES = ("style", "blend", "variation", "pause", "energy", "mouth_gain", "gaze")
 
 
 class ProtocolError(ValueError):
@@ -100,7 +103,16 @@ class MouthGainControl:
     value: float
 
 
-Control = StyleControl | BlendControl | VariationControl | PauseControl | EnergyControl | MouthGainControl
+@dataclass(frozen=True)
+class GazeControl:
+    """Hold the point (`x` towards the avatar's own left, `y` up, each in [-MAX_GAZE, MAX_GAZE]) instead of the
+    camera."""
+
+    x: float
+    y: float
+
+
+Control = StyleControl | BlendControl | VariationControl | PauseControl | EnergyControl | MouthGainControl | GazeControl
 
 
 @dataclass(frozen=True)
@@ -274,7 +286,7 @@ def parse_control(text: str | bytes) -> Control | None:
         return None
     message = _load_json(text)
     kind = message.get("type")
-    builders = dict(zip(CONTROL_TYPES, (_style, _blend, _variation, _pause, _energy, _mouth_gain)))
+    builders = dict(zip(CONTROL_TYPES, (_style, _blend, _variation, _pause, _energy, _mouth_gain, _gaze)))
     if not isinstance(kind, str) or kind not in builders:
         raise ProtocolError(f"unknown control type {kind!r}; expected one of {', '.join(builders)}")
     return builders[kind](message)
@@ -363,3 +375,11 @@ def _mouth_gain(message: dict[str, object]) -> MouthGainControl:
     """{"type": "mouth_gain", "value": number in [0, MAX_MOUTH_GAIN]}."""
     _check_keys(message, {"value"})
     return MouthGainControl(_number(message, "value", 0.0, MAX_MOUTH_GAIN, "mouth_gain value"))
+
+
+def _gaze(message: dict[str, object]) -> GazeControl:
+    """{"type": "gaze", "x": number in [-MAX_GAZE, MAX_GAZE], "y": the same}."""
+    _check_keys(message, {"x", "y"})
+    return GazeControl(
+        _number(message, "x", -MAX_GAZE, MAX_GAZE, "gaze x"), _number(message, "y", -MAX_GAZE, MAX_GAZE, "gaze y")
+    )

@@ -2,7 +2,8 @@
 the stand-ins of the UnityEngine and OscJack types it uses (clients/unity/stubs), without warnings; then
 stubs/ReceiverCheck.cs, a console program, drives it through the stub OscJack receive loop and prints one line per
 check: reassembly and retargeting, malformed packets (a huge joint count among them), a restarted stream, a changed
-skeleton, interpolation at 144 Hz across a lost frame, and an avatar whose rest pose is not a T-pose."""
+skeleton, interpolation at 144 Hz across a lost frame, an avatar whose rest pose is not a T-pose, and the face set on
+a mesh's blendshapes through the name map (stubs/FaceCheck.cs), malformed face messages rejected."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from helpers.prerequisites import missing
 UNITY_DIR = Path(__file__).resolve().parents[2] / "clients" / "unity"
 SOURCES = [
     UNITY_DIR / "GesturecastOscReceiver.cs",
+    UNITY_DIR / "GesturecastFace.cs",
     UNITY_DIR / "stubs/UnityEngineStubs.cs",
     UNITY_DIR / "stubs/OscJackStubs.cs",
 ]
@@ -26,7 +28,9 @@ SECTIONS = [
     "restart and skeleton change",
     "interpolation at 144 Hz",
     "a rest pose that is not a T-pose",
+    "face blendshapes",
 ]
+CHECKS = [UNITY_DIR / "stubs/ReceiverCheck.cs", UNITY_DIR / "stubs/FaceCheck.cs"]
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +46,9 @@ def check_output(tmp_path_factory: pytest.TempPathFactory) -> str:
         timeout=120,
     )
     assert library.returncode == 0, library.stdout + library.stderr
-    assert "GesturecastOscReceiver.cs" not in library.stdout + library.stderr, library.stdout  # no warnings
+    assert "Gesturecast" not in library.stdout + library.stderr, library.stdout  # no warnings in the receiver
     check = subprocess.run(
-        ["mcs", "-warn:4", f"-out:{out / 'check.exe'}", *map(str, SOURCES), str(UNITY_DIR / "stubs/ReceiverCheck.cs")],
+        ["mcs", "-warn:4", f"-out:{out / 'check.exe'}", *map(str, SOURCES + CHECKS)],
         capture_output=True,
         text=True,
         timeout=120,
@@ -66,7 +70,7 @@ def section(output: str, name: str) -> list[str]:
 def test_every_check_runs_and_passes(check_output):
     assert "FAIL" not in check_output and check_output.rstrip().endswith("all checks passed"), check_output
     assert [line[3:] for line in check_output.splitlines() if line.startswith("-- ")] == SECTIONS
-    assert sum(line.startswith("ok    ") for line in check_output.splitlines()) == 42, check_output
+    assert sum(line.startswith("ok    ") for line in check_output.splitlines()) == 55, check_output
 
 
 def test_malformed_packets_never_stop_the_receive_loop(check_output):
@@ -95,3 +99,12 @@ def test_interpolation_moves_every_display_frame(check_output):
     assert all(line.startswith(("ok", "log:")) for line in lines), lines
     assert any(line.startswith("ok    with it the arm moves on every 144 Hz frame") for line in lines), lines
     assert any(line.startswith("ok    after the stream stops it extrapolates at most two frames") for line in lines)
+
+
+def test_the_face_sets_blendshapes_through_the_map(check_output):
+    lines = [line for line in section(check_output, "face blendshapes") if line != "all checks passed"]
+    assert all(line.startswith(("ok", "log:", "warning:")) for line in lines), lines
+    assert any(line.startswith("ok    values 0..1 become blendshape weights 0..100") for line in lines), lines
+    assert any(line.startswith("ok    unknown names are skipped") for line in lines), lines
+    assert "ok    each malformed face message is rejected and counted: 12" in lines
+    assert "ok    no face callback threw: OscJack's receive loop would still be running" in lines

@@ -12,7 +12,7 @@ using Gesturecast;
 using OscJack;
 using UnityEngine;
 
-static class ReceiverCheck
+static partial class ReceiverCheck
 {
     static int failures;
     static readonly float S = (float)Math.Sqrt(0.5);
@@ -170,6 +170,7 @@ static class ReceiverCheck
         RestartAndSkeletonChange();
         Interpolation();
         NonTPoseRest();
+        FaceBlendShapes();
         Console.WriteLine(failures == 0 ? "all checks passed" : failures + " checks failed");
         return failures == 0 ? 0 : 1;
     }

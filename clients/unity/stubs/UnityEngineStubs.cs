@@ -149,6 +149,38 @@ namespace UnityEngine
         UpperChest, LastBone,
     }
 
+    public class Mesh : Object
+    {
+        public readonly List<string> blendShapeNames = new List<string>(); // stub only: the mesh's blendshapes
+
+        public int blendShapeCount { get { return blendShapeNames.Count; } }
+        public int GetBlendShapeIndex(string blendShapeName) { return blendShapeNames.IndexOf(blendShapeName); }
+    }
+
+    public class Renderer : Component { }
+
+    public class SkinnedMeshRenderer : Renderer
+    {
+        public Mesh sharedMesh;
+        public readonly Dictionary<int, float> weights = new Dictionary<int, float>(); // stub only
+        public int weightsSet; // stub only: calls of SetBlendShapeWeight
+
+        public void SetBlendShapeWeight(int index, float value)
+        {
+            // Unity logs an error for an index outside the mesh's blendshapes; the stub throws, so the check sees it
+            if (sharedMesh == null || index < 0 || index >= sharedMesh.blendShapeCount)
+                throw new ArgumentOutOfRangeException("index", "no blendshape " + index);
+            weights[index] = value;
+            weightsSet++;
+        }
+
+        public float GetBlendShapeWeight(int index)
+        {
+            float value;
+            return weights.TryGetValue(index, out value) ? value : 0f;
+        }
+    }
+
     public class Animator : Behaviour
     {
         public bool isHuman = true;

@@ -14,6 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
+from gesturecast.stream.tools.monitor.face import FaceReading
+
 RESTART_BACKWARDS = 300  # an index this far behind the expected one means the sender restarted
 
 
@@ -77,6 +79,7 @@ class Assembler(Protocol):
     style: str
     undecodable: int
     foreign: int
+    face: FaceReading  # the newest face values, when the stream has a face
 
     def feed(self, payload: bytes | str, arrival: float) -> list[FrameArrival]: ...
 

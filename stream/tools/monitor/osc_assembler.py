@@ -8,10 +8,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gesturecast.stream.tools.monitor.face import FaceReading
 from gesturecast.stream.tools.monitor.frames import RESTART_BACKWARDS, FrameArrival, JointSelection
 from gesturecast.stream.wire.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
 from gesturecast.stream.wire.osc_publisher import (
     FACE_ADDRESS,
+    FINGER_SKELETON_ADDRESS,
+    FINGERS_ADDRESS,
     FRAME_ADDRESS,
     POSITIONS_ADDRESS,
     ROOT_ADDRESS,
@@ -27,6 +30,10 @@ _OSC_LAYOUTS = {  # address: (fixed leading type tags, repeated unit)
     ROTATIONS_ADDRESS: ("ifi", "ffff"),
     POSITIONS_ADDRESS: ("ifi", "fff"),
     SKELETON_ADDRESS: ("ifii", "si"),
+}
+_FINGER_LAYOUTS = {  # the procedural fingers: checked, not part of the body pose a frame is assembled from
+    FINGERS_ADDRESS: ("ifi", "ffff"),
+    FINGER_SKELETON_ADDRESS: ("ifii", "s"),
 }
 
 
@@ -66,6 +73,7 @@ class OscAssembler:
         self.style = ""
         self.undecodable = 0
         self.foreign = 0
+        self.face = FaceReading()
         self._skeleton: list[str | None] = []
         self._pending: dict[int, _OscPending] = {}
         self._newest = -1
@@ -81,6 +89,10 @@ class OscAssembler:
         counted = False
         for message in messages:
             if message.address == FACE_ADDRESS:  # the face: not part of the pose a frame is assembled from
+                self.foreign += not self.face.read_osc(message)
+                continue
+            if message.address in _FINGER_LAYOUTS:
+                self.foreign += not tags_match(message.typetags, *_FINGER_LAYOUTS[message.address])
                 continue
             layout = _OSC_LAYOUTS.get(message.address)
             if layout is None or not tags_match(message.typetags, *layout):

@@ -120,11 +120,9 @@ class Monitor:
                         print(f"monitor: {self.selection.note()}", file=out, flush=True)
                 now = time.monotonic()
                 if now - last_line >= 1.0:
-                    print(
-                        self.stats.window_line(now - started, now - last_line, self.assembler.transport),
-                        file=out,
-                        flush=True,
-                    )
+                    line = self.stats.window_line(now - started, now - last_line, self.assembler.transport)
+                    face = self.assembler.face.text()
+                    print(f"{line}  {face}" if face else line, file=out, flush=True)
                     last_line = now
             for payload, arrival in self.receiver.receive(timeout=0.0):  # what arrived while stopping
                 self._take(self.assembler.feed(payload, arrival), started)

@@ -12,9 +12,11 @@ import numpy as np
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.humanoid_bones import HUMANOID_TREE, TREE_PARENT
 from gesturecast.model.geometry.skeleton import forward_kinematics
+from gesturecast.stream.tools.monitor.face import FaceReading
 from gesturecast.stream.tools.monitor.frames import FrameArrival, JointSelection
 from gesturecast.stream.wire.osc_codec import OscDecodeError, OscMessage, decode_packet, iter_messages
 from gesturecast.stream.wire.unity import from_unity_positions, from_unity_quaternions
+from gesturecast.stream.wire.vmc_publisher import BLEND_ADDRESS as VMC_BLEND
 from gesturecast.stream.wire.vmc_publisher import BONE_ADDRESS as VMC_BONE
 from gesturecast.stream.wire.vmc_publisher import ROOT_ADDRESS as VMC_ROOT
 from gesturecast.stream.wire.vmc_publisher import TIME_ADDRESS as VMC_TIME
@@ -76,6 +78,7 @@ class VmcAssembler:
         self.style = ""
         self.undecodable = 0
         self.foreign = 0
+        self.face = FaceReading()
         self._pending = _VmcPending()
         self._last_index = -1
         self._plan: tuple[tuple[str, ...], tuple[int, ...]] = ((), ())
@@ -99,6 +102,8 @@ class VmcAssembler:
                 self._pending.bones[str(message.args[0])] = message.args[1:8]
             elif message.address == VMC_ROOT and message.typetags.startswith("s" + "f" * 7):
                 self._pending.root = message.args[1:8]
+            elif message.address == VMC_BLEND and message.typetags == "sf":
+                self.face.set(str(message.args[0]), float(message.args[1]))
             elif message.address == VMC_TIME and message.typetags == "f":
                 done.append(self._finish(float(message.args[0]), arrival, complete=True))
             elif not message.address.startswith("/VMC/"):

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from gesturecast.stream.tools.monitor.face import FaceReading
 from gesturecast.stream.tools.monitor.frames import FrameArrival, JointSelection
 from gesturecast.stream.wire.ws_protocol import ProtocolError, decode_frame
 
@@ -24,6 +25,8 @@ class WsAssembler:
         self.fps = math.nan
         self.undecodable = 0
         self.foreign = 0
+        self.face = FaceReading()
+        self._face_names: tuple[str, ...] = ()  # the hello's "face": a client that asked (?face=1) gets GCF2 frames
 
     def feed(self, payload: bytes | str, arrival: float) -> list[FrameArrival]:
         """One WebSocket message: text updates the stream description, binary is a frame."""
@@ -31,10 +34,11 @@ class WsAssembler:
             self._text(payload)
             return []
         try:
-            frame = decode_frame(payload)
+            frame = decode_frame(payload, len(self._face_names))
         except ProtocolError:
             self.undecodable += 1
             return []
+        self.face.set_all(self._face_names, frame.face)
         sample = None
         if self.selection is not None and self.selection.indices:
             sample = frame.world_positions[list(self.selection.indices)].astype(float)
@@ -71,6 +75,8 @@ class WsAssembler:
         if kind == "hello" and isinstance(message.get("joint_names"), list):
             self.names = tuple(str(name) for name in message["joint_names"])
             self.fps = float(message.get("fps", math.nan))
+            face = message.get("face")
+            self._face_names = tuple(str(name) for name in face) if isinstance(face, list) else ()
             if self.selection is not None:
                 self.selection.resolve(self.names)
         elif kind == "style":

@@ -1,12 +1,13 @@
 """Blinks and gaze over a simulated 10 minutes of talk: natural intervals, blinks at phrase ends, never two within
-0.3 s, a short closing-opening curve, gaze on the camera while speaking and a little away in pauses, seeded."""
+0.3 s, a short closing-opening curve, gaze on the camera while speaking and a little away in pauses, seeded; a gaze
+target moves the point held, smoothly."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from gesturecast.model.features.eyes import EYE_NAMES, EyeModel, blink_curve
+from gesturecast.model.features.eyes import EYE_NAMES, FULL_LOOK_DEG, EyeModel, blink_curve
 
 FPS = 30.0
 BLINK, UP, DOWN, LEFT, RIGHT = range(len(EYE_NAMES))
@@ -89,3 +90,44 @@ def test_seeded_and_deterministic() -> None:
     eyes.reset()
     np.testing.assert_array_equal(np.stack([eyes.step(v).copy() for v in voice]), first)
     assert eyes.out is out  # the output array is reused, never reallocated
+
+
+def held(target: tuple[float, float], seconds: float = 3.0, seed: int = 0) -> np.ndarray:
+    """The outputs over `seconds` of talk with the gaze target set from the start."""
+    eyes = EyeModel(FPS, seed)
+    eyes.set_target(*target)
+    eyes.reset()
+    return np.stack([eyes.step(v).copy() for v in talk(seconds / 60, seed=seed)[: int(seconds * FPS)]])
+
+
+@pytest.mark.parametrize(
+    ("target", "dominant"), [((1.0, 0.0), LEFT), ((-1.0, 0.0), RIGHT), ((0.0, 1.0), UP), ((0.0, -1.0), DOWN)]
+)
+def test_the_gaze_holds_its_target(target: tuple[float, float], dominant: int) -> None:
+    out = held(target)
+    means = out[:, [UP, DOWN, LEFT, RIGHT]].mean(axis=0)
+    others = np.delete(means, [UP, DOWN, LEFT, RIGHT].index(dominant))
+    assert means[[UP, DOWN, LEFT, RIGHT].index(dominant)] > 0.8 and others.max() < 0.15, means
+
+
+def test_saccades_and_look_aways_go_on_about_the_target() -> None:
+    out = held((0.5, 0.0), seconds=60.0)
+    yaw = (out[:, LEFT] - out[:, RIGHT]) * FULL_LOOK_DEG
+    pitch = (out[:, UP] - out[:, DOWN]) * FULL_LOOK_DEG
+    assert abs(np.median(yaw) - 10.0) < 1.5 and abs(np.median(pitch)) < 1.5
+    assert yaw.std() > 0.5 and pitch.std() > 0.5  # the eyes keep moving about the point held
+
+
+def test_a_new_target_is_reached_smoothly() -> None:
+    eyes = EyeModel(FPS, 2)
+    voice = talk(0.1, seed=2)
+    out = [eyes.step(v).copy() for v in voice[:30]]
+    eyes.set_target(-1.0, 0.0)
+    out += [eyes.step(v).copy() for v in voice[30:60]]
+    yaw = (np.stack(out)[:, LEFT] - np.stack(out)[:, RIGHT]) * FULL_LOOK_DEG
+    steps = np.abs(np.diff(yaw[29:]))
+    assert steps.max() < 0.5 * FULL_LOOK_DEG  # moved in several frames, never one jump
+    assert len(np.flatnonzero(steps > 1.0)) >= 3
+    assert yaw[30 + int(0.3 * FPS) :].mean() < -0.8 * FULL_LOOK_DEG  # there within 0.3 s
+    eyes.set_target(5.0, -5.0)
+    assert eyes.target == (1.0, -1.0)  # clipped to the square

@@ -1,6 +1,6 @@
-"""`gesturecast stream --energy F --mouth-gain F --control-osc PORT`: values out of range, a busy control port and the
-controls beside --avatars or --no-face are one line and exit code 2, no traceback; good values stream and reach the
-generator and the face."""
+"""`gesturecast stream --energy F --mouth-gain F --gaze X,Y --control-osc PORT`: values out of range, a busy control
+port and the controls beside --avatars or --no-face are one line and exit code 2, no traceback; good values stream and
+reach the generator and the face."""
 
 from __future__ import annotations
 
@@ -33,6 +33,12 @@ def _one_line_error(argv: list[str], capsys: pytest.CaptureFixture[str], expecte
         (["--mouth-gain", "inf"], "--mouth-gain must be a number from 0 to 2, got inf"),
         (["--mouth-gain", "1.5", "--no-face"], "--mouth-gain scales the face: it cannot go with --no-face"),
         (["--control-osc", "70000"], "'70000': port 70000 is outside 1..65535"),
+        (["--gaze", "1.5,0"], "--gaze must be X,Y with each a number from -1 to 1, got '1.5,0'"),
+        (["--gaze=-0.5,-2"], "--gaze must be X,Y with each a number from -1 to 1, got '-0.5,-2'"),
+        (["--gaze", "0.5"], "--gaze must be X,Y with each a number from -1 to 1, got '0.5'"),
+        (["--gaze", "left,up"], "--gaze must be X,Y with each a number from -1 to 1, got 'left,up'"),
+        (["--gaze", "nan,0"], "--gaze must be X,Y with each a number from -1 to 1, got 'nan,0'"),
+        (["--gaze", "0.5,0.5", "--no-face"], "--gaze moves the face's eyes: it cannot go with --no-face"),
     ],
 )
 def test_bad_values_are_one_line(flags: list[str], expected: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -52,6 +58,8 @@ def test_the_controls_do_not_go_with_avatars(tmp_path, capsys: pytest.CaptureFix
     avatars.write_text("", encoding="utf-8")
     expected = "--energy is for one stream: it does not go with --avatars"
     _one_line_error(["stream", "--avatars", str(avatars), "--energy", "0.5"], capsys, expected)
+    expected = "--gaze is for one stream: it does not go with --avatars"
+    _one_line_error(["stream", "--avatars", str(avatars), "--gaze", "0.5,0"], capsys, expected)
 
 
 def test_a_bad_value_in_a_subprocess_prints_no_traceback() -> None:
@@ -62,8 +70,10 @@ def test_a_bad_value_in_a_subprocess_prints_no_traceback() -> None:
 
 
 def test_good_values_reach_the_generator_and_the_face(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["stream", "--wav", WAV, "--fast", "--duration", "0.3", "--energy", "0", "--mouth-gain", "2"]) == 0
+    argv = ["stream", "--wav", WAV, "--fast", "--duration", "0.3", "--energy", "0", "--mouth-gain", "2"]
+    assert main([*argv, "--gaze=-1,0.5"]) == 0
     assert "streamed" in capsys.readouterr().out
-    engine, _ = build_engine(SessionOptions(wav=WAV, fast=True, energy=0.25, mouth_gain=0.5, static_dir=None), None)
+    options = SessionOptions(wav=WAV, fast=True, energy=0.25, mouth_gain=0.5, gaze=(-1.0, 0.5), static_dir=None)
+    engine, _ = build_engine(options, None)
     engine.close()
-    assert engine.generator.energy == 0.25 and engine.face.mouth_gain == 0.5
+    assert engine.generator.energy == 0.25 and engine.face.mouth_gain == 0.5 and engine.face.gaze == (-1.0, 0.5)

@@ -219,8 +219,8 @@ def test_monitor_vmc_cli_live(live):
     assert code == 0, err
     frames = int(re.search(r"frames (\d+) \(indices 0\.\.(\d+)\), incomplete 0", out).group(1))
     assert frames == live["sent"] and "gaps 0 (0 frames missing)" in out, out
-    # two body bundles and the face's (Blend/Val, Blend/Apply, OK, T)
-    assert re.search(r"datagrams 3\.00 per frame, \d+ B per frame, largest \d+ B \(0 over 1400 B\)", out), out
+    # two body bundles, two of the procedural finger bones, and the face's (Blend/Val, Blend/Apply, OK, T)
+    assert re.search(r"datagrams 5\.00 per frame, \d+ B per frame, largest \d+ B \(0 over 1400 B\)", out), out
     assert "delay p50" in out and "plot of Head, LeftHand, RightHand, LeftFoot" in out
     assert_plot(live["out"] / "vmc.png", 4)
 

@@ -1,5 +1,5 @@
 """The OSC control input on a real UDP socket, fed datagrams built by python-osc (an independent encoder): style,
-energy and mouth gain reach the listener, the latest value of each wins, malformed or out-of-range datagrams are
+energy, mouth gain and gaze reach the listener, the latest value of each wins, malformed or out-of-range datagrams are
 dropped with a rate-limited log, a poll never blocks and reads a bounded number of datagrams; end to end, a real
 stream applies what OSC sends."""
 
@@ -18,7 +18,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.live.session import SessionOptions, build_engine
 from gesturecast.stream.wire.control_osc import LOG_LINES, MAX_DATAGRAMS_PER_POLL, OscControlListener
-from gesturecast.stream.wire.ws_protocol import EnergyControl, MouthGainControl, StyleControl
+from gesturecast.stream.wire.ws_protocol import EnergyControl, GazeControl, MouthGainControl, StyleControl
 from helpers.data import ARCTIC
 
 
@@ -110,6 +110,10 @@ def test_bad_datagrams_are_dropped_and_logged_a_few_times(
         message("/gesturecast/style", ("/etc/passwd.bvh", "s")),
         message("/gesturecast/style", (3, "i")),
         message("/gesturecast/volume", (1.0, "f")),
+        message("/gesturecast/gaze", (1.5, "f"), (0.0, "f")),
+        message("/gesturecast/gaze", (0.0, "f"), (float("-inf"), "f")),
+        message("/gesturecast/gaze", (0.5, "f")),
+        message("/gesturecast/gaze", (0.5, "f"), ("up", "s")),
     ]
     with caplog.at_level(logging.WARNING, logger="gesturecast.stream.wire.control_osc"):
         send_all(sender, listener.port, bad * 3)
@@ -120,6 +124,18 @@ def test_bad_datagrams_are_dropped_and_logged_a_few_times(
     warnings = [record.getMessage() for record in caplog.records]
     assert len(warnings) == LOG_LINES and all("ignored OSC control datagram" in text for text in warnings)
     assert any("must be a number in [0, 1.5]" in text for text in warnings)
+
+
+def test_gaze_arrives_and_the_latest_wins(listener: OscControlListener, sender: socket.socket) -> None:
+    send_all(
+        sender,
+        listener.port,
+        [message("/gesturecast/gaze", (0.25, "f"), (-1, "i")), message("/gesturecast/gaze", (-1.0, "f"), (1.0, "f"))],
+    )
+    assert collect(listener) == [GazeControl(-1.0, 1.0)]
+    send_all(sender, listener.port, [message("/gesturecast/gaze", (1, "i"), (-0.5, "f"))])
+    assert collect(listener) == [GazeControl(1.0, -0.5)]
+    assert listener.accepted == 3 and listener.rejected == 0
 
 
 def test_a_poll_never_blocks_and_reads_a_bounded_number(listener: OscControlListener, sender: socket.socket) -> None:
@@ -156,6 +172,7 @@ def test_a_stream_applies_what_osc_sends(sender: socket.socket) -> None:
                 message("/gesturecast/energy", (0.0, "f")),
                 message("/gesturecast/mouth_gain", (1.75, "f")),
                 message("/gesturecast/style", (other, "s")),
+                message("/gesturecast/gaze", (0.5, "f"), (-0.25, "f")),
             ],
         )
         end = time.monotonic() + 10.0
@@ -166,4 +183,5 @@ def test_a_stream_applies_what_osc_sends(sender: socket.socket) -> None:
         runner.join(10)
     assert not runner.is_alive()
     assert engine.generator.energy == 0.0 and engine.face.mouth_gain == 1.75 and engine.frame.style == other
-    assert engine.summary.controls_applied == 3 and engine.summary.controls_ignored == 0
+    assert engine.face.gaze == (0.5, -0.25)
+    assert engine.summary.controls_applied == 4 and engine.summary.controls_ignored == 0
