@@ -21,7 +21,9 @@ from gesturecast.stream.cli import main
 from gesturecast.stream.live.listening import (
     FADE_IN_S,
     FADE_OUT_S,
+    MAX_FLOOR_DBFS,
     NOD_DEG,
+    NOISE_MARGIN_DB,
     SPEECH_DBFS,
     SWAY_DEG,
     ListeningBlend,
@@ -175,8 +177,8 @@ def test_deterministic_for_a_seed_any_block_size_and_after_reset(
 
 def test_the_tracker_on_synthetic_levels() -> None:
     tracker, blend = SilenceTracker(30.0), ListeningBlend(30.0)
-    speech, quiet = -20.0, SPEECH_DBFS  # at the threshold is silence; just over it is speech
-    levels = [speech] * 10 + [quiet] * 150 + [SPEECH_DBFS + 0.01] + [quiet] * 200 + [speech] * 12
+    speech, quiet = -20.0, -90.0  # after quiet frames the gate is SPEECH_DBFS: at it is silence, just over is speech
+    levels = [speech] * 10 + [quiet] * 149 + [SPEECH_DBFS] + [SPEECH_DBFS + 0.01] + [quiet] * 200 + [speech] * 12
     states = np.array([tracker.step(level) for level in levels])
     assert not states[:161].any()  # 150 silent frames are 4.97 s: not yet
     assert not states[161:311].any() and states[311:361].all()  # the 151st silent frame is 5.0 s after the first
@@ -192,6 +194,20 @@ def test_the_tracker_on_synthetic_levels() -> None:
     assert tracker.listening and tracker.silent_frames == 151  # bounded over a long silence
     tracker.reset()
     assert not tracker.listening and tracker.silent_frames == 0
+
+
+def test_a_rooms_tone_louder_than_the_fixed_gate_counts_as_silence_and_speech_over_it_does_not() -> None:
+    rng = np.random.default_rng(3)
+    tracker = SilenceTracker(30.0)
+    room = -48.0 + rng.uniform(-2.0, 2.0, 240)  # a microphone's room tone, above SPEECH_DBFS
+    assert room.min() > SPEECH_DBFS
+    states = np.array([tracker.step(level) for level in room])
+    assert not states[:150].any() and states[200:].all()  # listening within 6.7 s of room tone
+    assert tracker.gate == pytest.approx(tracker.floor + NOISE_MARGIN_DB) and tracker.floor < -45.0
+    assert not tracker.step(-25.0)  # a spoken frame over the room's tone ends it at once
+    talk = SilenceTracker(30.0)
+    words = np.where(np.arange(600) % 12 < 9, -25.0, -45.0) + rng.uniform(-6.0, 6.0, 600)  # 20 s, pauses at -45
+    assert not any(talk.step(level) for level in words) and talk.floor <= MAX_FLOOR_DBFS
 
 
 def test_the_motion_moves_only_the_joints_present_and_nothing_at_weight_zero() -> None:
