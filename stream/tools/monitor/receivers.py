@@ -76,14 +76,15 @@ class UdpReceiver:
 
 
 def websocket_url(text: str) -> str:
-    """A ws:// or wss:// URL from "ws://HOST:PORT/PATH", "HOST:PORT", "HOST" or "PORT" (default 127.0.0.1:8765)."""
+    """A ws:// or wss:// URL from "ws://HOST:PORT/PATH" (as given), "HOST:PORT", "HOST" or "PORT" (default
+    127.0.0.1:8765; these ask for the face, `?face=1`, which a stream without one ignores)."""
     from websockets.exceptions import InvalidURI
     from websockets.uri import parse_uri
 
     value = text.strip()
     if "://" not in value:
         host, port = parse_hostport(value, DEFAULT_HOST, WS_PORT)
-        value = f"ws://{f'[{host}]' if ':' in host else host}:{port}/"
+        value = f"ws://{f'[{host}]' if ':' in host else host}:{port}/?face=1"
     try:
         parse_uri(value)
     except InvalidURI as exc:

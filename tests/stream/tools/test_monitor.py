@@ -63,7 +63,7 @@ def test_options_and_addresses_are_checked(tmp_path):
         Monitor(MonitorOptions("vmc", "9000", duration=-1))
     with pytest.raises(GesturecastError, match="notaport"):
         Monitor(MonitorOptions("vmc", "localhost:notaport"))
-    assert websocket_url("") == "ws://127.0.0.1:8765/" and websocket_url("9999") == "ws://127.0.0.1:9999/"
+    assert websocket_url("") == "ws://127.0.0.1:8765/?face=1" and websocket_url("9999") == "ws://127.0.0.1:9999/?face=1"
     assert websocket_url("ws://example.org:81/x") == "ws://example.org:81/x"
     with pytest.raises(GesturecastError, match="WebSocket URL"):
         websocket_url("http://example.org/")
