@@ -27,7 +27,7 @@ from gesturecast.model.features.motion_features import FeatureLayout, Normalizer
 from gesturecast.model.geometry.skeleton import Skeleton
 from gesturecast.model.inference.pretrained import weights_mismatch
 from gesturecast.model.nets.checkpoint import load_checkpoint, save_checkpoint
-from gesturecast.model.nets.config import ModelConfig
+from gesturecast.model.nets.config import ModelConfig, TrainConfig
 from gesturecast.model.nets.networks import GestureModel
 from gesturecast.model.training.choice_prior import fit_choice_prior
 from gesturecast.model.training.dataset import PreparedData, WindowSampler
@@ -72,6 +72,18 @@ class TrainingSetup:
             WorldScales(**m["world_scales"]),
             rest,
         )
+
+    def window_args(self, tc: TrainConfig) -> dict[str, Any]:
+        """The WindowSampler arguments (all but the seed) that `tc` asks for on this data."""
+        return {
+            "data": self.data,
+            "window": tc.window,
+            "style_min": tc.style_min,
+            "style_max": tc.style_max,
+            "audio_norm": self.audio_norm,
+            "motion_norm": self.motion_norm,
+            "style_clip": tc.style_clip,
+        }
 
 
 def style_embeddings(model: GestureModel, setup: TrainingSetup) -> dict[str, dict[str, list[float]]]:
@@ -190,15 +202,7 @@ def _train(
     model = model.to(dev)
     optimizer = torch.optim.RAdam(model.parameters(), lr=tc.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.decay_every, gamma=tc.lr_decay)
-    windows = {
-        "data": setup.data,
-        "window": tc.window,
-        "style_min": tc.style_min,
-        "style_max": tc.style_max,
-        "audio_norm": setup.audio_norm,
-        "motion_norm": setup.motion_norm,
-        "style_clip": tc.style_clip,
-    }
+    windows = setup.window_args(tc)
     sampler = WindowSampler(**windows, seed=tc.seed + rank)
     rest = setup.rest.to(dev)
     loss_fn = GestureLoss(

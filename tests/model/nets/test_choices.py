@@ -139,16 +139,7 @@ def test_fitting_the_prior_moves_each_style_to_its_posteriors(prepared_take) -> 
     model = GestureModel(cfg, setup.layout.dim)
     with torch.no_grad():
         model.choice_encoder.head.bias[:4] += 1.5  # posteriors far from N(0, I), as a style's can be
-    tc = cfg.train
-    windows = {
-        "data": setup.data,
-        "window": tc.window,
-        "style_min": tc.style_min,
-        "style_max": tc.style_max,
-        "audio_norm": setup.audio_norm,
-        "motion_norm": setup.motion_norm,
-        "style_clip": tc.style_clip,
-    }
+    windows = setup.window_args(cfg.train)
     kl = fit_choice_prior(model, windows, 64, seed=5)
     style, mu, logvar = collect_posteriors(model, WindowSampler(**windows, seed=77), 64)  # other windows
     with torch.no_grad():
