@@ -103,11 +103,16 @@ class ChoicePrior(nn.Module):
         mean, logvar = self.head(F.elu(self.hidden(style))).chunk(2, dim=-1)
         return mean, logvar
 
-    def latent(self, style: Tensor, noise: Tensor) -> Tensor:
-        """The choice latent mean + scale * noise for standard-normal `noise` (..., dim), broadcast against the
-        style's prior (a per-frame noise path keeps its crossfades: the map is affine)."""
+    def mean_and_scale(self, style: Tensor) -> tuple[Tensor, Tensor]:
+        """The prior's mean and standard deviation (..., dim) for style embeddings (..., latent)."""
         mean, logvar = self(style)
-        return mean + (0.5 * logvar).exp() * noise
+        return mean, (0.5 * logvar).exp()
+
+
+def prior_latent(mean: Tensor, scale: Tensor, noise: Tensor) -> Tensor:
+    """The choice latent mean + scale * noise for standard-normal `noise` (..., dim), broadcast against a style's prior
+    (a per-frame noise path keeps its crossfades: the map is affine)."""
+    return mean + scale * noise
 
 
 class ChoiceEncoder(nn.Module):

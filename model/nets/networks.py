@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior, choice_path
+from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior, choice_path, prior_latent
 from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.nets.streaming import StreamingModule, StreamState, new_zeros
 
@@ -289,10 +289,18 @@ class GestureModel(StreamingModule[GestureState]):
             else None
         )
 
+    def choice_prior_of(self, style: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and standard deviation (..., choice_dim) of the choice latent's prior for style embeddings
+        (..., latent): the learned prior's when the model has one, else N(0, I)'s."""
+        if self.choice_prior is None:
+            zeros = style.new_zeros(*style.shape[:-1], self.cfg.generator.choice_dim)
+            return zeros, zeros + 1.0
+        return self.choice_prior.mean_and_scale(style)
+
     def choice_latent(self, style: Tensor, noise: Tensor) -> Tensor:
         """The choice latent (..., choice_dim) a stream with this style embedding (..., latent) steps with, from its
-        seeded standard-normal noise: through the learned prior when the model has one, else the noise itself."""
-        return noise if self.choice_prior is None else self.choice_prior.latent(style, noise)
+        seeded standard-normal noise (`prior_latent` over `choice_prior_of`)."""
+        return prior_latent(*self.choice_prior_of(style), noise)
 
     def encode_style(self, style_clip: Tensor) -> tuple[Tensor, Tensor]:
         """Style clip motion features (B, M, D) -> (mu, logvar); at inference mu is the embedding."""

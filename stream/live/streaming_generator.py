@@ -30,6 +30,7 @@ from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.choices import prior_latent
 from gesturecast.stream.live.energy import EnergyRamp, EnergyScaler
 from gesturecast.stream.live.listening import ListeningLayer
 from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_M
@@ -190,6 +191,8 @@ class StreamingGenerator:
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self._choices = model.choice_schedule(seed)
+        self._prior_style: torch.Tensor | None = None  # the embedding whose choice prior `_prior` holds
+        self._prior: tuple[torch.Tensor, torch.Tensor] = (torch.zeros(0), torch.zeros(0))
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
         self._energy_scaler = EnergyScaler(model.layout, self._rest_features())
@@ -246,9 +249,12 @@ class StreamingGenerator:
         model/nets/choices.py), or a copy of it alone."""
         if self._choices is None:
             return embedding.clone()
+        if self._prior_style is not embedding:  # the prior's MLP once per style embedding, not per new choice
+            with torch.no_grad():
+                self._prior = self.model.inference_model.choice_prior_of(embedding)
+            self._prior_style = embedding
         noise = torch.from_numpy(self._choices.noise).to(embedding.dtype)
-        with torch.no_grad():
-            return torch.cat([embedding, self.model.inference_model.choice_latent(embedding, noise)])
+        return torch.cat([embedding, prior_latent(*self._prior, noise)])
 
     @property
     def paused(self) -> bool:

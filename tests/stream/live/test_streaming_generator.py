@@ -281,3 +281,20 @@ def test_bad_arguments(tiny_model: PretrainedModel) -> None:
         StreamingGenerator(tiny_model, _style(tiny_model), crossfade_frames=-1)
     with pytest.raises(GesturecastError, match="mono"):
         StreamingGenerator(tiny_model, _style(tiny_model)).push(np.zeros((100, 2), np.float32))
+
+
+def test_the_choice_prior_follows_a_style_switch() -> None:
+    model = PretrainedModel.load("default")  # its prior differs between named styles
+    generator = StreamingGenerator(model, "neutral")
+    latent_dim = model.style_embedding("neutral").shape[0]
+
+    def expected(style: str) -> torch.Tensor:
+        noise = torch.from_numpy(generator._choices.noise)
+        with torch.no_grad():
+            return model.inference_model.choice_latent(model.style_embedding(style), noise)
+
+    torch.testing.assert_close(generator.current_condition[latent_dim:], expected("neutral"))
+    generator.set_style("tired", frames=0)
+    generator.advance_style()
+    torch.testing.assert_close(generator.current_condition[latent_dim:], expected("tired"))
+    assert not torch.allclose(expected("tired"), expected("neutral"))
