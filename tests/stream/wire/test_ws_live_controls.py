@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from gesturecast.stream.wire.ws_protocol import (
 )
 from helpers.browser import free_port
 from helpers.data import ARCTIC
+from helpers.ws import read_for
 
 GOOD = [{"type": "energy", "value": 0.5}, {"type": "mouth_gain", "value": 1.5}, {"type": "gaze", "x": -0.5, "y": 1}]
 BAD = [
@@ -43,18 +43,7 @@ async def _session(port: int, sends: list[dict], watch_s: float) -> tuple[dict, 
         hello = json.loads(await client.recv())
         for message in sends:
             await client.send(json.dumps(message))
-        texts: list[dict] = []
-        arrivals: list[float] = []
-        end = time.monotonic() + watch_s
-        while time.monotonic() < end:
-            try:
-                message = await asyncio.wait_for(client.recv(), timeout=1.0)
-            except TimeoutError:
-                break
-            if isinstance(message, bytes):
-                arrivals.append(time.perf_counter())
-            else:
-                texts.append(json.loads(message))
+        texts, arrivals = await read_for(client, watch_s)
     return hello, texts, list(np.diff(arrivals))
 
 

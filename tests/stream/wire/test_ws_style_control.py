@@ -24,6 +24,7 @@ from gesturecast.stream.cli import main
 from gesturecast.stream.live.session import SessionOptions, build_engine, load_style_dir
 from gesturecast.stream.wire.ws_protocol import ProtocolError, parse_control
 from helpers.browser import free_port
+from helpers.ws import read_for
 
 #: Paths of .bvh files opened by this process while `_WATCH` is set (an audit hook cannot be removed: it idles).
 _OPENED: list[str] = []
@@ -82,20 +83,9 @@ async def _session(port: int, sends: list[dict], watch_s: float) -> tuple[dict, 
     async with connect(url, open_timeout=10) as client, connect(url, open_timeout=10) as bystander:
         hello = json.loads(await client.recv())
         await bystander.recv()
-        texts: list[dict] = []
-        arrivals: list[float] = []
         for message in sends:
             await client.send(json.dumps(message))
-        end = time.monotonic() + watch_s
-        while time.monotonic() < end:
-            try:
-                message = await asyncio.wait_for(client.recv(), timeout=1.0)
-            except TimeoutError:
-                break
-            if isinstance(message, bytes):
-                arrivals.append(time.perf_counter())
-            else:
-                texts.append(json.loads(message))
+        texts, arrivals = await read_for(client, watch_s)
         seen = []
         end = time.monotonic() + 0.5  # it has been receiving all along: what it got is queued
         while time.monotonic() < end:
