@@ -12,6 +12,7 @@
 //
 // A restarted gesturecast (frame index going back) or another skeleton description is followed at once.
 // The face (/gesturecast/face) sets a SkinnedMeshRenderer's blendshapes through a name map: GesturecastFace.cs.
+// The finger bones (/gesturecast/fingers) are received here and posed by the GesturecastFingers component.
 //
 // Retargeting: gesturecast's shipped skeletons (ZEGGS, the procedural humanoid) have a T-pose rest (all local
 // rotations zero, facing +Z), so a source joint's world rotation is its rotation away from the T-pose. The
@@ -417,10 +418,13 @@ namespace Gesturecast
         /// <summary>The newest face values received, and the map that applies them.</summary>
         public FaceValues Face { get { return _face; } }
         public FaceMap FaceMap { get { return _faceMap; } }
+        /// <summary>The finger bones received, for GesturecastFingers.</summary>
+        public FingerStream Fingers { get { return _fingers; } }
 
         readonly OscFrameAssembler _assembler = new OscFrameAssembler();
         readonly FaceValues _face = new FaceValues();
         readonly FaceMap _faceMap = new FaceMap();
+        readonly FingerStream _fingers = new FingerStream();
         OscServer _server;
         float[] _scratch = new float[512];
         string[] _scratchNames = new string[128];
@@ -584,6 +588,7 @@ namespace Gesturecast
             dispatcher.AddCallback("/gesturecast/joints/pos", OnPositionsMessage);
             dispatcher.AddCallback("/gesturecast/skeleton", OnSkeletonMessage);
             dispatcher.AddCallback("/gesturecast/face", OnFaceMessage);
+            _fingers.Listen(dispatcher, _assembler);
         }
 
         void OnDisable()

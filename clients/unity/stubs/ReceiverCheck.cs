@@ -171,6 +171,9 @@ static partial class ReceiverCheck
         Interpolation();
         NonTPoseRest();
         FaceBlendShapes();
+        FingerBones();
+        FingerPacketsMalformed();
+        FingerTiming();
         Console.WriteLine(failures == 0 ? "all checks passed" : failures + " checks failed");
         return failures == 0 ? 0 : 1;
     }

@@ -29,6 +29,13 @@ namespace UnityEngine
         public TooltipAttribute(string tooltip) { }
     }
 
+    [AttributeUsage(AttributeTargets.Class)]
+    public class DefaultExecutionOrder : Attribute
+    {
+        public DefaultExecutionOrder(int order) { this.order = order; }
+        public int order { get; private set; }
+    }
+
     public static class Debug
     {
         public static readonly List<string> Logged = new List<string>(); // stub only: every line, for the check
@@ -99,6 +106,18 @@ namespace UnityEngine
             double half = degrees * Math.PI / 360.0;
             float s = (float)Math.Sin(half) / axis.magnitude;
             return new Quaternion(axis.x * s, axis.y * s, axis.z * s, (float)Math.Cos(half));
+        }
+
+        public static Quaternion FromToRotation(Vector3 fromDirection, Vector3 toDirection)
+        {
+            // the shortest turn, about (from cross to): (1 + cos, sin * axis) normalized is its half-angle quaternion
+            Vector3 a = fromDirection * (1f / fromDirection.magnitude), b = toDirection * (1f / toDirection.magnitude);
+            float dot = a.x * b.x + a.y * b.y + a.z * b.z;
+            if (dot < -0.999999f) // opposite: half a turn about any axis across them
+                return AngleAxis(180f, Math.Abs(a.x) < 0.9f ? new Vector3(0f, -a.z, a.y) : new Vector3(-a.y, a.x, 0f));
+            var q = new Quaternion(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x, 1f + dot);
+            float n = (float)Math.Sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w);
+            return new Quaternion(q.x / n, q.y / n, q.z / n, q.w / n);
         }
 
         public static float Angle(Quaternion a, Quaternion b)
