@@ -16,8 +16,8 @@ from gesturecast.stream.wire.addresses import (
 
 #: Flags that belong to one avatar: with --avatars each avatar sets them in the file.
 SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map", "style_dir")
-#: Live controls of a single stream, not (yet) offered with --avatars.
-SINGLE_STREAM_FLAGS = ("energy", "mouth_gain", "gaze", "control_osc")
+#: Flags of a single stream that do not go with --avatars (one OSC control port cannot tell the avatars apart).
+SINGLE_STREAM_FLAGS = ("control_osc",)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,26 +101,36 @@ def check_pcm_flags(args: argparse.Namespace) -> None:
 
 
 def _run_avatars(args: argparse.Namespace) -> int:
-    """`gesturecast stream --avatars FILE.toml`: run the avatars file until it ends or Ctrl-C."""
+    """`gesturecast stream --avatars FILE.toml`: run the avatars file until it ends or Ctrl-C. --no-face,
+    --no-fingers, --no-listening, --energy, --mouth-gain and --gaze are the defaults of avatars that do not set them."""
     from gesturecast.model.core.errors import GesturecastError
+    from gesturecast.stream.commands._options import check_range, parse_point
     from gesturecast.stream.commands._signals import stop_on_signals
-    from gesturecast.stream.live.avatars import AvatarRunner, summary_text
+    from gesturecast.stream.live.avatars import AvatarDefaults, AvatarRunner, summary_text
+    from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_GAZE, MAX_MOUTH_GAIN
 
     given = [flag for flag in SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
-    if args.no_face:
-        raise GesturecastError("--no-face is for one stream: with --avatars every avatar sends its face")
-    if args.no_listening:
-        raise GesturecastError("--no-listening is for one stream: with --avatars every avatar listens in silence")
-    if args.no_fingers:
-        raise GesturecastError("--no-fingers is for one stream: with --avatars every avatar moves its fingers")
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
     live = [flag for flag in SINGLE_STREAM_FLAGS if getattr(args, flag, None) is not None]
     if live:
         raise GesturecastError(f"--{live[0].replace('_', '-')} is for one stream: it does not go with --avatars")
+    if args.no_face and args.mouth_gain is not None:
+        raise GesturecastError("--mouth-gain scales the face: it cannot go with --no-face")
+    if args.no_face and args.gaze is not None:
+        raise GesturecastError("--gaze moves the face's eyes: it cannot go with --no-face")
+    defaults = AvatarDefaults(
+        face=not args.no_face,
+        fingers=not args.no_fingers,
+        listening=not args.no_listening,
+        energy=check_range("--energy", 1.0 if args.energy is None else args.energy, MAX_ENERGY),
+        mouth_gain=check_range("--mouth-gain", 1.0 if args.mouth_gain is None else args.mouth_gain, MAX_MOUTH_GAIN),
+        gaze=(0.0, 0.0) if args.gaze is None else parse_point("--gaze", args.gaze, MAX_GAZE),
+    )
     runner = AvatarRunner(
         args.avatars,
         model=args.model,
+        defaults=defaults,
         fast=args.fast,
         duration=args.duration,
         backend=args.backend,
@@ -220,20 +230,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--energy",
         type=float,
         metavar="F",
-        help="gesture amplitude, 0 (still: the rest pose) to 1.5 (larger); default 1, the motion as generated "
-        "(a live control too: docs/drive-your-avatar.md)",
+        help="gesture amplitude, 0 (still: the rest pose, breathing) to 1.5 (larger); default 1, the motion as "
+        "generated (a live control too: docs/drive-your-avatar.md; with --avatars: for avatars without energy = F)",
     )
     p.add_argument(
         "--mouth-gain",
         type=float,
         metavar="F",
-        help="multiply the mouth's opening and visemes, 0 to 2 (default 1; a live control too)",
+        help="multiply the mouth's opening and visemes, 0 to 2 (default 1; a live control too; with --avatars: for "
+        "avatars without mouth_gain = F)",
     )
     p.add_argument(
         "--gaze",
         metavar="X,Y",
         help="the point the eyes hold instead of the camera, X (towards the avatar's own left) and Y (up) each -1 "
-        "to 1; default 0,0, the camera; write a negative X as --gaze=-0.5,0 (a live control too)",
+        "to 1; default 0,0, the camera; write a negative X as --gaze=-0.5,0 (a live control too; with --avatars: for "
+        "avatars without gaze = [X, Y])",
     )
     p.add_argument(
         "--control-osc",
@@ -250,19 +262,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--no-face",
         action="store_true",
         help="send no face (visemes, blinks, gaze) on any wire nor beside --record: for receivers that do their "
-        "own lip-sync",
+        "own lip-sync (with --avatars: for avatars without face = true|false)",
     )
     p.add_argument(
         "--no-fingers",
         action="store_true",
         help="VMC: send no finger bones (by default the fingers are posed from the arm motion: a relaxed curl, an "
-        "open palm when presenting, a looser curl on beats, sometimes pointing)",
+        "open palm when presenting, a looser curl on beats, sometimes pointing; with --avatars: for avatars without "
+        "fingers = true|false)",
     )
     p.add_argument(
         "--no-listening",
         action="store_true",
         help="no listening state: by default, after 5 s of silence the avatar nods now and then and shifts its "
-        "weight, and leaves that within 0.3 s of speech",
+        "weight, and leaves that within 0.3 s of speech (with --avatars: for avatars without listening = true|false)",
     )
     p.add_argument(
         "--backend",

@@ -1,6 +1,7 @@
 """Many avatars in one process (`gesturecast stream --avatars FILE.toml`): the avatars file and its runner.
 
-Each [[avatar]] has its own source, style, root mode and publishers (its own ports); they all run in one
+Each [[avatar]] has its own source, style, root mode, publishers (its own ports) and face, fingers, listening and
+live control settings (defaults: AvatarDefaults, from the command line); they all run in one
 FrameLoop (loop.py), where the avatars of one model are stepped by one BatchedGenerator call per frame. The
 file is polled every second: avatars added to it join, removed ones leave, changed ones restart; a file that
 no longer parses is reported and the running set kept. A file holds at most MAX_AVATARS avatars; no two may
@@ -24,7 +25,9 @@ from typing import Any, TextIO
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.toml_file import read_toml
 from gesturecast.stream.live.batched import BatchedGenerator
+from gesturecast.stream.live.energy import check_energy
 from gesturecast.stream.live.engine import RunSummary
+from gesturecast.stream.live.face import check_gaze, check_mouth_gain
 from gesturecast.stream.live.loop import FrameLoop
 from gesturecast.stream.live.session import SessionOptions, SharedModel, build_engine
 from gesturecast.stream.live.streaming_generator import ROOT_MODES
@@ -59,6 +62,26 @@ class AvatarSpec:
     skeleton_map: str | None = None
     vmc_root: bool = True
     model: str | None = None
+    face: bool = True
+    fingers: bool = True
+    listening: bool = True
+    energy: float = 1.0
+    mouth_gain: float = 1.0
+    gaze: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class AvatarDefaults:
+    """What an avatar that does not set face, fingers, listening, energy, mouth_gain or gaze gets (the command
+    line's --no-face, --no-fingers, --no-listening, --energy, --mouth-gain and --gaze); values already checked.
+    An avatar without a face takes no mouth gain or gaze from here."""
+
+    face: bool = True
+    fingers: bool = True
+    listening: bool = True
+    energy: float = 1.0
+    mouth_gain: float = 1.0
+    gaze: tuple[float, float] = (0.0, 0.0)
 
 
 _TYPES: dict[str, tuple[type, ...]] = {
@@ -78,6 +101,12 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "skeleton_map": (str,),
     "vmc_root": (bool,),
     "model": (str,),
+    "face": (bool,),
+    "fingers": (bool,),
+    "listening": (bool,),
+    "energy": (int, float),
+    "mouth_gain": (int, float),
+    "gaze": (list,),
 }
 _TOP_KEYS = ("model", "avatar")
 
@@ -97,7 +126,33 @@ def _resolve(value: str | None, folder: Path, suffixes: tuple[str, ...] = ()) ->
     return str(path if path.is_absolute() else folder / path)
 
 
-def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | None) -> AvatarSpec:
+def _live(entry: dict[str, Any], defaults: AvatarDefaults) -> dict[str, Any]:
+    """The face, fingers, listening and live control values of a type-checked [[avatar]] table, `defaults` for the
+    keys it does not set (a face-less avatar takes no default mouth gain or gaze); GesturecastError for a value
+    out of range or a face control on an avatar without a face, as the command line refuses them."""
+    face = entry.get("face", defaults.face)
+    gaze = entry.get("gaze", defaults.gaze if face else (0.0, 0.0))
+    if len(gaze) != 2 or any(isinstance(value, bool) or not isinstance(value, (int, float)) for value in gaze):
+        raise GesturecastError(f"gaze must be [x, y], two numbers, got {gaze!r}")
+    live = {
+        "face": face,
+        "fingers": entry.get("fingers", defaults.fingers),
+        "listening": entry.get("listening", defaults.listening),
+        "energy": check_energy(entry.get("energy", defaults.energy)),
+        "mouth_gain": check_mouth_gain(entry.get("mouth_gain", defaults.mouth_gain if face else 1.0)),
+        "gaze": check_gaze(*gaze),
+    }
+    without = "face = false" if "face" in entry else "--no-face"
+    if live["mouth_gain"] != 1.0 and not face:
+        raise GesturecastError(f"mouth_gain scales the face: it cannot go with {without}")
+    if live["gaze"] != (0.0, 0.0) and not face:
+        raise GesturecastError(f"gaze moves the face's eyes: it cannot go with {without}")
+    return live
+
+
+def _spec(
+    entry: Any, number: int, path: Path, text: str, default_model: str | None, defaults: AvatarDefaults
+) -> AvatarSpec:
     """Validate one [[avatar]] table into an AvatarSpec (InputFileError naming the file and the avatar)."""
     if not isinstance(entry, dict):
         raise InputFileError(path, f"avatar {number} must be a table ([[avatar]])")
@@ -129,9 +184,14 @@ def _spec(entry: Any, number: int, path: Path, text: str, default_model: str | N
                 parse_hostport(entry[key], DEFAULT_HOST, DEFAULT_PORTS[key])
             except GesturecastError as exc:
                 raise InputFileError(path, f"{where}: {key}: {exc}", line) from None
+    try:
+        live = _live(entry, defaults)
+    except GesturecastError as exc:
+        raise InputFileError(path, f"{where}: {exc}", line) from None
     folder = path.parent
     values = dict(
         entry,
+        **live,
         device=str(entry["device"]) if "device" in entry else None,
         temperature=float(entry.get("temperature", 0.0)),
         wav=_resolve(entry.get("wav"), folder),
@@ -173,9 +233,13 @@ def _claims(spec: AvatarSpec) -> list[tuple[Any, str]]:
     return claims
 
 
-def parse_avatars(path: str | Path, default_model: str | None = None) -> list[AvatarSpec]:
+def parse_avatars(
+    path: str | Path, default_model: str | None = None, defaults: AvatarDefaults | None = None
+) -> list[AvatarSpec]:
     """Read an avatars file: optional top-level `model`, then [[avatar]] tables with unique names and
-    destinations. Every mistake is one InputFileError naming the file (and the line where known)."""
+    destinations; `defaults` for the face and live control keys an avatar does not set. Every mistake is one
+    InputFileError naming the file (and the line where known)."""
+    defaults = AvatarDefaults() if defaults is None else defaults
     path = Path(path)
     data, text = read_toml(path)
     unknown = sorted(set(data) - set(_TOP_KEYS))
@@ -196,7 +260,7 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
             f"{MAX_AVATARS} avatars ({len(entries)} given)",
             _line_of(text, name) if isinstance(name, str) else None,
         )
-    specs = [_spec(entry, number, path, text, model) for number, entry in enumerate(entries, 1)]
+    specs = [_spec(entry, number, path, text, model, defaults) for number, entry in enumerate(entries, 1)]
     seen: dict[Any, tuple[str, str]] = {}
     names: set[str] = set()
     for spec in specs:
@@ -225,7 +289,8 @@ def parse_avatars(path: str | Path, default_model: str | None = None) -> list[Av
 class AvatarRunner:
     """The avatars of a file in one frame loop: reads the file and turns its changes into joins and leaves.
 
-    `model` is the checkpoint used by avatars that name none; `fast` replays WAVs as fast as possible;
+    `model` is the checkpoint used by avatars that name none; `defaults`: the face, fingers, listening and live
+    controls of avatars that do not set them; `fast` replays WAVs as fast as possible;
     `duration`: each avatar leaves after that many seconds of its audio. The run ends when stopped or
     when every avatar's source has ended (an empty file keeps it waiting for joins). Joins, leaves, file
     mistakes and recording failures are reported on `status`.
@@ -236,6 +301,7 @@ class AvatarRunner:
         path: str | Path,
         *,
         model: str = "default",
+        defaults: AvatarDefaults | None = None,
         fast: bool = False,
         duration: float | None = None,
         backend: str | None = None,
@@ -248,6 +314,7 @@ class AvatarRunner:
                 "--avatars steps the numpy or torch backend in batches; --backend onnx is for one avatar"
             )
         self.path, self.default_model, self.fast = Path(path), model, fast
+        self.defaults = AvatarDefaults() if defaults is None else defaults
         self.backend, self.precision, self.watch, self.status = backend, precision, watch, status
         self.loop = FrameLoop(duration)
         self._models: dict[str, SharedModel] = {}
@@ -255,7 +322,7 @@ class AvatarRunner:
         self.lines: list[str] = []
         self._stamp = self._file_stamp()
         self._next_watch = time.monotonic() + WATCH_PERIOD_S
-        specs = parse_avatars(self.path, model)
+        specs = parse_avatars(self.path, model, self.defaults)
         if not specs:
             raise InputFileError(self.path, "no [[avatar]] tables")
         try:
@@ -313,6 +380,12 @@ class AvatarRunner:
             temperature=spec.temperature,
             skeleton_map=spec.skeleton_map,
             vmc_root=spec.vmc_root,
+            face=spec.face,
+            fingers=spec.fingers,
+            listening=spec.listening,
+            energy=spec.energy,
+            mouth_gain=spec.mouth_gain,
+            gaze=spec.gaze,
             backend=self.backend,
             precision=self.precision,
             token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None,
@@ -348,7 +421,7 @@ class AvatarRunner:
             return
         self._stamp = stamp
         try:
-            specs = {spec.name: spec for spec in parse_avatars(self.path, self.default_model)}
+            specs = {spec.name: spec for spec in parse_avatars(self.path, self.default_model, self.defaults)}
         except GesturecastError as exc:
             self._say(f"{exc}; keeping the running avatars")
             return

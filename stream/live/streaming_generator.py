@@ -195,7 +195,9 @@ class StreamingGenerator:
         self._prior: tuple[torch.Tensor, torch.Tensor] = (torch.zeros(0), torch.zeros(0))
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
-        self._energy_scaler = EnergyScaler(model.layout, self._rest_features())
+        self._energy_scaler = EnergyScaler(
+            model.layout, self._rest_features(), skeleton=model.skeleton, fps=model.fps, seed=seed
+        )
         self._listening = ListeningLayer(model.layout, model.skeleton.names, model.fps, seed) if listening else None
         self.reset()
 
@@ -213,6 +215,7 @@ class StreamingGenerator:
         self._label = self._style
         self._paused = False
         self._energy.reset(self._initial_energy)
+        self._energy_scaler.reset()
         if self._listening is not None:
             self._listening.reset()
         self._tail = np.zeros(self._speech.cfg.n_fft)

@@ -134,3 +134,12 @@ def test_the_generator_refuses_bad_energy_and_reset_restores_it(model: Pretraine
     assert generator.energy == 1.25
     generator.reset()
     assert generator.energy == 0.5
+
+
+def test_a_stream_at_energy_zero_still_breathes(model: PretrainedModel, speech: np.ndarray) -> None:
+    poses = _poses(model, speech, 0.0)
+    chest = model.skeleton.names.index("Chest")
+    late = [p for p in poses if p.time > CHANGE_S + 2 * RAMP_S]
+    rotations = np.stack([p.local_rotations[chest] for p in late])
+    angles = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(rotations * rotations[:1], -1)), 0.0, 1.0)))
+    assert 0.3 <= angles.max() <= 4.0  # the chest moves with the breath, about a degree, long after the hands stilled

@@ -236,9 +236,7 @@ def test_the_motion_moves_only_the_joints_present_and_nothing_at_weight_zero() -
     assert not layer.listening and layer.weight == 0.0
 
 
-def test_no_listening_reaches_the_generator_and_is_refused_with_avatars(
-    tmp_path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_no_listening_reaches_the_generator() -> None:
     wav = str(ARCTIC[0])
     assert main(["stream", "--wav", wav, "--fast", "--duration", "0.2", "--no-listening"]) == 0
     for listening in (True, False):
@@ -246,9 +244,3 @@ def test_no_listening_reaches_the_generator_and_is_refused_with_avatars(
         engine.close()
         engine.generator.push(np.zeros(6 * SR, np.float32))  # 6 s of silence
         assert engine.generator.listening is listening
-    avatars = tmp_path / "avatars.toml"
-    avatars.write_text("", encoding="utf-8")
-    capsys.readouterr()
-    assert main(["stream", "--avatars", str(avatars), "--no-listening"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--no-listening is for one stream" in err, err
