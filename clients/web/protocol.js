@@ -3,8 +3,8 @@
 // humanoid rotations; a client that asked for the face with ?face=1 gets GCF2 frames, the same followed by
 // the face's expression values, named by the hello's "face"; one that asked for the fingers with ?fingers=1
 // gets GCF3 frames: the same as GCF1, then the face values if it asked for them too, then the finger bones'
-// local rotations, named by the hello's "fingers"). Pure functions, no DOM, so they can be reasoned about
-// (and tested) alone.
+// local rotations, named by the hello's "fingers" and placed by its "finger_parents" and "finger_rest_offsets").
+// Pure functions, no DOM, so they can be reasoned about (and tested) alone.
 
 export const MAGIC = "GCF1";
 export const FACE_MAGIC = "GCF2"; // a GCF1 frame followed by float32 face values in [0, 1]
@@ -33,6 +33,13 @@ export function parseHello(text) {
   const names = (list) => Array.isArray(list) && list.every((name) => typeof name === "string");
   if (!names(face)) throw new Error("hello: face is not a list of names");
   if (!names(fingers) || (magic === FINGERS_MAGIC && fingers.length === 0)) throw new Error("hello: fingers is not a list of bone names");
+  const fingerParents = magic === FINGERS_MAGIC ? hello.finger_parents ?? [] : [];
+  const fingerRestOffsets = magic === FINGERS_MAGIC ? hello.finger_rest_offsets ?? [] : [];
+  const offsets = fingerRestOffsets.every((offset) => Array.isArray(offset) && offset.length === 3);
+  if (!names(fingerParents) || ![0, fingers.length].includes(fingerParents.length) || !offsets
+    || fingerRestOffsets.length !== fingerParents.length) {
+    throw new Error("hello: finger_parents and finger_rest_offsets do not match the fingers");
+  }
   return {
     jointNames: hello.joint_names,
     parents: Int32Array.from(hello.parents),
@@ -45,6 +52,8 @@ export function parseHello(text) {
     controls: hello.controls ?? [],
     face, // expression names (VRM 1.0) of the values each frame carries; empty for GCF1 frames
     fingers, // Unity HumanBodyBones names of the finger rotations each frame carries; empty but for GCF3 frames
+    fingerParents, // each finger bone's parent (its hand or a finger bone); empty from a server that sends none
+    fingerRestOffsets, // each finger bone's [x, y, z] rest offset from its parent (the hello's units, T-pose axes)
     frameBytes: hello.binary.frame_bytes,
   };
 }

@@ -22,6 +22,11 @@
 // 0.x group left without a preset but named like one (A, Blink...) is found by that name. Each received frame
 // sets every value the avatar has an expression for (names it lacks, e.g. mouthOpen, are skipped), and
 // vrm.update() applies them to the morph targets.
+// An avatar whose look-at is bone-type (VRM 1.0 lookAt.type "bone", VRM 0.x lookAtTypeName "Bone") turns its eyes
+// with the LeftEye and RightEye bones, not with the look expressions: for it the face's lookLeft/lookRight and
+// lookUp/lookDown set three-vrm's look-at yaw and pitch (a value of 1 is FULL_LOOK_DEG), whose applier turns the
+// eye bones through the avatar's own range maps, facing front in VRM 1.0 and 0.x alike; the stream then leaves
+// those two bones alone.
 
 import { pointsExtent } from "./camera.js";
 
@@ -29,6 +34,9 @@ const VENDOR = "./vendor/three-vrm.js";
 const THUMB_NAMES = { Proximal: "Metacarpal", Intermediate: "Proximal", Distal: "Distal" };
 const SIDES = ["left", "right"];
 const MIN_BONE_LENGTH = 1e-6; // metres: shorter bones keep their parent's calibration
+const FULL_LOOK_DEG = 20; // the eyes' turn for a look value of 1 (model/features/eyes.py)
+const EYES = ["leftEye", "rightEye"];
+const LOOKS = ["lookLeft", "lookRight", "lookUp", "lookDown"];
 // VRM 0.x blend shape names of the stream's expressions (as VMC receivers know them).
 const VRM0_NAMES = {
   aa: "A", ih: "I", ou: "U", ee: "E", oh: "O", blink: "Blink",
@@ -161,6 +169,7 @@ export class VrmPreview {
     this.plan = []; // HUMANOID_TREE with each bone's stream index, normalized node and parent in the avatar
     this.targets = []; // the avatar's bones the stream drives: {index (humanoid) or finger, node}
     this.expressions = []; // the avatar's expressions the face drives: {index (in the frame's face), name}
+    this.gaze = null; // for a bone-type look-at: the face's indices of LOOKS, which turn the eyes
     this.framesApplied = 0;
     this.frame = null; // the last frame the avatar was posed as
     this.faceFrame = null; // the last frame whose face was applied
@@ -197,6 +206,7 @@ export class VrmPreview {
     this.plan = [];
     this.targets = [];
     this.expressions = [];
+    this.gaze = null;
     this.faceFrame = null;
     this.faceFramesApplied = 0;
     if (this.hello) this.setStream(this.hello);
@@ -204,7 +214,8 @@ export class VrmPreview {
     const off = this.restPoseAngle();
     const pose = off > 2 ? `, rest pose up to ${off.toFixed(0)}° off T-pose, calibrated` : "";
     const face = this.expressions.length ? `, ${this.expressions.length} expressions` : "";
-    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven${face}${pose})`;
+    const eyes = this.gaze ? ", eyes follow the gaze" : "";
+    return `${title} (VRM ${this.metaVersion === "0" ? "0.x" : "1.0"}, ${this.targets.length} bones driven${face}${eyes}${pose})`;
   }
 
   /** The box around the avatar's meshes and bones (in the frame of vrm.scene's parent), in its rest pose. */
@@ -250,6 +261,7 @@ export class VrmPreview {
     this.targets = [];
     if (!this.vrm) return;
     this.mapExpressions(hello.face);
+    this.mapGaze(hello.face);
     const streamed = new Map(hello.humanoidBones.map((unityName, index) => [vrmBoneName(unityName), index]));
     const fingers = new Map((hello.fingers ?? []).map((unityName, index) => [vrmBoneName(unityName), index]));
     const parentOf = Object.fromEntries(HUMANOID_TREE);
@@ -259,8 +271,9 @@ export class VrmPreview {
       while (avatarParent && !this.vrm.humanoid.getNormalizedBoneNode(avatarParent)) avatarParent = parentOf[avatarParent];
       const index = streamed.has(bone) ? streamed.get(bone) : -1;
       const finger = index < 0 && fingers.has(bone) ? fingers.get(bone) : -1;
-      this.plan.push({ bone, parent, index, finger, node, avatarParent, inverse: qconj(this.calibration[bone]) });
-      if (node && (index >= 0 || finger >= 0)) this.targets.push({ index, finger, node });
+      const driven = this.gaze && EYES.includes(bone) ? null : node; // the look-at turns these
+      this.plan.push({ bone, parent, index, finger, node: driven, avatarParent, inverse: qconj(this.calibration[bone]) });
+      if (driven && (index >= 0 || finger >= 0)) this.targets.push({ index, finger, node });
     }
   }
 
@@ -277,10 +290,26 @@ export class VrmPreview {
     });
   }
 
-  /** Set the avatar's expressions to a frame's face values, once per received frame. */
+  /** For an avatar with a bone-type look-at and a stream whose face has the look channels, their indices (the
+   *  eyes then look ahead until the first face arrives); else null. */
+  mapGaze(names) {
+    const lookAt = this.vrm.lookAt;
+    const bones = lookAt?.applier?.constructor.type === "bone";
+    const indices = LOOKS.map((name) => names.indexOf(name));
+    this.gaze = bones && indices.every((index) => index >= 0) ? indices : null;
+    if (bones) lookAt.reset();
+  }
+
+  /** Set the avatar's expressions to a frame's face values, and its look-at to the gaze they encode (three-vrm's
+   *  yaw is towards the avatar's own left, its pitch down), once per received frame. */
   applyFace(frame) {
     if (frame === this.faceFrame || frame.face.length === 0) return;
     for (const { index, name } of this.expressions) this.vrm.expressionManager.setValue(name, frame.face[index]);
+    if (this.gaze) {
+      const [left, right, up, down] = this.gaze.map((index) => frame.face[index]);
+      this.vrm.lookAt.yaw = FULL_LOOK_DEG * (left - right);
+      this.vrm.lookAt.pitch = FULL_LOOK_DEG * (down - up);
+    }
     this.faceFrame = frame;
     this.faceFramesApplied += 1;
   }
@@ -323,7 +352,7 @@ export class VrmPreview {
       this.renderer.setSize(width, height, false);
     }
     if (this.vrm && frame && this.plan.length) this.applyFrame(frame);
-    if (this.vrm && frame && this.expressions.length) this.applyFace(frame);
+    if (this.vrm && frame && (this.expressions.length || this.gaze)) this.applyFace(frame);
     if (this.vrm) this.vrm.update(this.clock.getDelta());
     if (this.vrm && this.framePending) {
       this.framePending = false;
@@ -389,6 +418,12 @@ export class VrmPreview {
   /** For tests: the [x, y, z, w] rotation of a normalized bone (three-vrm name), or null. */
   normalizedQuaternion(name) {
     const node = this.vrm?.humanoid.getNormalizedBoneNode(name);
+    return node ? node.quaternion.toArray() : null;
+  }
+
+  /** For tests: the [x, y, z, w] local rotation of a raw bone (three-vrm name), as skinned, or null. */
+  rawQuaternion(name) {
+    const node = this.vrm?.humanoid.getRawBoneNode(name);
     return node ? node.quaternion.toArray() : null;
   }
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from gesturecast.model.geometry.retarget import Retargeter
 from gesturecast.model.geometry.rotations import quat_from_axis_angle, quat_mul
+from gesturecast.stream.wire.ws_protocol import FINGER_REST_OFFSETS as FINGER_REST_OFFSETS  # the positions VMC sends
 
 #: Time constant (s) of the low-pass that takes the finger angles to their target.
 SMOOTH_S = 0.15
@@ -66,21 +67,6 @@ _LEFT_AXES = np.concatenate([np.repeat(_LEFT_FLEX[:, None], 3, axis=1), _LEFT_SP
 _AXES = np.stack([_LEFT_AXES, _LEFT_AXES * _MIRROR])  # (2, 5, 4, 3): per hand and finger, as the angles
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 _SIDE = np.array([1.0, -1.0])  # the left hand's outward is +lateral, the right's -lateral
-
-# Rest offsets (m) of a typical adult left hand's finger bones from their parents (the right: x negated), FINGERS
-# order, proximal from the hand bone: receivers apply bone positions as sent, and the source skeleton has none.
-_LEFT_OFFSETS = np.array(
-    [
-        [[0.025, -0.01, 0.025], [0.025, 0.0, 0.025], [0.02, 0.0, 0.02]],
-        [[0.09, 0.0, 0.025], [0.04, 0.0, 0.0], [0.025, 0.0, 0.0]],
-        [[0.095, 0.0, 0.005], [0.045, 0.0, 0.0], [0.028, 0.0, 0.0]],
-        [[0.09, 0.0, -0.015], [0.04, 0.0, 0.0], [0.026, 0.0, 0.0]],
-        [[0.08, 0.0, -0.033], [0.03, 0.0, 0.0], [0.02, 0.0, 0.0]],
-    ]
-)
-#: (30, 3) rest offsets of FINGER_BONES, metres, right-handed humanoid axes.
-FINGER_REST_OFFSETS = np.concatenate([_LEFT_OFFSETS, _LEFT_OFFSETS * [-1.0, 1.0, 1.0]]).reshape(-1, 3)
-FINGER_REST_OFFSETS.setflags(write=False)
 
 
 def _ramp(values: np.ndarray, span: tuple[float, float]) -> np.ndarray:

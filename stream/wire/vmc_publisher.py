@@ -2,8 +2,9 @@
 
 Per frame: /VMC/Ext/Root/Pos, one /VMC/Ext/Bone/Pos per humanoid bone (body bones first, fingers in their own
 bundles; a stream with procedural fingers, StreamInfo.fingers, adds its 30 finger bones there), then, when the
-stream has a face, one /VMC/Ext/Blend/Val per expression (VRM 0.x preset names by default) and one
-/VMC/Ext/Blend/Apply in their own bundle, then /VMC/Ext/OK 1 and /VMC/Ext/T in the last bundle.
+stream has a face, its bundle: the LeftEye and RightEye bones turned by the gaze, one /VMC/Ext/Blend/Val per
+expression (VRM 0.x preset names by default) and one /VMC/Ext/Blend/Apply, then /VMC/Ext/OK 1 and /VMC/Ext/T in
+the last bundle.
 Each bundle is at most 1400 bytes (a 55-bone bundle is ~4.5 KB and would fragment). Every float is `f` float32 and
 every int `i`: EVMC4U drops `d` arguments and stops for good after a too-short message. Coordinates are converted
 to Unity's left-handed Y-up frame.
@@ -11,11 +12,12 @@ to Unity's left-handed Y-up frame.
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
 
-from gesturecast.model.core.expressions import VRM0_NAMES
+from gesturecast.model.core.expressions import FACE_INDEX, VRM0_NAMES
 from gesturecast.model.core.humanoid_bones import is_finger_bone
 from gesturecast.stream.wire.addresses import VMC_PORT
 from gesturecast.stream.wire.frame import Frame, StreamInfo
@@ -45,6 +47,27 @@ LOADED = 1  # /VMC/Ext/OK argument: the avatar is loaded
 
 
 POSE_BYTES = 7 * 4  # position xyz + quaternion xyzw, float32 each
+#: The bones the gaze turns, sent in the face's bundle.
+EYE_BONES = ("LeftEye", "RightEye")
+#: The eyes' turn (degrees) that a look expression's value of 1 stands for: the eye model's FULL_LOOK_DEG (the wire
+#: layer imports only model/core; test_vmc_eyes.py holds the two equal).
+LOOK_DEG = 20.0
+#: Rest offsets (m) of the eyes from the head bone of a typical adult (right-handed humanoid axes, +X the avatar's
+#: left), for a skeleton without eye bones: receivers apply bone positions as sent.
+EYE_REST_OFFSETS = np.array([[0.032, 0.065, 0.055], [-0.032, 0.065, 0.055]])
+EYE_REST_OFFSETS.setflags(write=False)
+_LOOKS = np.array([FACE_INDEX[name] for name in ("lookLeft", "lookRight", "lookUp", "lookDown")], dtype=np.intp)
+
+
+def gaze_rotation(face: np.ndarray) -> np.ndarray:
+    """The eyes' local rotation (w, x, y, z; right-handed, identity looking ahead) for a frame's face values
+    (FACE_NAMES order): the yaw and pitch the look expressions encode (a value of 1 is LOOK_DEG), yaw about
+    +Y towards the avatar's own left applied after the pitch about -X (up), as VRM's YXZ look-at order."""
+    left, right, up, down = np.clip(face[_LOOKS], 0.0, 1.0)
+    half_yaw = math.radians(LOOK_DEG * float(left - right)) / 2.0
+    half_pitch = -math.radians(LOOK_DEG * float(up - down)) / 2.0
+    cy, sy, cp, sp = math.cos(half_yaw), math.sin(half_yaw), math.cos(half_pitch), math.sin(half_pitch)
+    return np.array([cy * cp, cy * sp, sy * cp, -sy * sp])
 
 
 def pose_rows(position: np.ndarray, rotation_wxyz: np.ndarray) -> np.ndarray:
@@ -153,17 +176,30 @@ class VmcPublisher:
         Bone messages always carry the rest local offsets (frame.humanoid_positions, frame.finger_positions):
         receivers apply bone positions as they are, zeros would collapse the avatar, and a shorter message breaks
         EVMC4U. When `info.fingers` is set, every frame's finger_rotations go out as those finger bones.
+
+        With a face, LeftEye and RightEye go out in its bundle, turned by the gaze of its look expressions
+        (`gaze_rotation`): in the datagram of the expressions they agree with, which has room (the body bundles are
+        near the limit, the finger ones absent with --no-fingers). A skeleton's own eye bones are sent there
+        instead of with the body, at their rest offsets; without them the eyes sit at EYE_REST_OFFSETS.
         """
         bones = (tuple(info.humanoid_bones) + tuple(info.fingers)) if info is not None else ()
         self._fingers = bool(info.fingers) if info is not None else False
-        self._order = sorted(range(len(bones)), key=lambda index: is_finger_bone(bones[index]))
-        self._names = [bones[index] for index in self._order]
+        face = tuple(info.face) if info is not None else ()
+        self._eyes = bool(face)
+        # a skeleton's own eye bones (in the body's rotations) give way to the gaze's, keeping their rest offsets
+        own = {k: bones.index(name) for k, name in enumerate(EYE_BONES) if name in bones}  # eye k -> its bone
+        self._eye_slots = np.array(list(own), dtype=np.intp)
+        self._eye_sources = np.array(list(own.values()), dtype=np.intp)
+        self._eye_positions = EYE_REST_OFFSETS.copy()
+        body = [index for index in range(len(bones)) if not (self._eyes and index in own.values())]
+        self._order = sorted(body, key=lambda index: is_finger_bone(bones[index]))
+        self._names = [bones[index] for index in self._order] + (list(EYE_BONES) if self._eyes else [])
         prefixes = [message_prefix(BONE_ADDRESS, name) for name in self._names]
-        groups: list[int | None] = [int(is_finger_bone(name)) for name in self._names]
+        groups: list[int | None] = [int(is_finger_bone(name)) for name in self._names[: len(self._order)]]
+        groups += [2] * (len(self._names) - len(self._order))
         if send_positions:
             prefixes.insert(0, message_prefix(ROOT_ADDRESS, "root"))
             groups.insert(0, 0)
-        face = tuple(info.face) if info is not None else ()
         self._blend = np.array([k for k, name in enumerate(face) if name in VRM0_NAMES], dtype=np.intp)
         self.blend_names = [name if vrm1_names else VRM0_NAMES[name] for name in face if name in VRM0_NAMES]
         # every message of a frame with zero floats: the templates' bytes (pose floats, blend values and the time
@@ -196,6 +232,10 @@ class VmcPublisher:
             rotations.append(frame.finger_rotations.reshape(-1))
         source = np.concatenate((frame.root_position, frame.root_rotation, *positions, *rotations))
         data = (source[self._gather] * self._signs).astype(">f4").view(np.uint8).reshape(-1, POSE_BYTES)
+        if self._eyes:
+            self._eye_positions[self._eye_slots] = frame.humanoid_positions[self._eye_sources]
+            eyes = pose_rows(self._eye_positions, np.tile(gaze_rotation(frame.face), (len(EYE_BONES), 1)))
+            data = np.concatenate((data, eyes.view(np.uint8).reshape(-1, POSE_BYTES)))
         blends = np.clip(frame.face[self._blend], 0.0, 1.0).astype(">f4").view(np.uint8).reshape(-1, 4)
         return [bundle.fill(data, blends, float(frame.time)) for bundle in self._bundles]
 

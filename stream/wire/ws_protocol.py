@@ -10,10 +10,14 @@ Face: a client that connects with `?face=1` (and a stream that has a face) gets 
 channels under "face" (VRM 1.0 expression names, model/core/expressions.py) and describes frames with the magic
 b"GCF2", which are the GCF1 frame followed by float32 face values (F, in [0, 1]), 24 + 4 * (7 + 7J + 4H + F) bytes.
 Fingers: a client that connects with `?fingers=1` (and a stream with procedural fingers) gets them too: its hello
-lists the 30 finger bones under "fingers" (Unity HumanBodyBones names, frame.FINGER_BONES) and describes frames with
-the magic b"GCF3": the GCF1 frame, then the face values when the client also asked for the face (F of them, the
-hello's "face"; none otherwise), then the finger local rotations w,x,y,z (N*4, N = 30, normalized humanoid axes like
-the humanoid rotations), 24 + 4 * (7 + 7J + 4H + F + 4N) bytes. So: neither asked: GCF1; face only: GCF2; fingers
+lists the 30 finger bones under "fingers" (Unity HumanBodyBones names, frame.FINGER_BONES), each one's parent under
+"finger_parents" (the humanoid hand, LeftHand or RightHand, for a proximal bone, else the finger's previous bone) and
+its rest offset from that parent under "finger_rest_offsets" (30 x 3, in the hello's units, normalized humanoid axes:
+the T-pose, right-handed, +X the character's left; a typical adult hand, the positions VMC sends), so a client can
+place them from its hand's world transform; it describes frames with the magic b"GCF3": the GCF1 frame, then the
+face values when the client also asked for the face (F of them, the hello's "face"; none otherwise), then the finger
+local rotations w,x,y,z (N*4, N = 30, normalized humanoid axes like the humanoid rotations),
+24 + 4 * (7 + 7J + 4H + F + 4N) bytes. So: neither asked: GCF1; face only: GCF2; fingers
 (with or without the face): GCF3, whose hello says whether "face" is there.
 Any other client gets exactly the GCF1 hello and frames, as before the face and the fingers existed.
 Control messages (JSON text from a client, at most 4096 bytes):
@@ -36,7 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gesturecast.stream.wire.frame import Frame, StreamInfo
+from gesturecast.model.core.humanoid_bones import TREE_PARENT
+from gesturecast.stream.wire.frame import FINGER_BONES, Frame, StreamInfo
 
 PROTOCOL_VERSION = 1
 MAGIC = b"GCF1"
@@ -53,6 +58,24 @@ MAX_GAZE = 1.0  # each gaze coordinate lies in [-MAX_GAZE, MAX_GAZE]
 MAX_BRACKETS = 32  # '[' and '{' in one control message, names included
 #: The control types a client may send, in the order the hello lists them.
 CONTROL_TYPES = ("style", "blend", "variation", "pause", "energy", "mouth_gain", "gaze")
+
+# Rest offsets (m) of a typical adult left hand's finger bones from their parents (the right: x negated), thumb to
+# little, proximal from the hand bone: receivers apply bone positions as sent, and the source skeleton has none.
+_LEFT_OFFSETS = np.array(
+    [
+        [[0.025, -0.01, 0.025], [0.025, 0.0, 0.025], [0.02, 0.0, 0.02]],
+        [[0.09, 0.0, 0.025], [0.04, 0.0, 0.0], [0.025, 0.0, 0.0]],
+        [[0.095, 0.0, 0.005], [0.045, 0.0, 0.0], [0.028, 0.0, 0.0]],
+        [[0.09, 0.0, -0.015], [0.04, 0.0, 0.0], [0.026, 0.0, 0.0]],
+        [[0.08, 0.0, -0.033], [0.03, 0.0, 0.0], [0.02, 0.0, 0.0]],
+    ]
+)
+#: (30, 3) rest offsets of FINGER_BONES from their parents (FINGER_PARENTS), metres, normalized humanoid axes
+#: (right-handed): what VMC sends as their positions and the fingers' hello gives.
+FINGER_REST_OFFSETS = np.concatenate([_LEFT_OFFSETS, _LEFT_OFFSETS * [-1.0, 1.0, 1.0]]).reshape(-1, 3)
+FINGER_REST_OFFSETS.setflags(write=False)
+#: The parent of each of FINGER_BONES in Unity's humanoid tree: its hand, or the finger's previous bone.
+FINGER_PARENTS: tuple[str, ...] = tuple(str(TREE_PARENT[name]) for name in FINGER_BONES)
 
 
 class ProtocolError(ValueError):
@@ -182,11 +205,13 @@ def binary_layout(info: StreamInfo, face: bool = False, fingers: bool = False) -
 def hello_message(info: StreamInfo, face: bool = False, fingers: bool = False) -> str:
     """The JSON text a client receives first: skeleton, units, rate, conventions, styles and frame layout; with
     `face` (a client that asked for it, on a stream that has one) also the face channels, and with `fingers` (the
-    same for procedural fingers) the finger bones, in GCF2 or GCF3 frames."""
+    same for procedural fingers) the finger bones, their parents and rest offsets, in GCF2 or GCF3 frames."""
     face, fingers = face and bool(info.face), fingers and bool(info.fingers)
     extra: dict[str, object] = {"face": list(info.face)} if face else {}
     if fingers:
         extra["fingers"] = list(info.fingers)
+        extra["finger_parents"] = list(FINGER_PARENTS)
+        extra["finger_rest_offsets"] = FINGER_REST_OFFSETS.round(6).tolist()
     return json.dumps(
         {
             "type": "hello",

@@ -55,6 +55,10 @@ FINGERED_AVATAR: Avatar = AVATAR + tuple(
         ("Distal", f"{finger}Intermediate", 0.025, 0.0),
     )
 )
+#: AVATAR with eye bones, in front of the head and either side of its middle.
+EYED_AVATAR: Avatar = AVATAR + (("LeftEye", "Head", (0.03, 0.07, 0.06)), ("RightEye", "Head", (-0.03, 0.07, 0.06)))
+#: The look-at range maps build_vrm writes: the eyes turn by as much as the gaze asks, up to this (degrees).
+LOOK_RANGE_DEG = 90.0
 # Mesh colours (RGBA) by side: the avatar's left, right and middle.
 COLOURS = {"Left": (0.25, 0.55, 0.95, 1.0), "Right": (0.95, 0.6, 0.2, 1.0), "": (0.8, 0.8, 0.82, 1.0)}
 #: The glTF node (and mesh) name of the face that build_vrm's `expressions` morph.
@@ -208,19 +212,40 @@ def expressions_extension(version: str, names: tuple[str, ...], face_node: int, 
     return {"blendShapeMaster": {"blendShapeGroups": groups}}
 
 
+def look_at_extension(version: str, kind: str, head: int) -> dict[str, Any]:
+    """A look-at of `kind` ("bone" or "expression") from a point in front of the head (node `head`) whose range
+    maps are the identity up to LOOK_RANGE_DEG: VRMC_vrm 1.0 `lookAt` or VRM 0.x `firstPerson`."""
+    if version == "1.0":
+        identity = {"inputMaxValue": LOOK_RANGE_DEG, "outputScale": LOOK_RANGE_DEG}
+        maps = ("rangeMapHorizontalInner", "rangeMapHorizontalOuter", "rangeMapVerticalDown", "rangeMapVerticalUp")
+        return {"lookAt": {"type": kind, "offsetFromHeadBone": [0.0, 0.07, 0.06], **dict.fromkeys(maps, identity)}}
+    identity = {"curve": [0, 0, 0, 1, 1, 1, 1, 0], "xRange": LOOK_RANGE_DEG, "yRange": LOOK_RANGE_DEG}
+    maps = ("lookAtHorizontalInner", "lookAtHorizontalOuter", "lookAtVerticalDown", "lookAtVerticalUp")
+    return {
+        "firstPerson": {
+            "firstPersonBone": head,
+            "firstPersonBoneOffset": {"x": 0.0, "y": 0.07, "z": 0.06},
+            "lookAtTypeName": "Bone" if kind == "bone" else "BlendShape",
+            **dict.fromkeys(maps, identity),
+        }
+    }
+
+
 def build_vrm(
     version: str,
     avatar: Avatar = AVATAR,
     node_rotations: dict[str, np.ndarray] | None = None,
     meshes: bool = False,
     expressions: tuple[str, ...] = (),
+    look_at: str | None = None,
 ) -> bytes:
     """A glTF 2.0 binary (.vrm) of `avatar` with the VRMC_vrm 1.0 or the VRM 0.x extension; nodes carry the
     Unity names. `node_rotations` (w, x, y, z) go on the bones' nodes (offsets stay in each parent's frame).
     VRM 0.x models face -Z, so their offsets (and rotations) are the avatar's turned 180 degrees about Y. With
     `meshes`, every bone gets a box to each child (and the head a cube), rigidly attached, so the avatar shows.
     `expressions` (VRM 1.0 names: presets such as aa, blink, or custom ones) adds the FACE_NODE mesh on the
-    head, morph target k for expression k, and the expressions binding them."""
+    head, morph target k for expression k, and the expressions binding them. `look_at` ("bone" or "expression")
+    adds a look-at of that kind (`look_at_extension`); without it the VRM has none."""
     index = {bone: i for i, (bone, _, _) in enumerate(avatar)}
     turn = np.array([1.0, 1.0, 1.0]) if version == "1.0" else np.array([-1.0, 1.0, -1.0])
     nodes: list[dict[str, Any]] = [
@@ -268,6 +293,8 @@ def build_vrm(
     if expressions:
         add_face(glb, nodes, index["Head"], scale, turn, len(expressions))
         face = expressions_extension(version, expressions, len(nodes) - 1, len(document["meshes"]) - 1)
+    if look_at:
+        face.update(look_at_extension(version, look_at, index["Head"]))
     if glb:
         document["buffers"] = [{"byteLength": len(glb.binary)}]
     for node in nodes:

@@ -1,6 +1,6 @@
-"""The face on every wire: VMC Blend messages checked by the npm `osc` decoder, the raw OSC face message by
-python-osc, the WebSocket GCF2 frame for clients that ask for it (old clients get GCF1 unchanged), and nothing of
-it on a stream without a face."""
+"""The face on every wire: VMC Blend messages and the eye bones the gaze turns checked by the npm `osc` decoder,
+the raw OSC face message by python-osc, the WebSocket GCF2 frame for clients that ask for it (old clients get GCF1
+unchanged), and nothing of it on a stream without a face."""
 
 from __future__ import annotations
 
@@ -17,7 +17,15 @@ from websockets.asyncio.client import connect
 from gesturecast.model.core.expressions import FACE_NAMES, VRM0_NAMES
 from gesturecast.stream.wire.frame import Frame, StreamInfo
 from gesturecast.stream.wire.osc_publisher import FACE_ADDRESS, MAX_DATAGRAM, OscPublisher
-from gesturecast.stream.wire.vmc_publisher import APPLY_ADDRESS, BLEND_ADDRESS, VmcPublisher
+from gesturecast.stream.wire.unity import to_unity_positions, to_unity_quaternions
+from gesturecast.stream.wire.vmc_publisher import (
+    APPLY_ADDRESS,
+    BLEND_ADDRESS,
+    BONE_ADDRESS,
+    EYE_BONES,
+    VmcPublisher,
+    gaze_rotation,
+)
 from gesturecast.stream.wire.ws_protocol import decode_frame, encode_frame, face_frame, frame_size, hello_message
 from gesturecast.stream.wire.ws_server import WebSocketServer
 from helpers.osc import UdpCollector, decode_with_node, node_args, publish_paced, synthetic_frames, synthetic_info
@@ -53,6 +61,10 @@ def test_vmc_blend_values_and_one_apply_per_frame_decoded_by_npm_osc() -> None:
     assert max(line["size"] for line in lines) <= MAX_DATAGRAM
     frames, current = [], []
     for line in lines:
+        addresses = [packet["address"] for packet in line["packet"]["packets"]]
+        if APPLY_ADDRESS in addresses:  # the face's bundle holds the eye bones too
+            eyes = [p["args"][0]["value"] for p in line["packet"]["packets"] if p["address"] == BONE_ADDRESS]
+            assert eyes == list(EYE_BONES), addresses
         current += line["packet"]["packets"]
         if any(packet["address"] == "/VMC/Ext/T" for packet in line["packet"]["packets"]):
             frames.append(current)
@@ -67,6 +79,12 @@ def test_vmc_blend_values_and_one_apply_per_frame_decoded_by_npm_osc() -> None:
         assert max(k for k, a in enumerate(addresses) if a == BLEND_ADDRESS) < addresses.index(APPLY_ADDRESS)
         apply = packets[addresses.index(APPLY_ADDRESS)]
         assert apply["args"] == []
+        eyes = [node_args(packet) for packet in packets if packet["address"] == BONE_ADDRESS]
+        eyes = {values[0]: values[1:] for tags, values in eyes if tags == "sfffffff" and values[0] in EYE_BONES}
+        rest = to_unity_positions(expected.humanoid_positions[[info.humanoid_bones.index(n) for n in EYE_BONES]])
+        for name, position in zip(EYE_BONES, rest):
+            np.testing.assert_allclose(eyes[name][:3], position, atol=1e-6)
+            np.testing.assert_allclose(eyes[name][3:], to_unity_quaternions(gaze_rotation(expected.face)), atol=1e-6)
         values = np.array([values[1] for _, values in blends], np.float32)
         assert values.min() >= 0.0 and values.max() <= 1.0
         wanted = [FACE_NAMES.index(name) for name in FACE_NAMES if name in VRM0_NAMES]

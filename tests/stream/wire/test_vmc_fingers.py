@@ -1,6 +1,6 @@
 """Procedural fingers over VMC: a real `gesturecast stream` of the shipped model on real speech, received on a UDP
 socket and decoded with python-osc, sends all 30 finger bones every frame, moving, within the datagram limit;
-`--no-fingers` sends none."""
+`--no-fingers` sends none; with `--no-face` (these streams) no eye bones go out either (test_vmc_eyes.py)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from pythonosc.osc_packet import OscPacket
 
 from gesturecast.stream.wire.frame import FINGER_BONES
 from gesturecast.stream.wire.osc_publisher import MAX_DATAGRAM
+from gesturecast.stream.wire.vmc_publisher import EYE_BONES
 from helpers.data import ARCTIC
 from helpers.osc import UdpCollector
 
@@ -61,6 +62,12 @@ def test_all_finger_bones_arrive_every_frame_as_unit_quaternions(with_fingers: l
         fingers = np.stack([bones[name] for name in FINGER_BONES])
         np.testing.assert_allclose(np.linalg.norm(fingers[:, 3:], axis=1), 1.0, atol=1e-6)
         assert np.linalg.norm(fingers[:, :3], axis=1).min() > 0.01  # rest offsets, never a collapsed hand
+
+
+def test_no_face_sends_no_eye_bones(with_fingers: list[bytes]) -> None:
+    frames = frames_of(with_fingers)
+    assert all(not set(EYE_BONES) & set(bones) for bones in frames)
+    assert all("Head" in bones for bones in frames)
 
 
 def test_finger_joints_move_over_the_clip(with_fingers: list[bytes]) -> None:
