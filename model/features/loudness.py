@@ -5,8 +5,10 @@ model trained on whole files sees exactly the gain it will see from a microphone
 integrated loudness (`normalize_loudness`) is only for data preparation and inspection.
 
 Causal rule, per block of BLOCK_S seconds (1600 samples at 16 kHz):
-  1. K-weight the input (ITU-R BS.1770 stage 1 high shelf + stage 2 high pass, pyloudnorm's
-     filter definitions, applied as one 4th-order scipy lfilter carrying its state across chunks).
+  1. K-weight each block once it is complete (ITU-R BS.1770 stage 1 high shelf + stage 2 high pass,
+     pyloudnorm's filter definitions, as one 4th-order filter carrying its state from block to block:
+     `iir.BlockIIR`, numpy only). A block is filtered whole whatever the chunks it arrived in, so any
+     chunking gives the same bits.
   2. Block mean square z_n of the K-weighted block; block loudness −0.691 + 10·log10(z_n).
   3. A noise gate, then BS.1770's two gates run as running averages. The noise gate: a block counts
      only if it is at least NOISE_GATE_LU above the noise floor, the quietest block of the last
@@ -39,11 +41,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyloudnorm
-import scipy.signal
-from pyloudnorm.iirfilter import IIRfilter
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.iir import BlockIIR, rbj_biquad
 
 #: Loudness the gain rules aim for (the paper's −20 LUFS: docs/design.md, "The model").
 TARGET_LUFS = -20.0
@@ -82,9 +82,7 @@ INTEGRATION_BLOCK_S = 0.4
 
 def k_weighting_filters(sr: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """The two BS.1770 K-weighting biquads (b, a) at `sr` Hz, as pyloudnorm's meter defines them."""
-    shelf = IIRfilter(4.0, 1.0 / np.sqrt(2.0), 1500.0, sr, "high_shelf")
-    high_pass = IIRfilter(0.0, 0.5, 38.0, sr, "high_pass")
-    return [(shelf.b, shelf.a), (high_pass.b, high_pass.a)]
+    return [rbj_biquad("high_shelf", 4.0, 1.0 / np.sqrt(2.0), 1500.0, sr), rbj_biquad("high_pass", 0.0, 0.5, 38.0, sr)]
 
 
 def mean_square_to_lufs(mean_square: float) -> float:
@@ -100,7 +98,10 @@ def one_pole_coefficient(step_s: float, tau_s: float) -> float:
 
 
 def integrated_loudness(x: np.ndarray, sr: int) -> float:
-    """BS.1770 integrated loudness (pyloudnorm); signals shorter than 400 ms are measured as one block."""
+    """BS.1770 integrated loudness (pyloudnorm, imported here: offline only); signals shorter than 400 ms are
+    measured as one block."""
+    import pyloudnorm
+
     x = np.asarray(x, dtype=np.float64)
     if x.shape[0] == 0:
         return float("-inf")
@@ -130,8 +131,8 @@ def normalize_loudness(x: np.ndarray, sr: int, target_lufs: float = TARGET_LUFS)
 class CausalGainState:
     """Everything `CausalGain` remembers between chunks (fixed size, whatever the stream length)."""
 
-    zi: np.ndarray
-    block: np.ndarray
+    zi: np.ndarray  # the K-weighting filter's state at the start of the current block
+    block: np.ndarray  # the current block's input samples so far
     recent: np.ndarray  # block loudness (LUFS) of the last NOISE_WINDOW_S seconds, a ring; +inf when unfilled
     pos: int = 0
     n_blocks: int = 0
@@ -156,9 +157,9 @@ class CausalGain:
         self.block_len = max(1, int(round(BLOCK_S * sr)))
         block_s = self.block_len / self.sr
         (b1, a1), (b2, a2) = k_weighting_filters(self.sr)
-        # the two biquads as one 4th-order filter: one lfilter call per segment (half the cost of two; it
-        # differs from the cascade by ~1e-12 relative, far below what a loudness estimate can notice)
-        self._b, self._a = np.convolve(b1, b2), np.convolve(a1, a2)
+        # the two biquads as one 4th-order filter, one call per block (it differs from the cascade by ~1e-12
+        # relative, far below what a loudness estimate can notice)
+        self._filter = BlockIIR(np.convolve(b1, b2), np.convolve(a1, a2), self.block_len)
         self._ramp = np.arange(1, self.block_len + 1, dtype=np.float64) / self.block_len
         self._estimate_weight = block_s / ESTIMATE_TAU_S
         self._gate_weight = block_s / GATE_TAU_S
@@ -170,7 +171,7 @@ class CausalGain:
     def _initial_state(self) -> CausalGainState:
         """Silence before the stream: zero filter memory, empty block, unity gain."""
         return CausalGainState(
-            zi=np.zeros(len(self._a) - 1),
+            zi=np.zeros(self._filter.order),
             block=np.zeros(self.block_len),
             recent=np.full(self._window_blocks, np.inf),
         )
@@ -184,13 +185,6 @@ class CausalGain:
         """The smoothed gain (dB) that will be reached at the end of the current block."""
         return self.state.gain_db
 
-    def k_weight(self, x: np.ndarray) -> np.ndarray:
-        """K-weight a chunk, carrying the filter state (the first half of `process`)."""
-        if x.shape[0] == 0:
-            return x.copy()  # lfilter returns an uninitialised final state for empty input
-        out, self.state.zi = scipy.signal.lfilter(self._b, self._a, x, zi=self.state.zi)
-        return out
-
     def _smoothed_gain_db(self) -> float:
         """One block's step of the smoothed gain towards the target: fast attack, slower release."""
         st = self.state
@@ -202,10 +196,10 @@ class CausalGain:
         """Running-average weight of the newest block: a plain mean at first, then exponential."""
         return max(1.0 / count, steady_weight)
 
-    def _finish_block(self) -> None:
-        """Update the loudness estimate and the gain ramp for the next block from the completed one."""
+    def _finish_block(self, block_ms: float) -> None:
+        """Update the loudness estimate and the gain ramp for the next block from the completed one's K-weighted
+        mean square."""
         st = self.state
-        block_ms = float(np.dot(st.block, st.block)) / self.block_len
         block_lufs = mean_square_to_lufs(block_ms)
         st.recent[st.n_blocks % self._window_blocks] = block_lufs
         st.n_blocks += 1
@@ -223,54 +217,63 @@ class CausalGain:
         st.gain_end = 10.0 ** (st.gain_db / 20.0)
         st.pos = 0
 
+    def completed_blocks(self, x: np.ndarray) -> np.ndarray:
+        """The input blocks (m, block_len) that the float64 1-D chunk `x` completes (the current block's samples
+        so far, then x's), in order; nothing is changed."""
+        st, length = self.state, self.block_len
+        count = (st.pos + x.shape[0]) // length
+        if count == 0:
+            return np.zeros((0, length))
+        return np.concatenate([st.block[: st.pos], x[: count * length - st.pos]]).reshape(count, length)
+
+    def k_weighted_mean_squares(self, blocks: np.ndarray) -> np.ndarray:
+        """The K-weighted mean square of each of the blocks (m, block_len) that follow the current one's start, the
+        filter state moved past them."""
+        weighted, self.state.zi = self._filter.filter(blocks.reshape(-1), self.state.zi)
+        return np.square(weighted.reshape(blocks.shape)).mean(axis=1)
+
     def process(self, chunk: np.ndarray) -> np.ndarray:
         """Apply the gain to a mono chunk of any length (float64 out); state carries over."""
         x = np.asarray(chunk, dtype=np.float64).reshape(-1)
-        return self.apply(x, self.k_weight(x))
+        return self.apply(x, self.k_weighted_mean_squares(self.completed_blocks(x)))
 
-    def apply(self, x: np.ndarray, weighted: np.ndarray) -> np.ndarray:
-        """The second half of `process`: the gain on x (float64, 1-D), given its K-weighted copy `weighted`."""
+    def apply(self, x: np.ndarray, mean_squares: np.ndarray) -> np.ndarray:
+        """The second half of `process`: the gain on x (float64, 1-D), given the K-weighted mean squares of the blocks
+        it completes (`k_weighted_mean_squares` of `completed_blocks`)."""
         out = np.empty_like(x)
         st = self.state
-        i = 0
+        i = done = 0
         while i < x.shape[0]:
             take = min(self.block_len - st.pos, x.shape[0] - i)
-            st.block[st.pos : st.pos + take] = weighted[i : i + take]
+            st.block[st.pos : st.pos + take] = x[i : i + take]
             ramp = self._ramp[st.pos : st.pos + take]
             out[i : i + take] = x[i : i + take] * (st.gain_start + (st.gain_end - st.gain_start) * ramp)
             st.pos += take
             i += take
             if st.pos == self.block_len:
-                self._finish_block()
+                self._finish_block(float(mean_squares[done]))
+                done += 1
         return out
 
 
 def process_many(gains: list[CausalGain], chunks: list[np.ndarray]) -> list[np.ndarray]:
-    """`process` of one float64 1-D chunk per gain (one sample rate), the K-weighting of chunks of equal length in
-    one filter call over their rows (many avatars in one process, each sending a frame of audio); the same
-    samples as separate calls."""
-    weighted: list[np.ndarray | None] = [None] * len(gains)
-    by_length: dict[int, list[int]] = {}
-    for index, chunk in enumerate(chunks):
-        by_length.setdefault(chunk.shape[0], []).append(index)
-    for length, rows in by_length.items():
-        if len(rows) == 1 or length == 0:
-            for r in rows:
-                weighted[r] = gains[r].k_weight(chunks[r])
-            continue
-        first = gains[rows[0]]
-        if any(gains[r].sr != first.sr for r in rows):
-            raise GesturecastError("process_many needs gains of one sample rate")
-        out, zf = scipy.signal.lfilter(
-            first._b,
-            first._a,
-            np.stack([chunks[r] for r in rows]),
-            axis=-1,
-            zi=np.stack([gains[r].state.zi for r in rows]),
+    """`process` of one float64 1-D chunk per gain (one sample rate): the blocks completed by exactly one chunk's
+    worth of audio, the usual case when many avatars each send a frame, are K-weighted in one filter call over their
+    rows; the same samples as separate calls (each row is its own product)."""
+    blocks = [gain.completed_blocks(chunk) for gain, chunk in zip(gains, chunks)]
+    squares: dict[int, np.ndarray] = {}
+    rows = [r for r, b in enumerate(blocks) if b.shape[0] == 1]
+    if len(rows) > 1 and len({gains[r].sr for r in rows}) == 1:
+        weighted, states = gains[rows[0]]._filter.filter(
+            np.concatenate([blocks[r] for r in rows]), np.stack([gains[r].state.zi for r in rows])
         )
         for k, r in enumerate(rows):
-            weighted[r], gains[r].state.zi = out[k], zf[k]
-    return [gain.apply(chunk, w) for gain, chunk, w in zip(gains, chunks, weighted)]
+            gains[r].state.zi = states[k]
+            squares[r] = np.square(weighted[k : k + 1]).mean(axis=1)
+    for r, gain in enumerate(gains):
+        if r not in squares:
+            squares[r] = gain.k_weighted_mean_squares(blocks[r])
+    return [gain.apply(chunk, squares[r]) for r, (gain, chunk) in enumerate(zip(gains, chunks))]
 
 
 def apply_causal_gain(x: np.ndarray, sr: int, target_lufs: float = TARGET_LUFS) -> np.ndarray:

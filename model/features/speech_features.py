@@ -8,9 +8,9 @@ signal prefixed with n_fft − hop = 600 zeros, mel frame t is j = t + 1: that p
 j ≥ 1). Frame j needs samples < hop·j, so it is complete as soon as they arrive: no look-ahead.
 
 Values. Power spectrum |STFT|² (one-sided, n_fft/2+1 bins, no normalisation); mel power through
-librosa's Slaney-normalised filterbank; features = ln(mel power + LOG_EPS) for the n_mels bands
-and ln(sum of the power spectrum + LOG_EPS) for the energy. LOG_EPS = 1e-10 is below the 16-bit
-quantisation floor of a band (≈1e-9), so real recordings never reach it; digital silence maps to
+librosa's Slaney-normalised filterbank (computed in mel.py, bit for bit librosa's); features = ln(mel power +
+LOG_EPS) for the n_mels bands and ln(sum of the power spectrum + LOG_EPS) for the energy. LOG_EPS = 1e-10 is below
+the 16-bit quantisation floor of a band (≈1e-9), so real recordings never reach it; digital silence maps to
 ln(1e-10) ≈ −23.03.
 
 30 fps. Pose frame k is stamped at k/fps and takes the features at that time, with mel frame j
@@ -26,12 +26,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import librosa
 import numpy as np
 import scipy.fft
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.features.loudness import TARGET_LUFS, CausalGain, apply_causal_gain, process_many
+from gesturecast.model.features.mel import hann_window, mel_filterbank
 
 #: Floor added before taking logs (see the module docstring).
 LOG_EPS = 1e-10
@@ -69,10 +69,8 @@ class SpeechFeatureConfig:
 def _analysis(cfg: SpeechFeatureConfig) -> tuple[np.ndarray, np.ndarray]:
     """The Hann window and the feature matrix (n_mels + 1, n_fft/2+1), float64, computed once per config:
     the mel filterbank with a row of ones below it, so one product gives the bands and the total energy."""
-    window = librosa.filters.get_window("hann", cfg.n_fft, fftbins=True).astype(np.float64)
-    fb = librosa.filters.mel(
-        sr=cfg.sr, n_fft=cfg.n_fft, n_mels=cfg.n_mels, fmin=cfg.fmin, fmax=cfg.fmax, dtype=np.float64
-    )
+    window = hann_window(cfg.n_fft)
+    fb = mel_filterbank(cfg.sr, cfg.n_fft, cfg.n_mels, cfg.fmin, cfg.fmax)
     matrix = np.vstack([fb, np.ones((1, fb.shape[1]))])
     window.setflags(write=False)
     matrix.setflags(write=False)
@@ -123,6 +121,8 @@ def mel_frames(x: np.ndarray, cfg: SpeechFeatureConfig = SpeechFeatureConfig()) 
 
     librosa `center=False` STFT of x prefixed with n_fft zeros: frame j ends at sample hop·j.
     """
+    import librosa  # offline only: its STFT module is slow to import
+
     window, matrix = _analysis(cfg)
     padded = np.concatenate([np.zeros(cfg.n_fft), np.asarray(x, dtype=np.float64).reshape(-1)])
     stft = librosa.stft(padded, n_fft=cfg.n_fft, hop_length=cfg.hop, window=window, center=False)

@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
-import librosa
 import numpy as np
 
 from gesturecast.model.core.expressions import VOWELS
+from gesturecast.model.features.mel import mel_frequencies
 from gesturecast.model.features.speech_features import (
     SpeechFeatureConfig,
     _analysis,
@@ -80,7 +80,7 @@ def cue_matrices(cfg: SpeechFeatureConfig = DEFAULT_CONFIG) -> tuple[np.ndarray,
     """The five band sums the cues are made of, as matrices computed once: (5, n_mels) over mel band powers and
     the same through the mel filterbank, (5, n_fft/2+1) over a power spectrum. Rows: open-band power, then for F1
     and for F2 the pre-emphasised power weighted by the bands' centre frequencies and the pre-emphasised power."""
-    centres = librosa.mel_frequencies(cfg.n_mels + 2, fmin=cfg.fmin, fmax=cfg.fmax)[1:-1]
+    centres = mel_frequencies(cfg.n_mels + 2, cfg.fmin, cfg.fmax)[1:-1]
     emphasis = (centres / 1000.0) ** 2
 
     def between(band: tuple[float, float]) -> np.ndarray:

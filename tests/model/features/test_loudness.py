@@ -56,8 +56,8 @@ def _chunked(gain: CausalGain, x: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 
 
 def test_process_many_equals_separate_gains_with_empty_and_equal_chunks(speech_20s: np.ndarray) -> None:
-    """Four streams, two of them fed chunks of one length (one filter call over their rows), one fed nothing
-    every other call (lfilter leaves an uninitialised state for empty input, which must not be used)."""
+    """Four streams, two of them completing their blocks in the same calls (one filter call over their rows), one
+    fed nothing every other call."""
     clips = [speech_20s, speech_20s[::-1].copy(), speech_20s * 0.1, speech_20s[SR:]]
     sizes = [[533], [533], [0, 1600], [160, 4096]]
     together, alone = [CausalGain(SR) for _ in clips], [CausalGain(SR) for _ in clips]
