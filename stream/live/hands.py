@@ -29,7 +29,6 @@ from collections.abc import Mapping
 import numpy as np
 
 from gesturecast.model.geometry.retarget import Retargeter
-from gesturecast.model.geometry.rotations import quat_from_axis_angle, quat_mul
 from gesturecast.stream.wire.ws_protocol import FINGER_REST_OFFSETS as FINGER_REST_OFFSETS  # the positions VMC sends
 
 #: Time constant (s) of the low-pass that takes the finger angles to their target.
@@ -66,6 +65,25 @@ _MIRROR = np.array([1.0, -1.0, -1.0])
 _LEFT_AXES = np.concatenate([np.repeat(_LEFT_FLEX[:, None], 3, axis=1), _LEFT_SPREAD[:, None]], axis=1)
 _AXES = np.stack([_LEFT_AXES, _LEFT_AXES * _MIRROR])  # (2, 5, 4, 3): per hand and finger, as the angles
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _hamilton_table() -> np.ndarray:
+    """(16, 4): the Hamilton product a b as one product, (a_j b_k flattened over j, k) @ table (w, x, y, z order)."""
+    table = np.zeros((4, 4, 4))
+    for out, terms in enumerate(
+        (
+            ((0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, -1)),
+            ((0, 1, 1), (1, 0, 1), (2, 3, 1), (3, 2, -1)),
+            ((0, 2, 1), (1, 3, -1), (2, 0, 1), (3, 1, 1)),
+            ((0, 3, 1), (1, 2, 1), (2, 1, -1), (3, 0, 1)),
+        )
+    ):
+        for j, k, sign in terms:
+            table[j, k, out] = sign
+    return table.reshape(16, 4)
+
+
+_HAMILTON = _hamilton_table()
 _SIDE = np.array([1.0, -1.0])  # the left hand's outward is +lateral, the right's -lateral
 
 
@@ -82,8 +100,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def shape_rotations(angles: np.ndarray) -> np.ndarray:
     """The (30, 4) local rotations (w, x, y, z) of FINGER_BONES for hand angles (2, 5, 4) in degrees (left, right;
     per finger the three flexions and the spread, as REST); the spread turns the proximal bone after its flexion."""
-    rotations = quat_from_axis_angle(_AXES, np.radians(angles))  # (2, 5, 4, 4): three flexions, then the spread
-    rotations[:, :, 0] = quat_mul(rotations[:, :, 3], rotations[:, :, 0])
+    half = np.radians(angles) * 0.5
+    rotations = np.empty((2, 5, 4, 4))  # three flexions, then the spread; the axes are unit vectors already
+    rotations[..., 0] = np.cos(half)
+    np.multiply(_AXES, np.sin(half)[..., None], out=rotations[..., 1:])
+    spread, flexion = rotations[:, :, 3], rotations[:, :, 0]  # the proximal bone: the spread after its flexion
+    rotations[:, :, 0] = (spread[..., :, None] * flexion[..., None, :]).reshape(2, 5, 16) @ _HAMILTON
     return rotations[:, :, :3].reshape(-1, 4)
 
 
