@@ -2,7 +2,9 @@
 in pauses, the dominant vowel on labelled vowels, smoothness, blink intervals, gaze, and the cost per frame.
 
 The signal: the two ARCTIC sentences in turn with pauses of their own room tone between them (seeded lengths from
-PAUSES_S), for --minutes; it is fed through `LiveFace` block by block exactly as the live loop does.
+PAUSES_S), for --minutes; it is fed through `LiveFace` block by block exactly as the live loop does. With --wav, any
+recording instead (the ZEGGS takes, say): the mouth against the envelope, the mouth in the recording's own pauses
+(from --words, a TextGrid or other word timings, else from its energy) and the smoothness; no labelled vowels.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import soundfile as sf
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.expressions import FACE_INDEX, VOWELS
+from gesturecast.model.evaluation.reference import read_pauses
+from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, num_frames, pose_frame_index
 from gesturecast.stream.live.face import LiveFace
 
@@ -220,6 +224,27 @@ def measure(speech: Path, minutes: float, block: int, seed: int) -> list[str]:
     return lines
 
 
+def measure_recording(wav: Path, words: Path | None, block: int, seed: int) -> list[str]:
+    """The figures of the face on one recording that has no phone labels, as printed lines."""
+    audio = load_audio(wav)
+    signal = audio.astype(np.float64)
+    pauses, source = read_pauses(wav, audio, words)  # as `evaluate --reference` finds them
+    values, _ = run_face(signal, block, seed)
+    opening = values[:, FACE_INDEX["mouthOpen"]]
+    r, lag = best_lag_r(opening, envelope(signal, len(values)))
+    shut = [opening[int((a + PAUSE_GRACE_S) * FPS) : int(b * FPS)].max() for a, b in pauses if b - a > 0.3]
+    smooth = smoothness(opening)
+    vowel_zigzag = max(smoothness(values[:, FACE_INDEX[v]])["zigzag_share"] for v in VOWELS)
+    return [
+        f"signal: {wav.name}, {len(signal) / SR:.1f} s, {len(shut)} pauses over 0.3 s (from the {source}), "
+        f"{len(values)} frames",
+        f"mouth opening vs envelope: r = {r:.3f} at the best lag, {lag:+d} frames (target >= 0.6)",
+        f"mouth in pauses > 0.3 s (after {PAUSE_GRACE_S:.1f} s): max {max(shut):.4f} (target <= 0.05)",
+        f"smoothness of the opening: {smooth['changes_per_s']:.1f} direction changes/s, zigzag share "
+        f"{smooth['zigzag_share']:.4f}; largest zigzag share of a vowel {vowel_zigzag:.4f}",
+    ]
+
+
 def main() -> int:
     """Parse the options, print the figures; a bad option or folder is one line on stderr and exit code 2."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -227,9 +252,14 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the test signal")
     parser.add_argument("--block", type=int, default=160, help="samples per audio block fed to the face")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--wav", type=Path, help="instead: measure on this recording (no labelled vowels)")
+    parser.add_argument("--words", type=Path, help="with --wav: word timings (TextGrid, TSV, JSON) for its pauses")
     args = parser.parse_args()
     try:
-        lines = measure(args.speech, args.minutes, args.block, args.seed)
+        if args.wav is not None:
+            lines = measure_recording(args.wav, args.words, args.block, args.seed)
+        else:
+            lines = measure(args.speech, args.minutes, args.block, args.seed)
     except GesturecastError as exc:
         print(f"face_check: error: {exc}", file=sys.stderr)
         return 2

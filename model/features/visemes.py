@@ -57,7 +57,7 @@ START_PEAK_DB = -25.0
 START_FLOOR_DB = -75.0
 #: Smoothing time constants (s): openness attack and release, its second stage, the vowel mix.
 ATTACK_S = 0.025
-RELEASE_S = 0.045
+RELEASE_S = 0.035
 SECOND_STAGE_S = 0.020
 VOWEL_S = 0.020
 #: Prototype cues (F1, F2) of each vowel, in VOWELS order (aa ih ou ee oh), in Hz. Set between two references:

@@ -33,6 +33,15 @@ def test_the_figures_meet_the_targets() -> None:
     assert figure["zigzag"] < 0.03 and figure["blink_min"] >= 0.3
 
 
+def test_a_recording_of_its_own_meets_the_mouth_targets() -> None:
+    """The --wav mode: one ARCTIC clip as a recording, its pauses found by its energy (the ZEGGS takes are measured
+    the same way: docs/face.md)."""
+    text = "\n".join(face_check.measure_recording(DATA / "speech" / "arctic_a0007.wav", None, 160, 0))
+    r = float(re.search(r"r = ([\d.]+)", text).group(1))
+    shut = float(re.search(r"max ([\d.]+) \(target <= 0.05\)", text).group(1))
+    assert r >= 0.6 and shut <= 0.05
+
+
 @pytest.mark.parametrize("argv", [["--minutes", "0"], ["--speech", "/nonexistent"], ["--minutes", "nan"]])
 def test_bad_input_is_one_line_and_exit_2(argv: list[str], monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     monkeypatch.setattr(sys, "argv", ["face_check.py", *argv])
