@@ -239,7 +239,9 @@ def measure_recording(wav: Path, words: Path | None, block: int, seed: int) -> l
         f"signal: {wav.name}, {len(signal) / SR:.1f} s, {len(shut)} pauses over 0.3 s (from the {source}), "
         f"{len(values)} frames",
         f"mouth opening vs envelope: r = {r:.3f} at the best lag, {lag:+d} frames (target >= 0.6)",
-        f"mouth in pauses > 0.3 s (after {PAUSE_GRACE_S:.1f} s): max {max(shut):.4f} (target <= 0.05)",
+        f"mouth in pauses > 0.3 s (after {PAUSE_GRACE_S:.1f} s): max {max(shut):.4f} (target <= 0.05)"
+        if shut
+        else "mouth in pauses > 0.3 s: the recording has none",
         f"smoothness of the opening: {smooth['changes_per_s']:.1f} direction changes/s, zigzag share "
         f"{smooth['zigzag_share']:.4f}; largest zigzag share of a vowel {vowel_zigzag:.4f}",
     ]

@@ -7,8 +7,11 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import soundfile as sf
 
+from gesturecast.model.features.audio_io import load_audio
 from helpers.data import DATA
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
@@ -33,10 +36,14 @@ def test_the_figures_meet_the_targets() -> None:
     assert figure["zigzag"] < 0.03 and figure["blink_min"] >= 0.3
 
 
-def test_a_recording_of_its_own_meets_the_mouth_targets() -> None:
-    """The --wav mode: one ARCTIC clip as a recording, its pauses found by its energy (the ZEGGS takes are measured
-    the same way: docs/face.md)."""
-    text = "\n".join(face_check.measure_recording(DATA / "speech" / "arctic_a0007.wav", None, 160, 0))
+def test_a_recording_of_its_own_meets_the_mouth_targets(tmp_path: Path) -> None:
+    """The --wav mode on a recording made of the two ARCTIC clips with a second of quiet between them, its pause
+    found by its energy (the ZEGGS takes are measured the same way: docs/face.md)."""
+    first, second = (load_audio(DATA / "speech" / f"arctic_a000{k}.wav") for k in (7, 9))
+    quiet = np.random.default_rng(0).normal(0.0, 1e-4, 16000).astype(np.float32)
+    wav = tmp_path / "two.wav"
+    sf.write(wav, np.concatenate([first, quiet, second]), 16000)
+    text = "\n".join(face_check.measure_recording(wav, None, 160, 0))
     r = float(re.search(r"r = ([\d.]+)", text).group(1))
     shut = float(re.search(r"max ([\d.]+) \(target <= 0.05\)", text).group(1))
     assert r >= 0.6 and shut <= 0.05
