@@ -363,7 +363,7 @@ class Engine:
     def _record(self, pose: Pose) -> None:
         """Append a pose to the recording; its first failure (a full disk) is reported at once, the stream goes on."""
         failed_before = self.recorder.error is not None
-        self.recorder.add(pose.local_rotations, pose.local_positions)
+        self.recorder.add(pose.local_rotations, pose.local_positions, self.frame.finger_rotations)
         if self.face_track is not None:
             self.face_track.add(pose.index, pose.time, self.frame.face)
         if not failed_before and self.recorder.error is not None and self.status is not None:

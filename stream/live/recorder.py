@@ -5,13 +5,15 @@ writes the last rows and the header with the final frame count, moves the rows u
 the file into place. The bytes are those of the offline writer (`write_bvh`) for the same motion. Finishing needs no
 second copy (a nearly full disk still keeps the take), a full disk mid-take keeps every whole row written before it
 and is seen within BLOCK frames, a Ctrl-C or SIGTERM still leaves a complete, valid BVH, and memory does not grow
-with the recording's length."""
+with the recording's length. On a skeleton whose finger joints the model drops, the stream's procedural fingers can
+be recorded into them (`finger_joints`)."""
 
 from __future__ import annotations
 
 import errno
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +34,19 @@ BLOCK = 16
 
 class BlockRows:
     """Channel rows of `full_skeleton` for blocks of poses of `skeleton`'s joints, with the values that
-    `channel_data(restore_joints(motion, full_skeleton))` gives: fill `rotations` / `positions`, then `text`."""
+    `channel_data(restore_joints(motion, full_skeleton))` gives: fill `rotations` / `positions` (and `fingers`, the
+    local rotations of the finger bones, when `finger_joints` pairs finger bone k with a dropped joint j of
+    `full_skeleton`), then `text`."""
 
-    def __init__(self, skeleton: Skeleton, full_skeleton: Skeleton, fps: float, precision: int, block: int) -> None:
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        full_skeleton: Skeleton,
+        fps: float,
+        precision: int,
+        block: int,
+        finger_joints: Sequence[tuple[int, int]] = (),
+    ) -> None:
         self.precision = precision
         indices, self._chains = restore_plan(skeleton, full_skeleton)
         count = skeleton.num_joints
@@ -56,6 +68,19 @@ class BlockRows:
         self._position_joints = np.array(position_joints, dtype=np.int64)
         self._position_columns = np.array(position_columns, dtype=np.int64).reshape(-1, 3)
         self._orders = [(order, np.array(joints), np.array(columns)) for order, (joints, columns) in orders.items()]
+        self.fingers = np.zeros((block, max((k for k, _ in finger_joints), default=-1) + 1, 4))
+        self.fingers[..., 0] = 1.0
+        layout = channel_columns(full_skeleton.channels)
+        finger_orders: dict[str, tuple[list[int], list[list[int]]]] = {}
+        for k, j in finger_joints:
+            if j in slot:
+                raise GesturecastError(f"finger joint {full_skeleton.names[j]} is one the model generates")
+            _, rot_cols, order = layout[j]
+            if rot_cols:
+                bones, columns = finger_orders.setdefault(order, ([], []))
+                bones.append(k)
+                columns.append(rot_cols)
+        self._finger_orders = [(o, np.array(b), np.array(c)) for o, (b, c) in finger_orders.items()]
 
     def text(self, frames: int) -> str:
         """The MOTION lines of the first `frames` buffered poses."""
@@ -66,16 +91,25 @@ class BlockRows:
             )
         for order, joints, columns in self._orders:
             data[:, columns] = np.degrees(quat_to_euler(self.rotations[:frames, joints], order))
+        for order, bones, columns in self._finger_orders:
+            data[:, columns] = np.degrees(quat_to_euler(self.fingers[:frames, bones], order))
         return format_rows(data, self.precision)
 
 
 class BvhRecorder:
-    """Records poses of `skeleton` (the model's kept joints) as BVH on `full_skeleton` (dropped joints at rest).
+    """Records poses of `skeleton` (the model's kept joints) as BVH on `full_skeleton` (dropped joints at rest, but
+    for the finger joints of `finger_joints`, which take the finger rotations handed to `add`).
     `frames` counts the rows written so far (up to BLOCK poses may wait in the buffer until the next write or
     `close`); `error` says why the recording is incomplete (None while it is whole); `complete` is its negation."""
 
     def __init__(
-        self, path: str | os.PathLike[str], skeleton: Skeleton, full_skeleton: Skeleton, fps: float, precision: int = 5
+        self,
+        path: str | os.PathLike[str],
+        skeleton: Skeleton,
+        full_skeleton: Skeleton,
+        fps: float,
+        precision: int = 5,
+        finger_joints: Sequence[tuple[int, int]] = (),
     ) -> None:
         self.path = Path(path)
         check_writable(self.path)
@@ -90,7 +124,7 @@ class BvhRecorder:
         except OSError as exc:
             raise GesturecastError(f"{self.path}: cannot record: {exc.strerror}") from None
         self._target, self._end = target, self._room  # rows start after the header's room (a hole until closing)
-        self._rows = BlockRows(skeleton, full_skeleton, fps, precision, BLOCK)
+        self._rows = BlockRows(skeleton, full_skeleton, fps, precision, BLOCK, finger_joints)
         self._pending = 0
         self.frames = 0
         self.error: str | None = None
@@ -100,13 +134,18 @@ class BvhRecorder:
         """Whether every pose handed to `add` was recorded and the file was finished."""
         return self.error is None
 
-    def add(self, local_rotations: np.ndarray, local_positions: np.ndarray) -> None:
-        """Append one pose (J,4) + (J,3); every BLOCK poses the block is written. A write failure (disk full) stops
-        recording, never the stream, and keeps the whole rows written before it."""
+    def add(self, local_rotations: np.ndarray, local_positions: np.ndarray, fingers: np.ndarray | None = None) -> None:
+        """Append one pose (J,4) + (J,3), with the finger bones' local rotations (N,4) when recording fingers (None
+        keeps them at rest); every BLOCK poses the block is written. A write failure (disk full) stops recording,
+        never the stream, and keeps the whole rows written before it."""
         if self.error is not None:
             return
         self._rows.rotations[self._pending] = local_rotations
         self._rows.positions[self._pending] = local_positions
+        if fingers is not None and self._rows.fingers.shape[1]:
+            self._rows.fingers[self._pending] = fingers[: self._rows.fingers.shape[1]]
+        elif self._rows.fingers.shape[1]:
+            self._rows.fingers[self._pending] = quat_identity((self._rows.fingers.shape[1],))
         self._pending += 1
         if self._pending == BLOCK:
             self._write_block()

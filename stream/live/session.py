@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, TextIO
 
+import numpy as np
+
 from gesturecast.model.core.atomic import is_stream
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.expressions import FACE_NAMES
@@ -212,6 +214,25 @@ def has_procedural_fingers(retargeter: Retargeter | None) -> bool:
     return all(bone in retargeter.bone_names for bone in BODY_BONES)
 
 
+def recorded_finger_joints(model: PretrainedModel, retargeter: Retargeter | None) -> tuple[tuple[int, int], ...]:
+    """(finger bone k of FINGER_BONES, joint j of the model's full skeleton) for each finger joint a recording can
+    carry: one the skeleton map names that the model drops, on a map whose rest is a T-pose in the Frame's own axes,
+    so a procedural finger rotation (relative to the hand or the finger's previous bone) is that joint's local
+    rotation as it is; () otherwise."""
+    if retargeter is None or retargeter.skeleton_map.tpose != "rest":
+        return ()
+    if not np.allclose(np.abs(retargeter.axes), [1.0, 0.0, 0.0, 0.0]):
+        return ()
+    names, kept = model.full_skeleton.names, set(model.skeleton.names)
+    chains = dict(retargeter.skeleton_map.optional_bones)
+    pairs = []
+    for k, bone in enumerate(FINGER_BONES):
+        chain = chains.get(bone, ())
+        if len(chain) == 1 and chain[0] in names and chain[0] not in kept:
+            pairs.append((k, names.index(chain[0])))
+    return tuple(pairs)
+
+
 def open_source(options: SessionOptions) -> AudioSource:
     """The microphone, the WAV replay, or PCM from another program (standard input, the WebSocket /audio path)."""
     if sum((options.mic, options.wav is not None, options.stdin, options.ws_audio)) != 1:
@@ -294,7 +315,15 @@ def build_engine(
         recorder = None
         if options.record:
             recorder = opened.enter_context(
-                closing(BvhRecorder(options.record, model.skeleton, model.full_skeleton, model.fps))
+                closing(
+                    BvhRecorder(
+                        options.record,
+                        model.skeleton,
+                        model.full_skeleton,
+                        model.fps,
+                        finger_joints=recorded_finger_joints(model, retargeter) if info.fingers else (),
+                    )
+                )
             )
         face_track = None
         if options.record and options.face and not is_stream(options.record):
