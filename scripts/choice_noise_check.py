@@ -23,7 +23,7 @@ from gesturecast.model.features.humanlike import energy_pauses, humanlike_statis
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.skeleton import Motion
-from gesturecast.model.inference.generate import features_to_full_motion
+from gesturecast.model.inference.generate import features_to_full_motion, features_with_choices
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.choices import choice_path, prior_latent
 
@@ -39,9 +39,8 @@ def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float,
     noise = torch.from_numpy(schedule.segments(feats.shape[0]) * np.float32(scale))[None]
     with torch.no_grad():
         latents = prior_latent(*model.inference_model.choice_prior_of(embedding), noise)
-        choices = choice_path(latents, feats.shape[0], g.choice_frames, g.choice_blend)
-        pred = model.inference_model.generate(feats[None], embedding, model.initial_pose(), choices)[0]
-    return features_to_full_motion(model, model.motion_norm.invert(pred.double().numpy()))
+    choices = choice_path(latents, feats.shape[0], g.choice_frames, g.choice_blend)[0]
+    return features_to_full_motion(model, features_with_choices(model, feats, embedding, choices))
 
 
 def figures(motion: Motion, pauses: list[tuple[float, float]]) -> tuple[float, float, float]:

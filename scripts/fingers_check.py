@@ -1,6 +1,7 @@
 """Measure the procedural fingers on the shipped model and print the figures: each hand's index and little proximal
 flexion range over a WAV, how much of it the hands present, beat and point, the largest frame-to-frame change of
-any finger angle, and the per-frame cost of `LiveHands.fill`.
+any finger angle, the wrists' follow-through (model/features/wrist_lag.py: the lag it adds to each hand, per frame),
+and the per-frame cost of `LiveHands.fill`.
 
 The WAV is pushed through a `StreamingGenerator` in 0.1 s blocks as a live source delivers it; the hands read the
 poses' world positions in metres, as the engine gives them.
@@ -16,6 +17,7 @@ import numpy as np
 import torch
 
 from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.wrist_lag import WristLag
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.live.hands import LiveHands
@@ -38,9 +40,13 @@ def main() -> None:
     scale = metres_per_unit(model.skeleton.units)
     speech = load_audio(args.wav)
     generator = StreamingGenerator(model, next(iter(model.styles)), seed=args.seed)
-    positions = []
+    positions, lags = [], []
+    wrists = WristLag(model.layout, model.skeleton, model.fps)  # replays the stream's follow-through to read it
     for start in range(0, speech.shape[0], BLOCK):
-        positions += [pose.world_positions * scale for pose in generator.push(speech[start : start + BLOCK])]
+        for pose in generator.push(speech[start : start + BLOCK]):
+            positions.append(pose.world_positions * scale)
+            wrists.apply(pose.features.copy())
+            lags.append(wrists.lag_degrees)
     hands = LiveHands.for_retargeter(pick_skeleton_map(model, None), model.fps, seed=args.seed)
     out = np.zeros((30, 4))
     angles, weights, pointing = [], [], []
@@ -59,6 +65,12 @@ def main() -> None:
             f"beat mean {weights[:, hand, 1].mean():.2f}, pointing {pointing[:, hand].sum()} frames"
         )
     print(f"largest frame-to-frame change of a finger angle: {np.abs(np.diff(angles, axis=0)).max():.2f} deg")
+    lag = np.array(lags)
+    print(
+        "wrist follow-through (both hands): median {:.1f}, p95 {:.1f}, largest {:.1f} deg".format(
+            *np.percentile(lag, [50, 95, 100])
+        )
+    )
     started = time.perf_counter()
     for _ in range(TIMING_PASSES):
         for world in positions:

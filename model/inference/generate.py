@@ -12,21 +12,33 @@ from gesturecast.model.core.atomic import check_writable
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
+from gesturecast.model.features.wrist_lag import WristLag
 from gesturecast.model.geometry.bvh import write_bvh
 from gesturecast.model.geometry.skeleton import Motion, restore_joints
 from gesturecast.model.inference.pretrained import PretrainedModel
 
 
 def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor, seed: int = 0) -> np.ndarray:
-    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed` (same
-    math as a stream with that seed)."""
+    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed`, the hands'
+    follow-through applied (the same math as a stream with that seed)."""
     feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
-    choices = model.choice_latents(seed, feats.shape[0], embedding)
+    return features_with_choices(model, feats, embedding, model.choice_latents(seed, feats.shape[0], embedding))
+
+
+def features_with_choices(
+    model: PretrainedModel, feats: torch.Tensor, embedding: torch.Tensor, choices: torch.Tensor | None
+) -> np.ndarray:
+    """Raw pose features (T, D) for normalised audio features (T, 81), a style embedding and the choice latent of
+    every frame (T, choice_dim; None for a model without one), with the hands' follow-through applied."""
     with torch.no_grad():
         pred = model.inference_model.generate(
             feats[None], embedding, model.initial_pose(), None if choices is None else choices[None]
         )[0]
-    return model.motion_norm.invert(pred.double().numpy())
+    features = model.motion_norm.invert(pred.double().numpy())
+    wrists = WristLag(model.layout, model.skeleton, model.fps)
+    for row in features:  # frame by frame, as a stream applies it
+        wrists.apply(row)
+    return features
 
 
 def features_to_full_motion(model: PretrainedModel, features: np.ndarray) -> Motion:

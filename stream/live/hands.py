@@ -17,8 +17,8 @@ between +X and +Z (left) and flexes across and under the palm about (1/2, √2/2
 axis is the left one mirrored through the X = 0 plane, (x, y, z) -> (x, -y, -z), so a right-hand rotation is its
 left twin with y and z negated. The wire converts these to Unity's axes like every other bone.
 
-The hand (wrist) bone is not touched: the model generates its rotation, and changing it here would make the VMC
-stream disagree with the raw OSC, WebSocket and BVH outputs.
+The hand (wrist) bone is not touched here, so every output agrees on it: the model generates its rotation, with
+the follow-through of model/features/wrist_lag.py applied to the pose itself, before any output.
 """
 
 from __future__ import annotations

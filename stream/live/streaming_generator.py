@@ -26,6 +26,7 @@ from gesturecast.model.features.speech_features import (
     pose_frame_index_scalar,
     push_many,
 )
+from gesturecast.model.features.wrist_lag import WristLag
 from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
@@ -87,6 +88,7 @@ def decode_streams(
         for row, generator in enumerate(streams):
             generator.apply_listening(features[row])
             generator.apply_energy(features[row])
+            generator.apply_wrists(features[row])
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
             root_rotations[row], root_positions[row] = generator.apply_root_mode(
@@ -199,6 +201,7 @@ class StreamingGenerator:
             model.layout, self._rest_features(), skeleton=model.skeleton, fps=model.fps, seed=seed
         )
         self._listening = ListeningLayer(model.layout, model.skeleton.names, model.fps, seed) if listening else None
+        self._wrists = WristLag(model.layout, model.skeleton, model.fps)
         self.reset()
 
     def reset(self) -> None:
@@ -218,6 +221,7 @@ class StreamingGenerator:
         self._energy_scaler.reset()
         if self._listening is not None:
             self._listening.reset()
+        self._wrists.reset()
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
         self._root_mode.reset()
@@ -228,6 +232,7 @@ class StreamingGenerator:
         back to the initial one if the current embedding is not finite, and `last` (or the rest pose) held."""
         self._root.reset()
         self._root_mode.reset()
+        self._wrists.reset()
         if not (torch.isfinite(self._embedding).all() and torch.isfinite(self._fade_to).all()):
             self._embedding = self._initial_embedding.clone()
             self._fade_from = self._fade_to = self._embedding
@@ -293,6 +298,11 @@ class StreamingGenerator:
     def apply_energy(self, features: np.ndarray) -> None:
         """One frame of the energy ramp on this frame's raw pose features (D,), in place, before they are decoded."""
         self._energy_scaler.apply(features, self._energy.step())
+
+    def apply_wrists(self, features: np.ndarray) -> None:
+        """This frame's follow-through of the hands (model/features/wrist_lag.py) on its raw pose features (D,), in
+        place, after energy: what offline generation applies too."""
+        self._wrists.apply(features)
 
     @property
     def listening(self) -> bool:

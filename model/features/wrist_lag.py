@@ -1,0 +1,107 @@
+"""Follow-through of the hands: each wrist flexes against the motion of its arm, so a hand trails a stroke and
+settles after it, as a relaxed hand does, instead of staying rigidly in line with the forearm.
+
+Per frame, on the raw pose features (before decoding), for each side whose skeleton has a hand joint with a
+forearm, an upper arm and a shoulder above it: the arm's rotation relative to the trunk is the product of those
+three joints' local rotations; its angular velocity, expressed in the forearm's own frame, is low-passed over
+SMOOTH_S, stripped of the twist about the forearm (a hand does not lag a pronation), and turned into a rotation of
+the hand about the wrist by minus LAG_S times it, at most MAX_DEG. The hand's local rotation is pre-multiplied by
+it. A still arm leaves the hand as generated; nothing but the two hand joints' rotations changes, so wrist and
+finger positions, and every statistic computed from them, are untouched. Offline generation and the live stream
+run the same steps in the same order (`WristLag.apply`), so they stay equal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gesturecast.model.features.motion_features import FeatureLayout
+from gesturecast.model.geometry.rotations import matrix_to_sixd, sixd_to_matrix
+from gesturecast.model.geometry.skeleton import Skeleton
+
+#: How far behind its arm the hand trails (s): the lag rotation is -LAG_S times the arm's angular velocity.
+LAG_S = 0.06
+#: Time constant (s) of the low-pass on that angular velocity (the hand answers smoothly, with no 30 Hz jitter).
+SMOOTH_S = 0.06
+#: The largest lag (degrees): a wrist's comfortable flexion and deviation.
+MAX_DEG = 20.0
+
+
+def arm_chains(skeleton: Skeleton) -> list[tuple[int, int, int, int]]:
+    """(shoulder, upper arm, forearm, hand) joint indices of each side whose hand joint (a name ending in LeftHand or
+    RightHand) has three ancestors."""
+    chains = []
+    for side in ("Left", "Right"):
+        hands = [j for j, name in enumerate(skeleton.names) if name.endswith(f"{side}Hand")]
+        if not hands:
+            continue
+        chain = [hands[0]]
+        while len(chain) < 4 and skeleton.parents[chain[-1]] >= 0:
+            chain.append(int(skeleton.parents[chain[-1]]))
+        if len(chain) == 4:
+            hand, forearm, upper, shoulder = chain
+            chains.append((shoulder, upper, forearm, hand))
+    return chains
+
+
+def rotation_of(vector: np.ndarray) -> np.ndarray:
+    """The rotation matrices (..., 3, 3) of rotation vectors (..., 3) (axis times angle in radians), by Rodrigues."""
+    angle = np.linalg.norm(vector, axis=-1, keepdims=True)
+    axis = vector / np.maximum(angle, 1e-12)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    zero = np.zeros_like(x)
+    skew = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(*vector.shape[:-1], 3, 3)
+    sin, cos = np.sin(angle)[..., None], np.cos(angle)[..., None]
+    return np.eye(3) + sin * skew + (1.0 - cos) * (skew @ skew)
+
+
+class WristLag:
+    """The follow-through of one stream's hands: `apply` once per frame, in order, to its raw pose features."""
+
+    def __init__(self, layout: FeatureLayout, skeleton: Skeleton, fps: float) -> None:
+        chains = arm_chains(skeleton)
+        self._slots = np.array([[layout.rotations.start + 6 * j + np.arange(6) for j in c] for c in chains], int)
+        self._twist = np.array([_unit(skeleton.offsets[hand]) for *_, hand in chains]).reshape(-1, 3)
+        self._fps = fps
+        self._alpha = 1.0 - math.exp(-1.0 / (fps * SMOOTH_S))
+        self._max = math.radians(MAX_DEG)
+        self.reset()
+
+    def reset(self) -> None:
+        """No motion seen: the next frame only records where the arms are."""
+        self._previous: np.ndarray | None = None
+        self._velocity = np.zeros((len(self._slots), 3))
+
+    def apply(self, features: np.ndarray) -> None:
+        """One frame: the hands' local rotations in `features` (D,) trail their arms' motion (in place)."""
+        if not len(self._slots):
+            return
+        matrices = sixd_to_matrix(features[self._slots])  # (sides, 4, 3, 3): shoulder, upper arm, forearm, hand
+        arm = matrices[:, 0] @ matrices[:, 1] @ matrices[:, 2]
+        if self._previous is not None:
+            turn = np.swapaxes(self._previous, -1, -2) @ arm  # this frame's turn, in the forearm's frame
+            spin = 0.5 * np.stack(
+                [turn[:, 2, 1] - turn[:, 1, 2], turn[:, 0, 2] - turn[:, 2, 0], turn[:, 1, 0] - turn[:, 0, 1]], -1
+            )
+            spin -= np.sum(spin * self._twist, -1, keepdims=True) * self._twist
+            self._velocity += self._alpha * (spin * self._fps - self._velocity)
+        self._previous = arm
+        lag = -LAG_S * self._velocity
+        size = np.linalg.norm(lag, axis=-1, keepdims=True)
+        lag *= np.minimum(1.0, self._max / np.maximum(size, 1e-12))
+        hands = rotation_of(lag) @ matrices[:, 3]
+        features[self._slots[:, 3]] = matrix_to_sixd(hands)
+
+    @property
+    def lag_degrees(self) -> np.ndarray:
+        """The size of each side's current lag rotation (degrees)."""
+        size = np.linalg.norm(LAG_S * self._velocity, axis=-1)
+        return np.degrees(np.minimum(size, self._max))
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    """`vector` scaled to length 1 (the x axis for a zero vector)."""
+    norm = float(np.linalg.norm(vector))
+    return vector / norm if norm > 1e-12 else np.array([1.0, 0.0, 0.0])
