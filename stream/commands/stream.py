@@ -16,8 +16,6 @@ from gesturecast.stream.wire.addresses import (
 
 #: Flags that belong to one avatar: with --avatars each avatar sets them in the file.
 SINGLE_AVATAR_FLAGS = ("osc", "vmc", "ws", "record", "style", "token", "skeleton_map", "style_dir")
-#: Flags of a single stream that do not go with --avatars (one OSC control port cannot tell the avatars apart).
-SINGLE_STREAM_FLAGS = ("control_osc",)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,19 +100,18 @@ def check_pcm_flags(args: argparse.Namespace) -> None:
 
 def _run_avatars(args: argparse.Namespace) -> int:
     """`gesturecast stream --avatars FILE.toml`: run the avatars file until it ends or Ctrl-C. --no-face,
-    --no-fingers, --no-listening, --energy, --mouth-gain and --gaze are the defaults of avatars that do not set them."""
+    --no-fingers, --no-listening, --energy, --mouth-gain and --gaze are the defaults of avatars that do not set them;
+    --control-osc is one control port for all the avatars."""
     from gesturecast.model.core.errors import GesturecastError
     from gesturecast.stream.commands._options import check_range, parse_point
     from gesturecast.stream.commands._signals import stop_on_signals
     from gesturecast.stream.live.avatars import AvatarDefaults, AvatarRunner, summary_text
+    from gesturecast.stream.wire.addresses import parse_hostport
     from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_GAZE, MAX_MOUTH_GAIN
 
     given = [flag for flag in SINGLE_AVATAR_FLAGS if getattr(args, flag, None) is not None]
     if given:
         raise GesturecastError(f"--{given[0].replace('_', '-')} is per avatar with --avatars: set it in the file")
-    live = [flag for flag in SINGLE_STREAM_FLAGS if getattr(args, flag, None) is not None]
-    if live:
-        raise GesturecastError(f"--{live[0].replace('_', '-')} is for one stream: it does not go with --avatars")
     if args.no_face and args.mouth_gain is not None:
         raise GesturecastError("--mouth-gain scales the face: it cannot go with --no-face")
     if args.no_face and args.gaze is not None:
@@ -127,6 +124,9 @@ def _run_avatars(args: argparse.Namespace) -> int:
         mouth_gain=check_range("--mouth-gain", 1.0 if args.mouth_gain is None else args.mouth_gain, MAX_MOUTH_GAIN),
         gaze=(0.0, 0.0) if args.gaze is None else parse_point("--gaze", args.gaze, MAX_GAZE),
     )
+    control_osc = (
+        parse_hostport(args.control_osc, DEFAULT_HOST, CONTROL_OSC_PORT) if args.control_osc is not None else None
+    )
     runner = AvatarRunner(
         args.avatars,
         model=args.model,
@@ -135,6 +135,7 @@ def _run_avatars(args: argparse.Namespace) -> int:
         duration=args.duration,
         backend=args.backend,
         precision=args.precision,
+        control_osc=control_osc,
     )
     stop = stop_on_signals()
     for line in runner.lines:
@@ -253,7 +254,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         const="",
         metavar="[HOST:]PORT",
         help="listen for OSC controls (/gesturecast/style s, /gesturecast/energy f, /gesturecast/mouth_gain f, "
-        f"/gesturecast/gaze ff) on UDP (default {DEFAULT_HOST}:{CONTROL_OSC_PORT})",
+        f"/gesturecast/gaze ff) on UDP (default {DEFAULT_HOST}:{CONTROL_OSC_PORT}); with --avatars one port for "
+        "all: /gesturecast/avatar/NAME/energy f (and style, mouth_gain, gaze) for the avatar NAME, the plain "
+        "addresses for every avatar",
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds of audio")
     p.add_argument("--skeleton-map", help="skeleton map TOML for VMC retargeting (default: a shipped map that fits)")

@@ -6,6 +6,7 @@ FrameLoop (loop.py), where the avatars of one model are stepped by one BatchedGe
 file is polled every second: avatars added to it join, removed ones leave, changed ones restart; a file that
 no longer parses is reported and the running set kept. A file holds at most MAX_AVATARS avatars; no two may
 record to one file or send to one UDP port (hosts resolved first, OSC and VMC alike) or listen on one TCP port.
+With a control port (--control-osc) the process has one OSC control input for all avatars, read once per pass.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from gesturecast.stream.live.loop import FrameLoop
 from gesturecast.stream.live.session import SessionOptions, SharedModel, build_engine
 from gesturecast.stream.live.streaming_generator import ROOT_MODES
 from gesturecast.stream.wire.addresses import DEFAULT_HOST, DEFAULT_PORTS, TOKEN_VARIABLE, parse_hostport
+from gesturecast.stream.wire.control_osc import AVATAR_PREFIX, OscAvatarControls, is_address_part
 from gesturecast.stream.wire.ws_protocol import MAX_TEMPERATURE
 
 #: How often the avatars file is checked for changes (s).
@@ -151,15 +153,23 @@ def _live(entry: dict[str, Any], defaults: AvatarDefaults) -> dict[str, Any]:
 
 
 def _spec(
-    entry: Any, number: int, path: Path, text: str, default_model: str | None, defaults: AvatarDefaults
+    entry: Any, number: int, path: Path, text: str, default_model: str | None, defaults: AvatarDefaults, osc: bool
 ) -> AvatarSpec:
-    """Validate one [[avatar]] table into an AvatarSpec (InputFileError naming the file and the avatar)."""
+    """Validate one [[avatar]] table into an AvatarSpec (InputFileError naming the file and the avatar); `osc`:
+    the name must be able to stand in an OSC address (a control port is open)."""
     if not isinstance(entry, dict):
         raise InputFileError(path, f"avatar {number} must be a table ([[avatar]])")
     name = entry.get("name")
     if not isinstance(name, str) or not name.strip():
         raise InputFileError(path, f'avatar {number} needs a non-empty name = "..."')
     where, line = f"avatar {name!r}", _line_of(text, name)
+    if osc and not is_address_part(name):
+        raise InputFileError(
+            path,
+            f"{where}: with --control-osc the name is part of OSC addresses ({AVATAR_PREFIX}NAME/energy): use "
+            "printable ASCII without spaces and # * , / ? [ ] { }",
+            line,
+        )
     unknown = sorted(set(entry) - set(_TYPES))
     if unknown:
         raise InputFileError(path, f"{where}: unknown key {unknown[0]!r} (known: {', '.join(_TYPES)})", line)
@@ -234,11 +244,15 @@ def _claims(spec: AvatarSpec) -> list[tuple[Any, str]]:
 
 
 def parse_avatars(
-    path: str | Path, default_model: str | None = None, defaults: AvatarDefaults | None = None
+    path: str | Path,
+    default_model: str | None = None,
+    defaults: AvatarDefaults | None = None,
+    osc_names: bool = False,
 ) -> list[AvatarSpec]:
     """Read an avatars file: optional top-level `model`, then [[avatar]] tables with unique names and
-    destinations; `defaults` for the face and live control keys an avatar does not set. Every mistake is one
-    InputFileError naming the file (and the line where known)."""
+    destinations; `defaults` for the face and live control keys an avatar does not set; `osc_names`: every name
+    must be able to stand in an OSC address (see is_address_part). Every mistake is one InputFileError naming the
+    file (and the line where known)."""
     defaults = AvatarDefaults() if defaults is None else defaults
     path = Path(path)
     data, text = read_toml(path)
@@ -260,7 +274,7 @@ def parse_avatars(
             f"{MAX_AVATARS} avatars ({len(entries)} given)",
             _line_of(text, name) if isinstance(name, str) else None,
         )
-    specs = [_spec(entry, number, path, text, model, defaults) for number, entry in enumerate(entries, 1)]
+    specs = [_spec(entry, number, path, text, model, defaults, osc_names) for number, entry in enumerate(entries, 1)]
     seen: dict[Any, tuple[str, str]] = {}
     names: set[str] = set()
     for spec in specs:
@@ -291,7 +305,8 @@ class AvatarRunner:
 
     `model` is the checkpoint used by avatars that name none; `defaults`: the face, fingers, listening and live
     controls of avatars that do not set them; `fast` replays WAVs as fast as possible;
-    `duration`: each avatar leaves after that many seconds of its audio. The run ends when stopped or
+    `duration`: each avatar leaves after that many seconds of its audio; `control_osc`: (host, port) of the OSC
+    control input of all the avatars (control_osc.OscAvatarControls). The run ends when stopped or
     when every avatar's source has ended (an empty file keeps it waiting for joins). Joins, leaves, file
     mistakes and recording failures are reported on `status`.
     """
@@ -308,6 +323,7 @@ class AvatarRunner:
         precision: str = "fp32",
         watch: bool = True,
         status: TextIO | None = sys.stderr,
+        control_osc: tuple[str, int] | None = None,
     ) -> None:
         if backend == "onnx":
             raise GesturecastError(
@@ -322,10 +338,18 @@ class AvatarRunner:
         self.lines: list[str] = []
         self._stamp = self._file_stamp()
         self._next_watch = time.monotonic() + WATCH_PERIOD_S
-        specs = parse_avatars(self.path, model, self.defaults)
+        self.controls: OscAvatarControls | None = None
+        self._osc_names = control_osc is not None
+        specs = self._parse()
         if not specs:
             raise InputFileError(self.path, "no [[avatar]] tables")
         try:
+            if control_osc is not None:
+                self.controls = OscAvatarControls(*control_osc)
+                self.lines.append(
+                    f"controls  <- udp://{self.controls.host}:{self.controls.port}  (OSC {AVATAR_PREFIX}NAME/style, "
+                    "energy, mouth_gain, gaze; /gesturecast/style, ... for every avatar)"
+                )
             for spec in specs:
                 self.join(spec)
         except BaseException:
@@ -391,6 +415,8 @@ class AvatarRunner:
             token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None,
         )
         engine, endpoints = build_engine(options, shared, status=self.status, progress=False)
+        if self.controls is not None:  # a fresh mailbox: a re-joined avatar starts from its file values
+            engine.control_sources.append(self.controls.attach(spec.name, engine.info.styles))
         self.loop.join(spec.name, engine)
         self._specs[spec.name] = spec
         self.lines.extend(f"{spec.name}: {line}" for line in endpoints.lines())
@@ -400,16 +426,25 @@ class AvatarRunner:
         return self.loop.leave(name)
 
     def close(self) -> None:
-        """Let every avatar leave."""
+        """Let every avatar leave and close the control input (idempotent)."""
         self.loop.close()
+        if self.controls is not None:
+            self.controls.close()
 
     def run(self, stop: threading.Event | None = None) -> dict[str, RunSummary]:
-        """The frame loop, the file checked every WATCH_PERIOD_S between passes; returns each avatar's summary."""
-        return self.loop.run(stop, between=self._watch if self.watch else None)
+        """The frame loop, the control input read and the file checked every WATCH_PERIOD_S between passes;
+        returns each avatar's summary."""
+        try:
+            return self.loop.run(stop, between=self._between)
+        finally:
+            self.close()
 
-    def _watch(self) -> None:
-        """Check the file if WATCH_PERIOD_S has passed since the last check."""
-        if time.monotonic() >= self._next_watch:
+    def _between(self) -> None:
+        """Before each pass: hand the controls that came to their avatars, and check the file if WATCH_PERIOD_S
+        has passed since the last check."""
+        if self.controls is not None:
+            self.controls.read()
+        if self.watch and time.monotonic() >= self._next_watch:
             self.reload_if_changed()
 
     def reload_if_changed(self) -> None:
@@ -421,7 +456,7 @@ class AvatarRunner:
             return
         self._stamp = stamp
         try:
-            specs = {spec.name: spec for spec in parse_avatars(self.path, self.default_model, self.defaults)}
+            specs = {spec.name: spec for spec in self._parse()}
         except GesturecastError as exc:
             self._say(f"{exc}; keeping the running avatars")
             return
@@ -435,6 +470,10 @@ class AvatarRunner:
                     self._say(f"avatar {name!r} joined")
                 except GesturecastError as exc:
                     self._say(f"avatar {name!r} could not join: {exc}")
+
+    def _parse(self) -> list[AvatarSpec]:
+        """The avatars of the file (InputFileError for a mistake)."""
+        return parse_avatars(self.path, self.default_model, self.defaults, self._osc_names)
 
     def _file_stamp(self) -> tuple[int, int] | None:
         """(mtime ns, size) of the avatars file, None while it is missing."""

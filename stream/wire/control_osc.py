@@ -6,10 +6,14 @@ Deck plugin or any OSC sender, as UDP datagrams decoded with the project's own c
     /gesturecast/mouth_gain f   0..MAX_MOUTH_GAIN (i is accepted too)
     /gesturecast/gaze ff        x, y in -MAX_GAZE..MAX_GAZE: the point the eyes hold (i is accepted for either)
 
-The socket is non-blocking and read by the frame loop itself (`poll`, between audio blocks): at most
-MAX_DATAGRAMS_PER_POLL datagrams per call, into one preallocated buffer, and of each control only the latest value
-is kept, so a fader flooding the port costs a bounded amount of work and never delays a frame. A malformed datagram,
-an unknown address or a value out of range is dropped and logged at most LOG_LINES times per LOG_INTERVAL_S.
+With many avatars (`--avatars`, OscAvatarControls) one port serves them all: `/gesturecast/avatar/NAME/energy f`
+(and style, mouth_gain, gaze) reaches the avatar NAME, the plain addresses reach every avatar.
+
+The socket is non-blocking and read by the frame loop itself (between audio blocks; for many, once a pass): at most
+MAX_DATAGRAMS_PER_POLL datagrams per read, into one preallocated buffer, and of each control (of each avatar)
+only the latest value is kept, so a fader flooding the port costs a bounded amount of work and never delays a
+frame. A malformed datagram, an unknown address or avatar or a value out of range is dropped and logged at most
+LOG_LINES times per LOG_INTERVAL_S.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ import errno
 import logging
 import math
 import socket
+from collections.abc import Iterable, Iterator
+from typing import Any
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.stream.wire.log_limit import RateLimitedLog
@@ -40,6 +46,8 @@ STYLE_ADDRESS = "/gesturecast/style"
 ENERGY_ADDRESS = "/gesturecast/energy"
 MOUTH_GAIN_ADDRESS = "/gesturecast/mouth_gain"
 GAZE_ADDRESS = "/gesturecast/gaze"
+#: The start of the addresses of one avatar's controls: AVATAR_PREFIX + NAME + "/energy" and so on.
+AVATAR_PREFIX = "/gesturecast/avatar/"
 #: Datagrams read per `poll` at most (the rest wait in the socket buffer for the next call).
 MAX_DATAGRAMS_PER_POLL = 64
 #: Bytes read of a datagram; a longer one is cut off, fails to decode and is dropped.
@@ -49,14 +57,22 @@ MAX_MESSAGES = 16
 LOG_LINES = 10
 LOG_INTERVAL_S = 10.0
 _RANGES = {ENERGY_ADDRESS: MAX_ENERGY, MOUTH_GAIN_ADDRESS: MAX_MOUTH_GAIN}
+_PLAIN = (STYLE_ADDRESS, ENERGY_ADDRESS, MOUTH_GAIN_ADDRESS, GAZE_ADDRESS)
+#: The printable ASCII characters OSC 1.0 does not allow in one part of an address (separators and patterns).
+_NOT_IN_ADDRESS_PARTS = frozenset(" #*,/?[]{}")
 
 
-class OscControlListener:
-    """Listens for control messages on UDP `host`:`port` (0: any free port, see `port`); `styles` are the names a
-    style control may give. `poll` returns the controls that came since the last call."""
+def is_address_part(name: str) -> bool:
+    """Whether `name` may be one part of an OSC address (printable ASCII without space and # * , / ? [ ] { }), so
+    any sender can put it in /gesturecast/avatar/NAME/..."""
+    return bool(name) and all("!" <= char <= "~" and char not in _NOT_IN_ADDRESS_PARTS for char in name)
 
-    def __init__(self, host: str, port: int, styles: tuple[str, ...]) -> None:
-        self._styles = frozenset(styles)
+
+class _ControlSocket:
+    """A non-blocking UDP socket on `host`:`port` (0: any free port, see `port`) whose datagrams are read in
+    bounded batches and decoded into OSC messages; bad ones are counted in `rejected` and logged, rate-limited."""
+
+    def __init__(self, host: str, port: int) -> None:
         self._buffer = bytearray(MAX_DATAGRAM_BYTES)
         self._log = RateLimitedLog(log, LOG_LINES, LOG_INTERVAL_S)
         self.accepted = self.rejected = 0
@@ -71,41 +87,149 @@ class OscControlListener:
         self._socket.setblocking(False)
         self.host, self.port = host, self._socket.getsockname()[1]
 
-    def poll(self) -> list[Control]:
-        """The controls of the datagrams waiting now (at most MAX_DATAGRAMS_PER_POLL), the latest of each kind;
-        never blocks."""
-        latest: dict[type, Control] = {}
+    def _datagrams(self) -> Iterator[tuple[list[OscMessage], str]]:
+        """The decoded messages of each datagram waiting now, at most MAX_DATAGRAMS_PER_POLL, with the sender's
+        address; a malformed datagram is rejected here and never yielded. Never blocks."""
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
                 size, sender = self._socket.recvfrom_into(self._buffer)
             except (BlockingIOError, InterruptedError):
-                break
+                return
             except OSError as exc:  # an ICMP error reported on the socket: nothing to read
                 self._log.warning("OSC control input: %s", exc)
-                break
-            for control in self._decode(bytes(self._buffer[:size]), sender):
-                latest.pop(type(control), None)
-                latest[type(control)] = control
-        return list(latest.values())
+                return
+            try:
+                messages = list(iter_messages(decode_packet(bytes(self._buffer[:size]))))
+                if len(messages) > MAX_MESSAGES:
+                    raise OscDecodeError(f"a bundle of over {MAX_MESSAGES} messages")
+            except (OscDecodeError, UnicodeDecodeError, RecursionError, ValueError) as exc:
+                self.reject(sender[0], exc)
+                continue
+            yield messages, sender[0]
 
-    def _decode(self, data: bytes, sender: tuple) -> list[Control]:
-        """The controls of one datagram; a malformed one, or any bad message in it, is logged and counted."""
-        try:
-            messages = list(iter_messages(decode_packet(data)))
-            if len(messages) > MAX_MESSAGES:
-                raise OscDecodeError(f"a bundle of over {MAX_MESSAGES} messages")
-            controls = [_control(message, self._styles) for message in messages]
-        except (OscDecodeError, UnicodeDecodeError, RecursionError, ValueError) as exc:
-            self.rejected += 1
-            self._log.warning("ignored OSC control datagram from %s: %s", sender[0], exc)
-            return []
-        self.accepted += len(controls)
-        return controls
+    def reject(self, sender: str, reason: Exception) -> None:
+        """Count a dropped datagram and log why (rate-limited)."""
+        self.rejected += 1
+        self._log.warning("ignored OSC control datagram from %s: %s", sender, reason)
 
     def close(self) -> None:
         """Stop listening (idempotent)."""
         self._socket.close()
         self._log.flush()
+
+
+class OscControlListener(_ControlSocket):
+    """Listens for control messages on UDP `host`:`port` (0: any free port, see `port`) for one stream; `styles` are
+    the names a style control may give. `poll` returns the controls that came since the last call."""
+
+    def __init__(self, host: str, port: int, styles: tuple[str, ...]) -> None:
+        super().__init__(host, port)
+        self._styles = frozenset(styles)
+
+    def poll(self) -> list[Control]:
+        """The controls of the datagrams waiting now (at most MAX_DATAGRAMS_PER_POLL), the latest of each kind;
+        never blocks."""
+        latest: dict[type, Control] = {}
+        for messages, sender in self._datagrams():
+            try:
+                controls = [_control(message, self._styles) for message in messages]
+            except ValueError as exc:
+                self.reject(sender, exc)
+                continue
+            self.accepted += len(controls)
+            for control in controls:
+                _keep_latest(latest, type(control), control)
+        return list(latest.values())
+
+
+class AvatarControls:
+    """One avatar's controls from OscAvatarControls: the latest of each kind since the last `poll` (a ControlSource
+    of its engine, which closes it when the avatar leaves)."""
+
+    def __init__(self, owner: OscAvatarControls, name: str, styles: Iterable[str]) -> None:
+        self.name, self.styles = name, frozenset(styles)
+        self._owner = owner
+        self._latest: dict[type, Control] = {}
+
+    def put(self, control: Control) -> None:
+        """Keep `control`, replacing an earlier one of its kind."""
+        _keep_latest(self._latest, type(control), control)
+
+    def poll(self) -> list[Control]:
+        """The controls kept since the last call; never blocks."""
+        controls = list(self._latest.values())
+        self._latest.clear()
+        return controls
+
+    def close(self) -> None:
+        """The avatar left: controls for it are dropped from now on (idempotent)."""
+        self._owner.detach(self)
+
+
+class OscAvatarControls(_ControlSocket):
+    """One control port for the avatars of a process: `attach` gives each joining avatar its AvatarControls, `read`
+    (once per pass of the frame loop) hands each control to the avatars it names."""
+
+    def __init__(self, host: str, port: int) -> None:
+        super().__init__(host, port)
+        self._avatars: dict[str, AvatarControls] = {}
+        self._every_style: frozenset[str] | None = None  # the styles of all avatars, found once per read
+
+    def attach(self, name: str, styles: Iterable[str]) -> AvatarControls:
+        """Start taking controls for avatar `name`, whose style controls may name `styles`."""
+        self._avatars[name] = controls = AvatarControls(self, name, styles)
+        return controls
+
+    def detach(self, controls: AvatarControls) -> None:
+        """Stop taking controls for the avatar of `controls` (what it holds is never polled again)."""
+        if self._avatars.get(controls.name) is controls:
+            del self._avatars[controls.name]
+
+    def read(self) -> None:
+        """Hand the controls of the datagrams waiting now (at most MAX_DATAGRAMS_PER_POLL) to their avatars; a
+        datagram with any bad message is dropped whole. Of each control only the latest per target (an avatar, or
+        every avatar) is handed on, in the order they came, so a flood costs a bounded amount of work. Never
+        blocks."""
+        latest: dict[tuple[str | None, type], Control] = {}
+        self._every_style = None
+        for messages, sender in self._datagrams():
+            try:
+                routed = [self._route(message) for message in messages]
+            except ValueError as exc:
+                self.reject(sender, exc)
+                continue
+            self.accepted += len(routed)
+            for target, control in routed:
+                _keep_latest(latest, (target, type(control)), control)
+        for (target, _), control in latest.items():
+            if target is not None:
+                self._avatars[target].put(control)
+                continue
+            for avatar in self._avatars.values():
+                if not isinstance(control, StyleControl) or control.name in avatar.styles:
+                    avatar.put(control)
+
+    def _route(self, message: OscMessage) -> tuple[str | None, Control]:
+        """(the avatar's name, or None for every avatar; the control) of one message, or ValueError saying what is
+        wrong with it. A plain style must be a style of some avatar (it reaches those that have it)."""
+        if not message.address.startswith(AVATAR_PREFIX):
+            if message.address == STYLE_ADDRESS and self._every_style is None:
+                self._every_style = frozenset().union(*(avatar.styles for avatar in self._avatars.values()))
+            return None, _control(message, self._every_style or frozenset())
+        name, slash, leaf = message.address[len(AVATAR_PREFIX) :].partition("/")
+        address = "/gesturecast/" + leaf
+        if not slash or address not in _PLAIN:
+            raise ValueError(f"unknown address {message.address[:64]!r}")
+        avatar = self._avatars.get(name)
+        if avatar is None:
+            raise ValueError(f"no avatar named {name[:64]!r} is running")
+        return name, _control(OscMessage(address, message.typetags, message.args), avatar.styles)
+
+
+def _keep_latest(latest: dict[Any, Control], key: object, control: Control) -> None:
+    """Keep `control` in `latest` under `key` as the newest (moved to the end, so the order is that of arrival)."""
+    latest.pop(key, None)
+    latest[key] = control
 
 
 def _control(message: OscMessage, styles: frozenset[str]) -> Control:

@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
+from pythonosc.osc_message_builder import OscMessageBuilder
 
 from gesturecast.model.core.humanoid_bones import HUMAN_BODY_BONES
 from gesturecast.stream.wire.frame import Frame, StreamInfo, allocate_frame
@@ -101,8 +102,32 @@ def decode_with_node(send: Callable[[int], int]) -> list[dict]:
     return [json.loads(line) for line in output.splitlines()]
 
 
+def osc_message(address: str, *args: tuple[object, str]) -> bytes:
+    """One OSC message built by python-osc; each argument is (value, type tag)."""
+    builder = OscMessageBuilder(address)
+    for value, tag in args:
+        builder.add_arg(value, tag)
+    return builder.build().dgram
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def send_datagrams(udp: socket.socket, port: int, datagrams: list[bytes]) -> None:
+    """Send each datagram to 127.0.0.1:`port` from `udp`, then leave the receiver a moment (loopback delivery is
+    immediate, its reading thread or poll may not be)."""
+    for datagram in datagrams:
+        udp.sendto(datagram, ("127.0.0.1", port))
+    time.sleep(0.05)
+
+
 class UdpCollector:
-    """A UDP socket on 127.0.0.1 whose datagrams a thread collects (so the kernel buffer never overflows)."""
+    """A UDP socket on 127.0.0.1 whose datagrams a thread collects (so the kernel buffer never overflows), each with
+    its arrival time (time.monotonic()) in `arrivals`."""
 
     def __init__(self) -> None:
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -110,6 +135,7 @@ class UdpCollector:
         self.socket.settimeout(0.2)
         self.port = self.socket.getsockname()[1]
         self.datagrams: list[bytes] = []
+        self.arrivals: list[tuple[float, bytes]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._collect, daemon=True)
         self._thread.start()
@@ -117,19 +143,25 @@ class UdpCollector:
     def _collect(self) -> None:
         while not self._stop.is_set():
             try:
-                self.datagrams.append(self.socket.recv(65536))
+                datagram = self.socket.recv(65536)
             except TimeoutError:
                 continue
+            self.arrivals.append((time.monotonic(), datagram))
+            self.datagrams.append(datagram)
 
     def wait_for(self, count: int, timeout: float = 10.0) -> list[bytes]:
         """Wait until `count` datagrams arrived (or time out), stop, and return them."""
         deadline = time.monotonic() + timeout
         while len(self.datagrams) < count and time.monotonic() < deadline:
             time.sleep(0.01)
+        self.stop()
+        return self.datagrams
+
+    def stop(self) -> None:
+        """Stop collecting and close the socket (what arrived stays readable)."""
         self._stop.set()
         self._thread.join()
         self.socket.close()
-        return self.datagrams
 
 
 def publish_paced(publisher: OscPublisher | VmcPublisher, frames: Iterator[Frame], pause: float = 0.001) -> None:

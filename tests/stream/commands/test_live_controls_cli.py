@@ -1,5 +1,5 @@
 """`gesturecast stream --energy F --mouth-gain F --gaze X,Y --control-osc PORT`: values out of range, a busy control
-port, the face controls beside --no-face and the control port beside --avatars are one line and exit code 2, no
+port, the face controls beside --no-face and a bad control port beside --avatars are one line and exit code 2, no
 traceback; good values stream and reach the generator and the face."""
 
 from __future__ import annotations
@@ -53,13 +53,13 @@ def test_a_busy_control_port_is_one_line(capsys: pytest.CaptureFixture[str]) -> 
         _one_line_error(["stream", "--wav", WAV, "--fast", "--control-osc", str(port)], capsys, expected)
 
 
-def test_with_avatars_the_controls_are_checked_defaults_and_the_control_port_is_refused(
+def test_with_avatars_the_controls_are_checked_defaults_and_the_control_port_is_checked(
     tmp_path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     avatars = tmp_path / "avatars.toml"
     avatars.write_text("", encoding="utf-8")
-    expected = "--control-osc is for one stream: it does not go with --avatars"
-    _one_line_error(["stream", "--avatars", str(avatars), "--control-osc", "9000"], capsys, expected)
+    expected = "'70000': port 70000 is outside 1..65535"
+    _one_line_error(["stream", "--avatars", str(avatars), "--control-osc", "70000"], capsys, expected)
     expected = "--energy must be a number from 0 to 1.5, got 1.6"
     _one_line_error(["stream", "--avatars", str(avatars), "--energy", "1.6"], capsys, expected)
     expected = "--gaze moves the face's eyes: it cannot go with --no-face"

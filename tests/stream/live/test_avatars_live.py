@@ -222,7 +222,6 @@ def test_face_controls_without_a_face_are_refused_on_the_command_line_too(
         (["--no-face", "--gaze=0.5,0"], "--gaze moves the face's eyes: it cannot go with --no-face"),
         (["--energy", "2"], "--energy must be a number from 0 to 1.5, got 2.0"),
         (["--gaze=2,0"], "--gaze must be X,Y with each a number from -1 to 1"),
-        (["--control-osc"], "--control-osc is for one stream: it does not go with --avatars"),
     ]
     for flags, needle in refusals:
         assert main(["stream", "--model", "default", "--avatars", str(path), "--fast", *flags]) == 2

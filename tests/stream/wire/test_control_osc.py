@@ -20,20 +20,8 @@ from gesturecast.stream.live.session import SessionOptions, build_engine
 from gesturecast.stream.wire.control_osc import LOG_LINES, MAX_DATAGRAMS_PER_POLL, OscControlListener
 from gesturecast.stream.wire.ws_protocol import EnergyControl, GazeControl, MouthGainControl, StyleControl
 from helpers.data import ARCTIC
-
-
-def message(address: str, *args: tuple[object, str]) -> bytes:
-    """One OSC message built by python-osc; each argument is (value, type tag)."""
-    builder = OscMessageBuilder(address)
-    for value, tag in args:
-        builder.add_arg(value, tag)
-    return builder.build().dgram
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
+from helpers.osc import free_udp_port, send_datagrams
+from helpers.osc import osc_message as message
 
 
 @pytest.fixture
@@ -41,18 +29,6 @@ def listener() -> Iterator[OscControlListener]:
     with_styles = OscControlListener("127.0.0.1", 0, styles=("calm", "lively"))
     yield with_styles
     with_styles.close()
-
-
-@pytest.fixture
-def sender() -> Iterator[socket.socket]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
-        yield udp
-
-
-def send_all(udp: socket.socket, port: int, datagrams: list[bytes]) -> None:
-    for datagram in datagrams:
-        udp.sendto(datagram, ("127.0.0.1", port))
-    time.sleep(0.05)  # loopback delivery is immediate; leave the receiver a moment all the same
 
 
 def collect(listener: OscControlListener, timeout: float = 2.0) -> list:
@@ -71,7 +47,7 @@ def test_style_energy_and_mouth_gain_arrive(listener: OscControlListener, sender
     gain = OscMessageBuilder("/gesturecast/mouth_gain")
     gain.add_arg(1.5, "f")
     bundle.add_content(gain.build())
-    send_all(
+    send_datagrams(
         sender,
         listener.port,
         [
@@ -81,14 +57,14 @@ def test_style_energy_and_mouth_gain_arrive(listener: OscControlListener, sender
         ],
     )
     assert collect(listener) == [StyleControl("lively"), EnergyControl(0.25), MouthGainControl(1.5)]
-    send_all(sender, listener.port, [message("/gesturecast/energy", (1, "i"))])
+    send_datagrams(sender, listener.port, [message("/gesturecast/energy", (1, "i"))])
     assert collect(listener) == [EnergyControl(1.0)]
     assert listener.accepted == 4 and listener.rejected == 0
 
 
 def test_the_latest_value_of_each_control_wins(listener: OscControlListener, sender: socket.socket) -> None:
     values = [round(0.01 * k, 2) for k in range(40)]
-    send_all(sender, listener.port, [message("/gesturecast/energy", (v, "f")) for v in values])
+    send_datagrams(sender, listener.port, [message("/gesturecast/energy", (v, "f")) for v in values])
     (control,) = collect(listener)
     assert isinstance(control, EnergyControl) and control.value == pytest.approx(values[-1])
     assert listener.poll() == []
@@ -116,9 +92,9 @@ def test_bad_datagrams_are_dropped_and_logged_a_few_times(
         message("/gesturecast/gaze", (0.5, "f"), ("up", "s")),
     ]
     with caplog.at_level(logging.WARNING, logger="gesturecast.stream.wire.control_osc"):
-        send_all(sender, listener.port, bad * 3)
+        send_datagrams(sender, listener.port, bad * 3)
         assert listener.poll() == []
-        send_all(sender, listener.port, [message("/gesturecast/mouth_gain", (0.5, "f"))])
+        send_datagrams(sender, listener.port, [message("/gesturecast/mouth_gain", (0.5, "f"))])
         assert collect(listener) == [MouthGainControl(0.5)]
     assert listener.rejected == 3 * len(bad) and listener.accepted == 1
     warnings = [record.getMessage() for record in caplog.records]
@@ -127,13 +103,13 @@ def test_bad_datagrams_are_dropped_and_logged_a_few_times(
 
 
 def test_gaze_arrives_and_the_latest_wins(listener: OscControlListener, sender: socket.socket) -> None:
-    send_all(
+    send_datagrams(
         sender,
         listener.port,
         [message("/gesturecast/gaze", (0.25, "f"), (-1, "i")), message("/gesturecast/gaze", (-1.0, "f"), (1.0, "f"))],
     )
     assert collect(listener) == [GazeControl(-1.0, 1.0)]
-    send_all(sender, listener.port, [message("/gesturecast/gaze", (1, "i"), (-0.5, "f"))])
+    send_datagrams(sender, listener.port, [message("/gesturecast/gaze", (1, "i"), (-0.5, "f"))])
     assert collect(listener) == [GazeControl(1.0, -0.5)]
     assert listener.accepted == 3 and listener.rejected == 0
 
@@ -143,7 +119,7 @@ def test_a_poll_never_blocks_and_reads_a_bounded_number(listener: OscControlList
     assert listener.poll() == []
     assert time.perf_counter() - started < 0.01
     flood = [message("/gesturecast/energy", (0.5, "f"))] * (3 * MAX_DATAGRAMS_PER_POLL)
-    send_all(sender, listener.port, flood)
+    send_datagrams(sender, listener.port, flood)
     polls = 0
     while collect(listener, timeout=0.2):
         polls += 1
@@ -165,7 +141,7 @@ def test_a_stream_applies_what_osc_sends(sender: socket.socket) -> None:
     runner = threading.Thread(target=engine.run, kwargs={"stop": stop}, daemon=True)
     runner.start()
     try:
-        send_all(
+        send_datagrams(
             sender,
             port,
             [
