@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from gesturecast.model.features.motion_features import FeatureLayout
-from gesturecast.model.geometry.rotations import matrix_to_sixd, sixd_to_matrix
+from gesturecast.model.geometry.rotations import sixd_to_matrix
 from gesturecast.model.geometry.skeleton import Skeleton
 
 #: How far behind its arm the hand trails (s): the lag rotation is -LAG_S times the arm's angular velocity.
@@ -48,13 +48,19 @@ def arm_chains(skeleton: Skeleton) -> list[tuple[int, int, int, int]]:
 
 def rotation_of(vector: np.ndarray) -> np.ndarray:
     """The rotation matrices (..., 3, 3) of rotation vectors (..., 3) (axis times angle in radians), by Rodrigues."""
-    angle = np.linalg.norm(vector, axis=-1, keepdims=True)
+    angle = np.sqrt(np.einsum("...i,...i->...", vector, vector))[..., None]
     axis = vector / np.maximum(angle, 1e-12)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    skew = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(*vector.shape[:-1], 3, 3)
+    skew = np.zeros((*vector.shape[:-1], 3, 3))
+    skew[..., _ROWS, _COLS] = axis[..., _AXES] * _SIGNS
     sin, cos = np.sin(angle)[..., None], np.cos(angle)[..., None]
-    return np.eye(3) + sin * skew + (1.0 - cos) * (skew @ skew)
+    return cos * np.eye(3) + sin * skew + (1.0 - cos) * (axis[..., :, None] * axis[..., None, :])
+
+
+#: Where each axis component goes in its cross-product (skew) matrix, and with which sign.
+_ROWS, _COLS = np.array([0, 0, 1, 1, 2, 2]), np.array([1, 2, 0, 2, 0, 1])
+_AXES, _SIGNS = np.array([2, 1, 2, 0, 1, 0]), np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+#: The skew part of a rotation matrix, (R[I, J] - R[J, I]) / 2, is sin(angle) times its axis.
+_I, _J = np.array([2, 0, 1]), np.array([1, 2, 0])
 
 
 class WristLag:
@@ -78,21 +84,20 @@ class WristLag:
         """One frame: the hands' local rotations in `features` (D,) trail their arms' motion (in place)."""
         if not len(self._slots):
             return
-        matrices = sixd_to_matrix(features[self._slots])  # (sides, 4, 3, 3): shoulder, upper arm, forearm, hand
+        matrices = sixd_to_matrix(features[self._slots[:, :3]])  # (sides, 3, 3, 3): shoulder, upper arm, forearm
         arm = matrices[:, 0] @ matrices[:, 1] @ matrices[:, 2]
         if self._previous is not None:
             turn = np.swapaxes(self._previous, -1, -2) @ arm  # this frame's turn, in the forearm's frame
-            spin = 0.5 * np.stack(
-                [turn[:, 2, 1] - turn[:, 1, 2], turn[:, 0, 2] - turn[:, 2, 0], turn[:, 1, 0] - turn[:, 0, 1]], -1
-            )
-            spin -= np.sum(spin * self._twist, -1, keepdims=True) * self._twist
+            spin = 0.5 * (turn[:, _I, _J] - turn[:, _J, _I])
+            spin -= np.einsum("si,si->s", spin, self._twist)[:, None] * self._twist
             self._velocity += self._alpha * (spin * self._fps - self._velocity)
         self._previous = arm
         lag = -LAG_S * self._velocity
         size = np.linalg.norm(lag, axis=-1, keepdims=True)
         lag *= np.minimum(1.0, self._max / np.maximum(size, 1e-12))
-        hands = rotation_of(lag) @ matrices[:, 3]
-        features[self._slots[:, 3]] = matrix_to_sixd(hands)
+        # a rotation commutes with the Gram-Schmidt that makes a matrix of the 6-D columns: turn the raw columns
+        columns = features[self._slots[:, 3]].reshape(-1, 2, 3)
+        features[self._slots[:, 3]] = (columns @ np.swapaxes(rotation_of(lag), -1, -2)).reshape(-1, 6)
 
     @property
     def lag_degrees(self) -> np.ndarray:
