@@ -298,15 +298,18 @@ def _prepare(fmt: str, src: Path, out: Path, data: DataConfig, options: PrepareO
             f"takes in {src} have different skeletons after dropping joints; prepare them separately"
         )
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp: Path | None = None
     try:
+        with signals_deferred():  # a signal while the folder is made is raised below, once `tmp` names it
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
         tmp.chmod(0o755)
         _write(tmp, results, data, options, summary)
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     return summary
 
