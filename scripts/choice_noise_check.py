@@ -20,6 +20,7 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.humanlike import energy_pauses, humanlike_statistics, speech_pause_ratio
+from gesturecast.model.features.silence import frame_levels
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.skeleton import Motion
@@ -30,7 +31,8 @@ from gesturecast.model.nets.choices import choice_path, prior_latent
 
 def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float, seed: int = 0) -> Motion:
     """The motion `generate` makes for `wav` in `style`, with the choice latent's seeded noise times `scale`."""
-    feats = model.audio_features(speech_features(load_audio(wav), SpeechFeatureConfig(fps=int(model.fps))))
+    audio, cfg = load_audio(wav), SpeechFeatureConfig(fps=int(model.fps))
+    feats = model.audio_features(speech_features(audio, cfg))
     embedding = model.style_embedding(style)
     g = model.config.generator
     schedule = model.choice_schedule(seed)
@@ -40,7 +42,9 @@ def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float,
     with torch.no_grad():
         latents = prior_latent(*model.inference_model.choice_prior_of(embedding), noise)
     choices = choice_path(latents, feats.shape[0], g.choice_frames, g.choice_blend)[0]
-    return features_to_full_motion(model, features_with_choices(model, feats, embedding, choices))
+    return features_to_full_motion(
+        model, features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg))
+    )
 
 
 def figures(motion: Motion, pauses: list[tuple[float, float]]) -> tuple[float, float, float]:

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.silence import SPEECH_DBFS
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.stream.live.listening import SPEECH_DBFS
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
 
 SR = 16000

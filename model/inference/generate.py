@@ -11,6 +11,8 @@ import torch
 from gesturecast.model.core.atomic import check_writable
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.motion_decoding import features_to_motion
+from gesturecast.model.features.pause_hold import PauseHold
+from gesturecast.model.features.silence import frame_levels
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
 from gesturecast.model.features.wrist_lag import WristLag
 from gesturecast.model.geometry.bvh import write_bvh
@@ -19,24 +21,33 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 
 
 def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor, seed: int = 0) -> np.ndarray:
-    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed`, the hands'
-    follow-through applied (the same math as a stream with that seed)."""
-    feats = model.audio_features(speech_features(audio, SpeechFeatureConfig(fps=int(model.fps))))
-    return features_with_choices(model, feats, embedding, model.choice_latents(seed, feats.shape[0], embedding))
+    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed`, the hold
+    in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
+    cfg = SpeechFeatureConfig(fps=int(model.fps))
+    feats = model.audio_features(speech_features(audio, cfg))
+    choices = model.choice_latents(seed, feats.shape[0], embedding)
+    return features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg))
 
 
 def features_with_choices(
-    model: PretrainedModel, feats: torch.Tensor, embedding: torch.Tensor, choices: torch.Tensor | None
+    model: PretrainedModel,
+    feats: torch.Tensor,
+    embedding: torch.Tensor,
+    choices: torch.Tensor | None,
+    levels: np.ndarray,
 ) -> np.ndarray:
-    """Raw pose features (T, D) for normalised audio features (T, 81), a style embedding and the choice latent of
-    every frame (T, choice_dim; None for a model without one), with the hands' follow-through applied."""
+    """Raw pose features (T, D) for normalised audio features (T, 81), a style embedding, the choice latent of every
+    frame (T, choice_dim; None for a model without one) and each frame's audio level (T,, dBFS: model/features/
+    silence.py), with the hold in pauses and the hands' follow-through applied."""
     with torch.no_grad():
         pred = model.inference_model.generate(
             feats[None], embedding, model.initial_pose(), None if choices is None else choices[None]
         )[0]
     features = model.motion_norm.invert(pred.double().numpy())
+    hold = PauseHold(model.layout, model.skeleton, model.fps)
     wrists = WristLag(model.layout, model.skeleton, model.fps)
-    for row in features:  # frame by frame, as a stream applies it
+    for row, level in zip(features, levels):  # frame by frame, as a stream applies them
+        hold.apply(row, float(level))
         wrists.apply(row)
     return features
 

@@ -1,10 +1,8 @@
 """The listening state: after ENTER_S of silence the avatar nods now and then and shifts its weight slowly instead
 of freezing, and it leaves that state on the first frame of speech.
 
-Silence is per frame, from the audio level the generator already computes (RMS dBFS of the 50 ms ending at the
-frame): a frame at or under the gate is silent. The gate is SPEECH_DBFS, or NOISE_MARGIN_DB above the room's noise
-floor when that is louder (a microphone's room tone would otherwise count as speech for ever): the floor follows
-the level down at once and up by at most FLOOR_RISE_DB_S, so the dips between words keep it at the room tone.
+Silence is per frame, from the audio level the generator already computes, by the gate of
+model/features/silence.py (a fixed level, or a margin over the room's noise floor).
 
 The motion is a seeded procedural layer, restarted at each entry: a nod (a smooth pitch of the neck and head, down
 and back in NOD_S) every NOD_EVERY_S, and a sway (a roll of the hips with the spine rolling back by as much, so the
@@ -22,16 +20,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from gesturecast.model.features.motion_features import FeatureLayout, axis_vector
-from gesturecast.model.features.visemes import GATE_BELOW_PEAK_DB, START_PEAK_DB
+from gesturecast.model.features.silence import SilenceTracker
 from gesturecast.model.geometry.rotations import matrix_to_sixd, quat_from_axis_angle, quat_to_matrix, sixd_to_matrix
 
-#: A frame louder than this (dBFS) is speech: where the face's mouth gate starts (model/features/visemes.py).
-SPEECH_DBFS = START_PEAK_DB - GATE_BELOW_PEAK_DB
-#: How far above the noise floor (dB) a frame must be to count as speech, how fast (dB/s) the floor may rise,
-#: and the loudest floor (dBFS) it may reach (steady noise louder than that is not taken for a room's tone).
-NOISE_MARGIN_DB = 9.0
-FLOOR_RISE_DB_S = 6.0
-MAX_FLOOR_DBFS = -42.0
 #: Seconds of continuous silence after which the stream is listening.
 ENTER_S = 5.0
 #: Seconds the blend weight takes to rise to 1 on entering, and to fall to 0 on leaving.
@@ -50,35 +41,6 @@ SWAY_DEG = (1.0, 2.0)
 #: The joints moved, by Unity humanoid name (absent ones are skipped).
 NOD_JOINTS = ("Neck", "Head")
 SWAY_JOINTS = ("Hips", "Spine")
-
-
-class SilenceTracker:
-    """Whether one stream is listening, from its frames' audio levels: after ENTER_S of continuous silence, until
-    the first speech frame."""
-
-    def __init__(self, fps: float) -> None:
-        self._enter = round(ENTER_S * fps)
-        self._rise = FLOOR_RISE_DB_S / fps
-        self.reset()
-
-    def reset(self) -> None:
-        """No silence counted, not listening, the noise floor below the fixed gate."""
-        self.silent_frames = 0
-        self.listening = False
-        self.floor = SPEECH_DBFS - NOISE_MARGIN_DB
-
-    @property
-    def gate(self) -> float:
-        """The level (dBFS) above which a frame is speech: SPEECH_DBFS, or NOISE_MARGIN_DB over a louder floor."""
-        return max(SPEECH_DBFS, self.floor + NOISE_MARGIN_DB)
-
-    def step(self, level: float) -> bool:
-        """One frame of audio level (dBFS); returns whether the stream is listening at this frame. The count stops
-        once it is listening, so nothing grows over a long silence."""
-        self.floor = min(level, self.floor + self._rise, MAX_FLOOR_DBFS)
-        self.silent_frames = 0 if level > self.gate else min(self.silent_frames + 1, self._enter + 1)
-        self.listening = self.silent_frames > self._enter  # ENTER_S after the first silent frame
-        return self.listening
 
 
 class ListeningBlend:
@@ -157,7 +119,7 @@ class ListeningLayer:
 
     def __init__(self, layout: FeatureLayout, names: Sequence[str], fps: float, seed: int = 0) -> None:
         self.layout = layout
-        self.tracker = SilenceTracker(fps)
+        self.tracker = SilenceTracker(fps, ENTER_S)
         self.blend = ListeningBlend(fps)
         self.motion = ListeningMotion(layout, names, fps, seed)
 
@@ -170,7 +132,7 @@ class ListeningLayer:
     @property
     def listening(self) -> bool:
         """Whether the stream is in the listening state at the last frame stepped."""
-        return self.tracker.listening
+        return self.tracker.entered
 
     @property
     def weight(self) -> float:

@@ -20,6 +20,8 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.features.motion_decoding import RootIntegrator, pose_transforms
 from gesturecast.model.features.motion_features import axis_vector
+from gesturecast.model.features.pause_hold import PauseHold
+from gesturecast.model.features.silence import SILENCE_DBFS, audio_levels
 from gesturecast.model.features.speech_features import (
     SpeechFeatureConfig,
     StreamingSpeechFeatures,
@@ -38,9 +40,6 @@ from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_
 from gesturecast.stream.live.root_modes import ROOT_MODES as ROOT_MODES
 from gesturecast.stream.live.root_modes import RootMode
 from gesturecast.stream.live.root_modes import anchor_step as anchor_step
-
-#: Floor of the reported audio level (digital silence).
-SILENCE_DBFS = -120.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +87,7 @@ def decode_streams(
         for row, generator in enumerate(streams):
             generator.apply_listening(features[row])
             generator.apply_energy(features[row])
+            generator.apply_hold(features[row], levels[active[row]])
             generator.apply_wrists(features[row])
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
@@ -106,16 +106,6 @@ def decode_streams(
                 levels[k],
             )
     return poses
-
-
-def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np.ndarray:
-    """RMS dBFS of the len(tail) samples ending at each of `ends` (indices into tail ++ chunk)."""
-    window = tail.shape[0]
-    buffer = np.concatenate([tail, chunk])
-    # one dot product per end: a frame brings one or two ends, so this beats a running sum over the chunk
-    segments = (buffer[end - window : end] for end in (min(max(int(e), window), buffer.shape[0]) for e in ends))
-    mean_square = np.array([np.dot(segment, segment) for segment in segments], dtype=np.float64) / window
-    return np.maximum(10.0 * np.log10(np.maximum(mean_square, 1e-30)), SILENCE_DBFS)
 
 
 def listen_many(
@@ -201,6 +191,7 @@ class StreamingGenerator:
             model.layout, self._rest_features(), skeleton=model.skeleton, fps=model.fps, seed=seed
         )
         self._listening = ListeningLayer(model.layout, model.skeleton.names, model.fps, seed) if listening else None
+        self._hold = PauseHold(model.layout, model.skeleton, model.fps)
         self._wrists = WristLag(model.layout, model.skeleton, model.fps)
         self.reset()
 
@@ -221,6 +212,7 @@ class StreamingGenerator:
         self._energy_scaler.reset()
         if self._listening is not None:
             self._listening.reset()
+        self._hold.reset()
         self._wrists.reset()
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
@@ -232,6 +224,7 @@ class StreamingGenerator:
         back to the initial one if the current embedding is not finite, and `last` (or the rest pose) held."""
         self._root.reset()
         self._root_mode.reset()
+        self._hold.reset()
         self._wrists.reset()
         if not (torch.isfinite(self._embedding).all() and torch.isfinite(self._fade_to).all()):
             self._embedding = self._initial_embedding.clone()
@@ -298,6 +291,16 @@ class StreamingGenerator:
     def apply_energy(self, features: np.ndarray) -> None:
         """One frame of the energy ramp on this frame's raw pose features (D,), in place, before they are decoded."""
         self._energy_scaler.apply(features, self._energy.step())
+
+    def apply_hold(self, features: np.ndarray, level: float) -> None:
+        """This frame's hold of the arms in pauses (model/features/pause_hold.py) on its raw pose features (D,), from
+        its audio level, in place, after energy and before the wrists: what offline generation applies too."""
+        self._hold.apply(features, level)
+
+    @property
+    def hold_weight(self) -> float:
+        """How much the last frame held the arms, 0 (the model's motion) to 1 (held in a pause)."""
+        return self._hold.weight
 
     def apply_wrists(self, features: np.ndarray) -> None:
         """This frame's follow-through of the hands (model/features/wrist_lag.py) on its raw pose features (D,), in

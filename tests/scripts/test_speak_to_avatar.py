@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
-from gesturecast.stream.live.streaming_generator import audio_levels
+from gesturecast.model.features.silence import audio_levels
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 sys.path.insert(0, str(SCRIPTS))  # the scripts are not a package

@@ -15,20 +15,18 @@ import torch
 
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.motion_features import FeatureLayout
+from gesturecast.model.features.silence import MAX_FLOOR_DBFS, NOISE_MARGIN_DB, SPEECH_DBFS, SilenceTracker
 from gesturecast.model.geometry.rotations import quat_from_matrix, quat_inv, quat_mul, sixd_to_quat
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.listening import (
+    ENTER_S,
     FADE_IN_S,
     FADE_OUT_S,
-    MAX_FLOOR_DBFS,
     NOD_DEG,
-    NOISE_MARGIN_DB,
-    SPEECH_DBFS,
     SWAY_DEG,
     ListeningBlend,
     ListeningLayer,
-    SilenceTracker,
 )
 from gesturecast.stream.live.session import SessionOptions, build_engine
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator
@@ -176,7 +174,7 @@ def test_deterministic_for_a_seed_any_block_size_and_after_reset(
 
 
 def test_the_tracker_on_synthetic_levels() -> None:
-    tracker, blend = SilenceTracker(30.0), ListeningBlend(30.0)
+    tracker, blend = SilenceTracker(30.0, ENTER_S), ListeningBlend(30.0)
     speech, quiet = -20.0, -90.0  # after quiet frames the gate is SPEECH_DBFS: at it is silence, just over is speech
     levels = [speech] * 10 + [quiet] * 149 + [SPEECH_DBFS] + [SPEECH_DBFS + 0.01] + [quiet] * 200 + [speech] * 12
     states = np.array([tracker.step(level) for level in levels])
@@ -191,21 +189,21 @@ def test_the_tracker_on_synthetic_levels() -> None:
     assert fade_out <= EXIT_FRAMES
     for _ in range(400):
         tracker.step(quiet)
-    assert tracker.listening and tracker.silent_frames == 151  # bounded over a long silence
+    assert tracker.entered and tracker.silent_frames == 151  # bounded over a long silence
     tracker.reset()
-    assert not tracker.listening and tracker.silent_frames == 0
+    assert not tracker.entered and tracker.silent_frames == 0
 
 
 def test_a_rooms_tone_louder_than_the_fixed_gate_counts_as_silence_and_speech_over_it_does_not() -> None:
     rng = np.random.default_rng(3)
-    tracker = SilenceTracker(30.0)
+    tracker = SilenceTracker(30.0, ENTER_S)
     room = -48.0 + rng.uniform(-2.0, 2.0, 240)  # a microphone's room tone, above SPEECH_DBFS
     assert room.min() > SPEECH_DBFS
     states = np.array([tracker.step(level) for level in room])
     assert not states[:150].any() and states[200:].all()  # listening within 6.7 s of room tone
     assert tracker.gate == pytest.approx(tracker.floor + NOISE_MARGIN_DB) and tracker.floor < -45.0
     assert not tracker.step(-25.0)  # a spoken frame over the room's tone ends it at once
-    talk = SilenceTracker(30.0)
+    talk = SilenceTracker(30.0, ENTER_S)
     words = np.where(np.arange(600) % 12 < 9, -25.0, -45.0) + rng.uniform(-6.0, 6.0, 600)  # 20 s, pauses at -45
     assert not any(talk.step(level) for level in words) and talk.floor <= MAX_FLOOR_DBFS
 

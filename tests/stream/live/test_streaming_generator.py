@@ -19,13 +19,7 @@ from gesturecast.model.inference.generate import generate_features
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.training.train import train, with_overrides
-from gesturecast.stream.live.streaming_generator import (
-    SILENCE_DBFS,
-    Pose,
-    StreamingGenerator,
-    anchor_step,
-    audio_levels,
-)
+from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, anchor_step
 from helpers.corpus import TAKE
 
 SR = 16000
@@ -80,16 +74,6 @@ def test_anchor_step_is_bounded_and_returns_home() -> None:
     assert np.linalg.norm(offset) < radius * np.exp(-4.9)
 
 
-def test_audio_levels() -> None:
-    tail = np.zeros(800)
-    chunk = np.full(1600, 0.5)
-    levels = audio_levels(tail, chunk, np.array([800, 1200, 1600, 2400]))
-    assert levels[0] == SILENCE_DBFS
-    np.testing.assert_allclose(
-        levels[1:], [20 * np.log10(0.5) - 10 * np.log10(2), 20 * np.log10(0.5), 20 * np.log10(0.5)], atol=1e-9
-    )
-
-
 @pytest.mark.parametrize("chunk", [1, 533, 4096])
 def test_streaming_equals_offline(tiny_model: PretrainedModel, speech: np.ndarray, chunk: int) -> None:
     style = _style(tiny_model)
@@ -104,6 +88,21 @@ def test_streaming_equals_offline(tiny_model: PretrainedModel, speech: np.ndarra
     np.testing.assert_allclose(np.stack([p.world_rotations for p in poses]), world_rot, atol=1e-5, rtol=0)
     np.testing.assert_allclose(np.stack([p.local_positions for p in poses]), motion.positions, atol=1e-3, rtol=0)
     assert np.abs(world_pos[-1, 0] - world_pos[0, 0]).max() > 1e-3  # the root really moved
+
+
+def test_a_pause_is_held_alike_live_and_offline(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    audio = np.concatenate([speech[: 2 * SR], np.zeros(int(1.5 * SR), dtype=speech.dtype), speech[2 * SR :]])
+    style = _style(tiny_model)
+    offline = generate_features(tiny_model, audio, tiny_model.style_embedding(style))
+    generator = StreamingGenerator(tiny_model, style)
+    weights = []
+    for start in range(0, audio.shape[0], 533):
+        for _ in generator.push(audio[start : start + 533]):
+            weights.append(generator.hold_weight)
+    assert max(weights) == 1.0 and weights[30] == 0.0  # held in the silence, not in the speech before it
+    generator.reset()
+    live = _features(_stream(generator, audio, 533))
+    torch.testing.assert_close(torch.from_numpy(live), torch.from_numpy(offline), atol=1e-4, rtol=1e-5)
 
 
 def test_causal_end_to_end(tiny_model: PretrainedModel, speech: np.ndarray) -> None:

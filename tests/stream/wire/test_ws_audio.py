@@ -18,11 +18,11 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from gesturecast.model.features.audio_io import MODEL_SR
+from gesturecast.model.features.silence import SILENCE_DBFS
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.pcm_sources import PcmFeed
 from gesturecast.stream.live.session import SessionOptions, build_engine
-from gesturecast.stream.live.streaming_generator import SILENCE_DBFS
 from gesturecast.stream.wire.ws_protocol import decode_frame
 from gesturecast.stream.wire.ws_server import MAX_MESSAGE, WebSocketServer
 from helpers.browser import free_port
