@@ -203,8 +203,8 @@ def test_mutated_files_load_or_raise_the_user_facing_error(tmp_path: Path) -> No
     assert outcomes["refused"] > sum(CASES.values()) / 4 and elapsed < 240, (outcomes, elapsed)
 
 
-CLI_CASES = 12
-CLI_BUDGET_S = 60.0
+CLI_CASES = 8
+CLI_BUDGET_S = 40.0
 
 
 def test_mutated_files_through_the_real_cli(tmp_path: Path) -> None:

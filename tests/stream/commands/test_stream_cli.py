@@ -176,7 +176,7 @@ def test_sigterm_leaves_a_complete_recording(data_dir, trained_run, tmp_path):
         text=True,
     )
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.rows")):
+    while time.monotonic() < deadline and not list(tmp_path.glob(".rec.bvh.*.tmp")):
         time.sleep(0.1)
     time.sleep(2.0)
     process.send_signal(signal.SIGTERM)
