@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gesturecast.model.features.speech_features import SpeechFeatureConfig, pose_frame_index
+from gesturecast.model.features.speech_features import SpeechFeatureConfig, samples_needed
 from gesturecast.model.features.visemes import GATE_BELOW_PEAK_DB, START_PEAK_DB
 
 #: Floor of the reported audio level (digital silence).
@@ -41,7 +41,7 @@ def audio_levels(tail: np.ndarray, chunk: np.ndarray, ends: Sequence[int]) -> np
 def frame_levels(audio: np.ndarray, frames: int, cfg: SpeechFeatureConfig) -> np.ndarray:
     """The level (dBFS) of each of the first `frames` pose frames of a whole 16 kHz mono signal: what a stream of
     it reports, its history starting in digital silence."""
-    ends = pose_frame_index(np.arange(frames), cfg)[1] * cfg.hop + cfg.n_fft
+    ends = samples_needed(np.arange(frames), cfg) + cfg.n_fft
     return audio_levels(np.zeros(cfg.n_fft), np.asarray(audio, dtype=np.float64).reshape(-1), ends)
 
 
