@@ -105,7 +105,7 @@ def _run_avatars(args: argparse.Namespace) -> int:
     from gesturecast.model.core.errors import GesturecastError
     from gesturecast.stream.commands._options import check_range, parse_point
     from gesturecast.stream.commands._signals import stop_on_signals
-    from gesturecast.stream.live.avatars import AvatarDefaults, AvatarRunner, summary_text
+    from gesturecast.stream.live.avatars import AvatarRunner, LiveSettings, summary_text
     from gesturecast.stream.wire.addresses import parse_hostport
     from gesturecast.stream.wire.ws_protocol import MAX_ENERGY, MAX_GAZE, MAX_MOUTH_GAIN
 
@@ -116,7 +116,7 @@ def _run_avatars(args: argparse.Namespace) -> int:
         raise GesturecastError("--mouth-gain scales the face: it cannot go with --no-face")
     if args.no_face and args.gaze is not None:
         raise GesturecastError("--gaze moves the face's eyes: it cannot go with --no-face")
-    defaults = AvatarDefaults(
+    defaults = LiveSettings(
         face=not args.no_face,
         fingers=not args.no_fingers,
         listening=not args.no_listening,

@@ -1,7 +1,7 @@
 """Many avatars in one process (`gesturecast stream --avatars FILE.toml`): the avatars file and its runner.
 
 Each [[avatar]] has its own source, style, root mode, publishers (its own ports) and face, fingers, listening and
-live control settings (defaults: AvatarDefaults, from the command line); they all run in one
+live control settings (LiveSettings; their defaults from the command line); they all run in one
 FrameLoop (loop.py), where the avatars of one model are stepped by one BatchedGenerator call per frame. The
 file is polled every second: avatars added to it join, removed ones leave, changed ones restart; a file that
 no longer parses is reported and the running set kept. A file holds at most MAX_AVATARS avatars; no two may
@@ -19,7 +19,7 @@ import socket
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -45,6 +45,20 @@ _TRANSPORTS = {"osc": "udp", "vmc": "udp", "ws": "tcp"}
 
 
 @dataclass(frozen=True)
+class LiveSettings:
+    """An avatar's face, fingers, listening, energy, mouth_gain and gaze (values already checked). As the defaults of
+    a file's avatars they are the command line's --no-face, --no-fingers, --no-listening, --energy, --mouth-gain and
+    --gaze; an avatar without a face takes no mouth gain or gaze from them."""
+
+    face: bool = True
+    fingers: bool = True
+    listening: bool = True
+    energy: float = 1.0
+    mouth_gain: float = 1.0
+    gaze: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class AvatarSpec:
     """One [[avatar]] of the file (paths already made absolute, relative ones from the file's folder)."""
 
@@ -64,26 +78,7 @@ class AvatarSpec:
     skeleton_map: str | None = None
     vmc_root: bool = True
     model: str | None = None
-    face: bool = True
-    fingers: bool = True
-    listening: bool = True
-    energy: float = 1.0
-    mouth_gain: float = 1.0
-    gaze: tuple[float, float] = (0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class AvatarDefaults:
-    """What an avatar that does not set face, fingers, listening, energy, mouth_gain or gaze gets (the command
-    line's --no-face, --no-fingers, --no-listening, --energy, --mouth-gain and --gaze); values already checked.
-    An avatar without a face takes no mouth gain or gaze from here."""
-
-    face: bool = True
-    fingers: bool = True
-    listening: bool = True
-    energy: float = 1.0
-    mouth_gain: float = 1.0
-    gaze: tuple[float, float] = (0.0, 0.0)
+    live: LiveSettings = LiveSettings()
 
 
 _TYPES: dict[str, tuple[type, ...]] = {
@@ -128,7 +123,7 @@ def _resolve(value: str | None, folder: Path, suffixes: tuple[str, ...] = ()) ->
     return str(path if path.is_absolute() else folder / path)
 
 
-def _live(entry: dict[str, Any], defaults: AvatarDefaults) -> dict[str, Any]:
+def _live(entry: dict[str, Any], defaults: LiveSettings) -> LiveSettings:
     """The face, fingers, listening and live control values of a type-checked [[avatar]] table, `defaults` for the
     keys it does not set (a face-less avatar takes no default mouth gain or gaze); GesturecastError for a value
     out of range or a face control on an avatar without a face, as the command line refuses them."""
@@ -136,24 +131,24 @@ def _live(entry: dict[str, Any], defaults: AvatarDefaults) -> dict[str, Any]:
     gaze = entry.get("gaze", defaults.gaze if face else (0.0, 0.0))
     if len(gaze) != 2 or any(isinstance(value, bool) or not isinstance(value, (int, float)) for value in gaze):
         raise GesturecastError(f"gaze must be [x, y], two numbers, got {gaze!r}")
-    live = {
-        "face": face,
-        "fingers": entry.get("fingers", defaults.fingers),
-        "listening": entry.get("listening", defaults.listening),
-        "energy": check_energy(entry.get("energy", defaults.energy)),
-        "mouth_gain": check_mouth_gain(entry.get("mouth_gain", defaults.mouth_gain if face else 1.0)),
-        "gaze": check_gaze(*gaze),
-    }
+    live = LiveSettings(
+        face=face,
+        fingers=entry.get("fingers", defaults.fingers),
+        listening=entry.get("listening", defaults.listening),
+        energy=check_energy(entry.get("energy", defaults.energy)),
+        mouth_gain=check_mouth_gain(entry.get("mouth_gain", defaults.mouth_gain if face else 1.0)),
+        gaze=check_gaze(*gaze),
+    )
     without = "face = false" if "face" in entry else "--no-face"
-    if live["mouth_gain"] != 1.0 and not face:
+    if live.mouth_gain != 1.0 and not face:
         raise GesturecastError(f"mouth_gain scales the face: it cannot go with {without}")
-    if live["gaze"] != (0.0, 0.0) and not face:
+    if live.gaze != (0.0, 0.0) and not face:
         raise GesturecastError(f"gaze moves the face's eyes: it cannot go with {without}")
     return live
 
 
 def _spec(
-    entry: Any, number: int, path: Path, text: str, default_model: str | None, defaults: AvatarDefaults, osc: bool
+    entry: Any, number: int, path: Path, text: str, default_model: str | None, defaults: LiveSettings, osc: bool
 ) -> AvatarSpec:
     """Validate one [[avatar]] table into an AvatarSpec (InputFileError naming the file and the avatar); `osc`:
     the name must be able to stand in an OSC address (a control port is open)."""
@@ -199,9 +194,10 @@ def _spec(
     except GesturecastError as exc:
         raise InputFileError(path, f"{where}: {exc}", line) from None
     folder = path.parent
+    settings = {field.name for field in fields(LiveSettings)}
     values = dict(
-        entry,
-        **live,
+        {key: value for key, value in entry.items() if key not in settings},
+        live=live,
         device=str(entry["device"]) if "device" in entry else None,
         temperature=float(entry.get("temperature", 0.0)),
         wav=_resolve(entry.get("wav"), folder),
@@ -246,14 +242,14 @@ def _claims(spec: AvatarSpec) -> list[tuple[Any, str]]:
 def parse_avatars(
     path: str | Path,
     default_model: str | None = None,
-    defaults: AvatarDefaults | None = None,
+    defaults: LiveSettings | None = None,
     osc_names: bool = False,
 ) -> list[AvatarSpec]:
     """Read an avatars file: optional top-level `model`, then [[avatar]] tables with unique names and
     destinations; `defaults` for the face and live control keys an avatar does not set; `osc_names`: every name
     must be able to stand in an OSC address (see is_address_part). Every mistake is one InputFileError naming the
     file (and the line where known)."""
-    defaults = AvatarDefaults() if defaults is None else defaults
+    defaults = LiveSettings() if defaults is None else defaults
     path = Path(path)
     data, text = read_toml(path)
     unknown = sorted(set(data) - set(_TOP_KEYS))
@@ -316,7 +312,7 @@ class AvatarRunner:
         path: str | Path,
         *,
         model: str = "default",
-        defaults: AvatarDefaults | None = None,
+        defaults: LiveSettings | None = None,
         fast: bool = False,
         duration: float | None = None,
         backend: str | None = None,
@@ -330,7 +326,7 @@ class AvatarRunner:
                 "--avatars steps the numpy or torch backend in batches; --backend onnx is for one avatar"
             )
         self.path, self.default_model, self.fast = Path(path), model, fast
-        self.defaults = AvatarDefaults() if defaults is None else defaults
+        self.defaults = LiveSettings() if defaults is None else defaults
         self.backend, self.precision, self.watch, self.status = backend, precision, watch, status
         self.loop = FrameLoop(duration)
         self._models: dict[str, SharedModel] = {}
@@ -404,12 +400,7 @@ class AvatarRunner:
             temperature=spec.temperature,
             skeleton_map=spec.skeleton_map,
             vmc_root=spec.vmc_root,
-            face=spec.face,
-            fingers=spec.fingers,
-            listening=spec.listening,
-            energy=spec.energy,
-            mouth_gain=spec.mouth_gain,
-            gaze=spec.gaze,
+            **asdict(spec.live),
             backend=self.backend,
             precision=self.precision,
             token=os.environ.get(TOKEN_VARIABLE) if spec.ws is not None else None,

@@ -6,6 +6,7 @@ key; bad values are one line naming the file and the avatar; an edited key resta
 
 from __future__ import annotations
 
+from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from pythonosc.osc_packet import OscPacket
 
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.stream.cli import main
-from gesturecast.stream.live.avatars import AvatarDefaults, AvatarRunner, parse_avatars
+from gesturecast.stream.live.avatars import AvatarRunner, LiveSettings, parse_avatars
 from gesturecast.stream.wire.frame import FINGER_BONES
 from gesturecast.stream.wire.osc_publisher import FACE_ADDRESS, FINGERS_ADDRESS, POSITIONS_ADDRESS
 from helpers.data import ARCTIC
@@ -151,9 +152,9 @@ def test_keys_and_defaults_are_parsed_into_each_avatar(tmp_path: Path) -> None:
         + _avatar("b", 9002)
         + _avatar("c", 9003, extra="face = false\n")
     )
-    defaults = AvatarDefaults(fingers=False, energy=0.25, mouth_gain=1.5, gaze=(0.5, 0.0))
+    defaults = LiveSettings(fingers=False, energy=0.25, mouth_gain=1.5, gaze=(0.5, 0.0))
     a, b, c = parse_avatars(path, defaults=defaults)
-    assert (a.face, a.fingers, a.listening, a.energy, a.mouth_gain, a.gaze) == (
+    assert astuple(a.live) == (
         True,
         False,
         False,
@@ -161,7 +162,7 @@ def test_keys_and_defaults_are_parsed_into_each_avatar(tmp_path: Path) -> None:
         0.5,
         (-0.5, 1.0),
     )
-    assert (b.face, b.fingers, b.listening, b.energy, b.mouth_gain, b.gaze) == (
+    assert astuple(b.live) == (
         True,
         False,
         True,
@@ -169,9 +170,10 @@ def test_keys_and_defaults_are_parsed_into_each_avatar(tmp_path: Path) -> None:
         1.5,
         (0.5, 0.0),
     )
-    assert (c.face, c.mouth_gain, c.gaze) == (False, 1.0, (0.0, 0.0))  # no face: no default mouth gain or gaze
+    # no face: no default mouth gain or gaze
+    assert (c.live.face, c.live.mouth_gain, c.live.gaze) == (False, 1.0, (0.0, 0.0))
     plain = parse_avatars(path)[1]
-    assert (plain.face, plain.fingers, plain.listening, plain.energy, plain.mouth_gain, plain.gaze) == (
+    assert astuple(plain.live) == (
         True,
         True,
         True,
@@ -216,7 +218,7 @@ def test_face_controls_without_a_face_are_refused_on_the_command_line_too(
     path = tmp_path / "avatars.toml"
     path.write_text(_avatar("a", 9001, extra="mouth_gain = 1.5\n"))
     with pytest.raises(InputFileError, match=r"avatar 'a': mouth_gain scales the face: it cannot go with --no-face"):
-        parse_avatars(path, defaults=AvatarDefaults(face=False))
+        parse_avatars(path, defaults=LiveSettings(face=False))
     refusals = [
         (["--no-face", "--mouth-gain", "1.5"], "--mouth-gain scales the face: it cannot go with --no-face"),
         (["--no-face", "--gaze=0.5,0"], "--gaze moves the face's eyes: it cannot go with --no-face"),
