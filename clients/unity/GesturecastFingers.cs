@@ -80,8 +80,9 @@ namespace Gesturecast
         public void Listen(OscMessageDispatcher dispatcher, OscFrameAssembler assembler)
         {
             _assembler = assembler;
-            dispatcher.AddCallback("/gesturecast/fingers", OnRotations);
-            dispatcher.AddCallback("/gesturecast/skeleton/fingers", OnNames);
+            Func<OscDataHandle, string> rotations = ReadRotations, names = ReadNames;  // made once: no allocation per message
+            dispatcher.AddCallback("/gesturecast/fingers", (address, data) => Read(address, data, rotations));
+            dispatcher.AddCallback("/gesturecast/skeleton/fingers", (address, data) => Read(address, data, names));
         }
 
         /// <summary>The bones of the newest complete finger description and its version (0: none yet).</summary>
@@ -112,11 +113,12 @@ namespace Gesturecast
 
         // ------------------------------------------------ receive thread
 
-        void OnRotations(string address, OscDataHandle data)
+        // Runs one message's reader; a rejection or anything it throws is counted, never thrown out of the callback.
+        void Read(string address, OscDataHandle data, Func<OscDataHandle, string> reader)
         {
             try
             {
-                string rejection = ReadRotations(data);
+                string rejection = reader(data);
                 if (rejection != null) _assembler.Reject(rejection);
             }
             catch (Exception e)
@@ -125,20 +127,6 @@ namespace Gesturecast
             }
         }
 
-        void OnNames(string address, OscDataHandle data)
-        {
-            try
-            {
-                string rejection = ReadNames(data);
-                if (rejection != null) _assembler.Reject(rejection);
-            }
-            catch (Exception e)
-            {
-                _assembler.Reject(address + ": " + e.GetType().Name + ": " + e.Message);
-            }
-        }
-
-        /// <summary>Keep a chunk of rotations (`i f i` + `ffff` x n); null, or why it was rejected.</summary>
         string ReadRotations(OscDataHandle data)
         {
             int elements = data.GetElementCount();
