@@ -33,6 +33,10 @@ def namespace(*xs: Any) -> Any:
     return NumpyNamespace
 
 
+#: Each component's two successors (x: y, z), the index arrays of a cross product by rotated components.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 class NumpyNamespace:
     """numpy functions under the shared names (float64 unless the inputs are already floating)."""
 
@@ -79,16 +83,14 @@ class NumpyNamespace:
 
     @staticmethod
     def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Cross product over the last axis (length 3), broadcasting the rest (by components: np.cross's
+        """Cross product over the last axis (length 3), broadcasting the rest (by rotated components: np.cross's
         axis handling costs more than the arithmetic on the small arrays of one frame)."""
-        a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-        b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-        return NumpyNamespace.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+        return a[..., _NEXT] * b[..., _AFTER] - a[..., _AFTER] * b[..., _NEXT]
 
     @staticmethod
     def sum(x: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
-        """Sum along one axis."""
-        return np.sum(x, axis=axis, keepdims=keepdims)
+        """Sum along one axis (the ufunc's reduce: np.sum's own dispatch costs more than a frame's small sums)."""
+        return np.add.reduce(x, axis=axis, keepdims=keepdims)
 
     @staticmethod
     def cumsum(x: np.ndarray, axis: int = 0) -> np.ndarray:

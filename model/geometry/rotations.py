@@ -50,8 +50,8 @@ def _dot(xp: type, a: Array, b: Array, keepdims: bool = False) -> Array:
 def _safe_normalize(xp: type, v: Array, eps: float = 1e-8) -> Array:
     """v / |v| over the last axis; zero-length vectors stay zero with finite gradients."""
     n2 = _dot(xp, v, v, keepdims=True)
-    n = xp.sqrt(xp.where(n2 > eps * eps, n2, 1.0))
-    return xp.where(n2 > eps * eps, v / n, v / eps)
+    long = n2 > eps * eps
+    return xp.where(long, v / xp.sqrt(xp.where(long, n2, 1.0)), v / eps)
 
 
 def _from_parts(xp: type, w: Array, v: Array) -> Array:
