@@ -14,7 +14,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
@@ -26,7 +25,7 @@ from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.skeleton import Motion
 from gesturecast.model.inference.generate import features_to_full_motion, features_with_choices
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.nets.choices import choice_path, prior_latent
+from gesturecast.model.nets.choice_noise import choice_path, prior_latent
 
 
 def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float, seed: int = 0) -> Motion:
@@ -38,9 +37,8 @@ def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float,
     schedule = model.choice_schedule(seed)
     if schedule is None:
         raise GesturecastError(f"{model.path}: the model has no choice latent")
-    noise = torch.from_numpy(schedule.segments(feats.shape[0]) * np.float32(scale))[None]
-    with torch.no_grad():
-        latents = prior_latent(*model.inference_model.choice_prior_of(embedding), noise)
+    noise = (schedule.segments(feats.shape[0]) * np.float32(scale))[None]
+    latents = prior_latent(*model.numpy_model.choice_prior_of(embedding), noise)
     choices = choice_path(latents, feats.shape[0], g.choice_frames, g.choice_blend)[0]
     return features_to_full_motion(
         model, features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg))

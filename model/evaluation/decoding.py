@@ -18,26 +18,30 @@ HANDS = ("LeftHand", "RightHand")
 
 
 def batch_choices(
-    model: PretrainedModel, seeds: Sequence[int], frames: int, embeddings: torch.Tensor
-) -> torch.Tensor | None:
+    model: PretrainedModel, seeds: Sequence[int], frames: int, embeddings: np.ndarray
+) -> np.ndarray | None:
     """The choice latents (B, frames, choice_dim) of streams seeded with `seeds` under the style embeddings
     (B, latent), or None (no choice latent)."""
     paths = [model.choice_latents(seed, frames, embedding) for seed, embedding in zip(seeds, embeddings)]
-    return None if not paths or paths[0] is None else torch.stack(paths)
+    return None if not paths or paths[0] is None else np.stack(paths)
 
 
 def generate_batch(
-    model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: torch.Tensor, seeds: Sequence[int] | None = None
+    model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: np.ndarray, seeds: Sequence[int] | None = None
 ) -> list[np.ndarray]:
     """Raw pose features for each (speech features (T_i, 81), embedding) pair, batched (zero-padded at the end,
     which a causal model never sees); row i draws its choices with seeds[i] (default i), as a stream would."""
     lengths = [len(a) for a in audio]
-    feats = torch.zeros(len(audio), max(lengths), model.audio_norm.mean.shape[0])
+    feats = np.zeros((len(audio), max(lengths), model.audio_norm.mean.shape[0]), np.float32)
     for i, a in enumerate(audio):
         feats[i, : len(a)] = model.audio_features(a)
     choices = batch_choices(model, range(len(audio)) if seeds is None else seeds, max(lengths), embeddings)
+    tensor = torch.from_numpy
     with torch.no_grad():
-        pred = model.inference_model.generate(feats, embeddings, model.initial_pose(), choices)
+        choice_tensor = None if choices is None else tensor(choices)
+        pred = model.inference_model.generate(
+            tensor(feats), tensor(embeddings), tensor(model.initial_pose()), choice_tensor
+        )
     return [model.motion_norm.invert(pred[i, :n].double().numpy()) for i, n in enumerate(lengths)]
 
 

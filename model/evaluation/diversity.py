@@ -7,29 +7,24 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.evaluation.decoding import generate_batch, root_positions
 from gesturecast.model.evaluation.metrics import pairwise_spread
 from gesturecast.model.evaluation.split import EvalTake
-from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.inference.pretrained import PretrainedModel, sample_style
 
 
 def diversity(
     model: PretrainedModel,
     takes: Sequence[EvalTake],
-    distributions: Sequence[tuple[torch.Tensor, torch.Tensor]],
+    distributions: Sequence[tuple[np.ndarray, np.ndarray]],
     variations: int,
     seed: int = 0,
 ) -> dict[str, Any]:
     """Spread between `variations` style samples (temperature 1, seeds seed..seed+V-1) of each take's own exemplar
     on its speech: mean pairwise joint distance (cm) per take, averaged."""
-    embeddings = torch.stack(
-        [
-            model.model.style_encoder.sample(mu, logvar, seed + v, 1.0)
-            for mu, logvar in distributions
-            for v in range(variations)
-        ]
+    embeddings = np.stack(
+        [sample_style(mu, logvar, seed + v, 1.0) for mu, logvar in distributions for v in range(variations)]
     )
     audio = [t.audio for t in takes for _ in range(variations)]
     features = generate_batch(model, audio, embeddings)
@@ -37,10 +32,9 @@ def diversity(
         pairwise_spread(np.stack([root_positions(model, f) for f in features[i * variations : (i + 1) * variations]]))
         for i in range(len(takes))
     ]
-    sigma = torch.stack([torch.exp(0.5 * lv) for _, lv in distributions]).mean().item()
-    mu_spread = (
-        torch.stack([mu for mu, _ in distributions]).std(dim=0).mean().item() if len(distributions) > 1 else math.nan
-    )
+    sigma = float(np.stack([np.exp(0.5 * lv) for _, lv in distributions]).mean())
+    mus = np.stack([mu for mu, _ in distributions])
+    mu_spread = float(mus.std(axis=0, ddof=1).mean()) if len(distributions) > 1 else math.nan
     return {
         "takes": len(takes),
         "variations": variations,

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.progress import Progress
@@ -66,7 +65,7 @@ def evaluate(
         takes += load_split(data_dir, corpus_dir, region, group, prefix)
     exemplars = choose_exemplars(takes)
     distributions = [model.style_distribution(str(t.bvh)) for t in takes]
-    generated = generate_batch(model, [t.audio for t in takes], torch.stack([distributions[e][0] for e in exemplars]))
+    generated = generate_batch(model, [t.audio for t in takes], np.stack([distributions[e][0] for e in exemplars]))
     truth = [t.truth.astype(np.float64) for t in takes]
     fidelity = style_fidelity(
         takes, exemplars, [style_statistics(model, f) for f in truth], [style_statistics(model, f) for f in generated]

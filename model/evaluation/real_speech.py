@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.model.evaluation.decoding import hand_indices, root_positions
@@ -54,9 +53,7 @@ def speaking_mask(spans: Sequence[tuple[float, float]], count: int, fps: float) 
     return np.any([(times >= a) & (times < b) for a, b in spans], axis=0)
 
 
-def real_speech_check(
-    model: PretrainedModel, wav_dir: str | Path, embeddings: dict[str, torch.Tensor]
-) -> dict[str, Any]:
+def real_speech_check(model: PretrainedModel, wav_dir: str | Path, embeddings: dict[str, np.ndarray]) -> dict[str, Any]:
     """Mean hand speed while speaking vs in the pauses, generating from the WAVs of `wav_dir` (real speech) joined
     with pauses (`real_speech_signal`), through the same causal path as streaming, for each style."""
     wav_dir = Path(wav_dir)

@@ -18,8 +18,8 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 
 
 def stability_embeddings(
-    takes: Sequence[EvalTake], distributions: Sequence[tuple[torch.Tensor, torch.Tensor]], streams: int
-) -> torch.Tensor:
+    takes: Sequence[EvalTake], distributions: Sequence[tuple[np.ndarray, np.ndarray]], streams: int
+) -> np.ndarray:
     """One exemplar embedding per label (first take of each), then further takes, up to `streams`."""
     order = list(
         dict.fromkeys(
@@ -30,7 +30,7 @@ def stability_embeddings(
             + list(range(len(takes)))
         )
     )
-    return torch.stack([distributions[i][0] for i in order[:streams]])
+    return np.stack([distributions[i][0] for i in order[:streams]])
 
 
 def loop_periods(audio: Sequence[np.ndarray], frames: int, period: int) -> int:
@@ -65,7 +65,7 @@ def _histograms(model: PretrainedModel, features: Sequence[np.ndarray]) -> list[
 
 
 def seed_floor(
-    model: PretrainedModel, first_minute: np.ndarray, embeddings: torch.Tensor, histograms: np.ndarray
+    model: PretrainedModel, first_minute: np.ndarray, embeddings: np.ndarray, histograms: np.ndarray
 ) -> float | None:
     """The largest Hellinger distance between each stream's first-minute hand-speed histogram (`histograms`, seeds
     0 .. B-1) and that of the same minute drawn with other seeds (B .. 2B-1): what two draws of the choices differ
@@ -82,7 +82,7 @@ def seed_floor(
 def stability(
     model: PretrainedModel,
     audio: Sequence[np.ndarray],
-    embeddings: torch.Tensor,
+    embeddings: np.ndarray,
     minutes: float,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
@@ -97,7 +97,7 @@ def stability(
     streams = embeddings.shape[0]
     loop = loop_periods(audio, frames, minute)  # minutes before the audio repeats (0: under a minute of it)
     looped = looped_features(audio, frames, minute)
-    feats = model.audio_features(looped)
+    feats = torch.from_numpy(model.audio_features(looped))
     speeds: list[np.ndarray] = []
     histograms: list[np.ndarray] = []
     peak = torch.zeros(())
@@ -105,11 +105,13 @@ def stability(
         speech = model.inference_model.speech_encoder(feats[None]).expand(streams, -1, -1)
         generator = model.inference_model.generator
         choices = batch_choices(model, range(streams), frames, embeddings)
-        state = generator.init_state(streams, embeddings, model.initial_pose())
+        choices = None if choices is None else torch.from_numpy(choices)
+        styles = torch.from_numpy(embeddings)
+        state = generator.init_state(streams, styles, torch.from_numpy(model.initial_pose()))
         chunk = torch.empty(streams, minute, model.layout.dim)
         for t in range(frames):
             if choices is not None:
-                generator.restyle(state, generator.condition(embeddings, choices[:, t]))
+                generator.restyle(state, generator.condition(styles, choices[:, t]))
             y, state = generator.step(speech[:, t], state)
             peak = torch.maximum(peak, y.abs().amax())
             chunk[:, t % minute] = y

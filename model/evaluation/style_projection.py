@@ -8,7 +8,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.evaluation.metrics import pca_2d, pearson_r
 from gesturecast.model.evaluation.split import EvalTake
@@ -16,10 +15,10 @@ from gesturecast.model.synth.style import AXES
 
 
 def style_projection(
-    takes: Sequence[EvalTake], distributions: Sequence[tuple[torch.Tensor, torch.Tensor]]
+    takes: Sequence[EvalTake], distributions: Sequence[tuple[np.ndarray, np.ndarray]]
 ) -> dict[str, Any]:
     """PCA of the exemplar embeddings (mu) of all test takes; how strongly each style axis follows PC1 or PC2."""
-    mu = torch.stack([m for m, _ in distributions]).numpy()
+    mu = np.stack([m for m, _ in distributions])
     projection, share = pca_2d(mu)
     styles = np.stack([t.style for t in takes])
     follow = {}

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from gesturecast.model.core.errors import GesturecastError
 
 if TYPE_CHECKING:
-    import torch
+    import numpy as np
 
     from gesturecast.model.inference.pretrained import PretrainedModel
 
@@ -18,14 +18,14 @@ PRECISIONS = ("fp32", "int8")
 
 
 class StepBackend(Protocol):
-    """What a streaming generator steps once per frame: the numpy step, a GestureModel (fp32 or its int8 copy) or an
-    onnxruntime session."""
+    """What a streaming generator steps once per frame, on float32 numpy arrays: the numpy step, a torch
+    GestureModel (fp32 or its int8 copy, model/inference/torch_step.py) or an onnxruntime session."""
 
-    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any: ...
+    def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> Any: ...
 
-    def restyle(self, state: Any, style_embedding: torch.Tensor) -> Any: ...
+    def restyle(self, state: Any, style_embedding: np.ndarray) -> Any: ...
 
-    def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]: ...
+    def step(self, audio_frame: np.ndarray, state: Any) -> tuple[np.ndarray, Any]: ...
 
 
 def default_backend(precision: str = "fp32") -> str:
@@ -50,10 +50,12 @@ def make_step_backend(
         from gesturecast.model.inference.onnx_runtime import OnnxStepBackend
 
         return OnnxStepBackend.from_model(model, threads)
+    if backend == "numpy":
+        return model.numpy_model
+    from gesturecast.model.inference.torch_step import TorchStepBackend
+
     if precision == "int8":
         from gesturecast.model.inference.int8 import quantize_model
 
-        return quantize_model(model.model)
-    if backend == "numpy":
-        return model.numpy_model
-    return model.inference_model
+        return TorchStepBackend(quantize_model(model.model))
+    return TorchStepBackend(model.inference_model)

@@ -20,7 +20,7 @@ from gesturecast.model.geometry.skeleton import Motion, restore_joints
 from gesturecast.model.inference.pretrained import PretrainedModel
 
 
-def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torch.Tensor, seed: int = 0) -> np.ndarray:
+def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: np.ndarray, seed: int = 0) -> np.ndarray:
     """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed`, the hold
     in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
     cfg = SpeechFeatureConfig(fps=int(model.fps))
@@ -31,17 +31,21 @@ def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: torc
 
 def features_with_choices(
     model: PretrainedModel,
-    feats: torch.Tensor,
-    embedding: torch.Tensor,
-    choices: torch.Tensor | None,
+    feats: np.ndarray,
+    embedding: np.ndarray,
+    choices: np.ndarray | None,
     levels: np.ndarray,
 ) -> np.ndarray:
     """Raw pose features (T, D) for normalised audio features (T, 81), a style embedding, the choice latent of every
     frame (T, choice_dim; None for a model without one) and each frame's audio level (T,, dBFS: model/features/
-    silence.py), with the hold in pauses and the hands' follow-through applied."""
+    silence.py), with the hold in pauses and the hands' follow-through applied (torch's sequence forward)."""
+    tensor = torch.from_numpy
     with torch.no_grad():
         pred = model.inference_model.generate(
-            feats[None], embedding, model.initial_pose(), None if choices is None else choices[None]
+            tensor(feats)[None],
+            tensor(embedding),
+            tensor(model.initial_pose()),
+            None if choices is None else tensor(choices)[None],
         )[0]
     features = model.motion_norm.invert(pred.double().numpy())
     hold = PauseHold(model.layout, model.skeleton, model.fps)

@@ -1,81 +1,25 @@
-"""fp32 inference with pre-transposed weights: the generator's GRU cells and output Linear repacked for
-torch, and the whole frame step (speech encoder + generator) in numpy on the same weights.
+"""The live model in numpy, without torch: the frame step (speech encoder + generator), FiLM and the choice prior,
+on a checkpoint's weights as `load_checkpoint` gives them (numpy arrays).
 
-At batch 1 a generator step is a handful of matrix-vector products over ≈42 MB of weights (paper
-size, docs/design.md, "Performance"). torch's GRUCell and Linear multiply by W^T of a row-major (out, in)
-weight; stored as a contiguous (in, out) matrix instead, the same product runs faster (`gesturecast bench`
-measures both; docs/performance.md has the figures). The math is GRUCell's, gate for gate, so results agree with the
-original to float32 rounding (checked by tests/model/inference/test_numpy_step.py).
-
-`NumpyStepModel` runs the frame step of `GestureModel.step` in numpy, sharing the packed weights: on
-the AMD CPUs measured, numpy's OpenBLAS multiplies a vector by a (in, out) matrix faster than torch's MKL,
-and numpy's element-wise calls cost less than torch's per-op dispatch, so the default model's step at
-batch 1 is faster than torch's (`gesturecast bench`, variant "numpy"; docs/performance.md). Its
-state is the torch model's GestureState (tensors sharing memory with the arrays it updates), so
-everything that batches, holds or drops state rows works on it unchanged.
+A stream on the default fp32 backend steps this, so `gesturecast stream` never imports torch (most of a launch:
+docs/performance.md). It is `GestureModel.step`, `init_state`, `restyle` and `choice_prior_of` (model/nets/
+networks.py, choices.py) gate for gate: both causal convolutions on the same mirrored ring buffers, ELU, the output
+Linear, the FiLM-modulated GRU cells; tests/model/inference/test_numpy_step.py holds the two to float32 rounding.
+The weights are stored transposed, (in, out): on the AMD CPUs measured OpenBLAS multiplies a vector by such a matrix
+faster than torch's MKL does by the (out, in) one, and numpy's element-wise calls cost less than torch's per-op
+dispatch (`gesturecast bench`, variant "numpy"). Its state is a GestureState of numpy arrays (model/nets/states.py),
+so everything that batches, holds or drops state rows works on it as on the torch model's.
 """
 
 from __future__ import annotations
 
-import copy
+from collections.abc import Mapping
 
 import numpy as np
-import torch
-from torch import Tensor, nn
 
-from gesturecast.model.nets.networks import CausalConv1d, ConvState, GeneratorState, GestureModel, GestureState
-
-
-class PackedGRUCell(nn.Module):
-    """Inference twin of an nn.GRUCell: r, z, n gates from x @ W_ih^T and h @ W_hh^T with both
-    transposes stored contiguously; forward(x (B, in), h (B, H)) -> h' (B, H)."""
-
-    def __init__(self, cell: nn.GRUCell) -> None:
-        super().__init__()
-        self.hidden_size = cell.hidden_size
-        self.register_buffer("weight_ih_t", cell.weight_ih.detach().t().contiguous())
-        self.register_buffer("weight_hh_t", cell.weight_hh.detach().t().contiguous())
-        self.register_buffer("bias_ih", cell.bias_ih.detach().clone())
-        self.register_buffer("bias_hh", cell.bias_hh.detach().clone())
-
-    def forward(self, x: Tensor, h: Tensor) -> Tensor:
-        """h' = (1 - z) n + z h, as torch.nn.GRUCell."""
-        input_r, input_z, input_n = torch.addmm(self.bias_ih, x, self.weight_ih_t).chunk(3, dim=1)
-        hidden_r, hidden_z, hidden_n = torch.addmm(self.bias_hh, h, self.weight_hh_t).chunk(3, dim=1)
-        reset = torch.sigmoid(input_r + hidden_r)
-        update = torch.sigmoid(input_z + hidden_z)
-        new = torch.tanh(input_n + reset * hidden_n)
-        return new + update * (h - new)
-
-
-class PackedLinear(nn.Module):
-    """Inference twin of an nn.Linear with its weight stored transposed: forward(x (B, in)) -> (B, out)."""
-
-    def __init__(self, linear: nn.Linear) -> None:
-        super().__init__()
-        self.register_buffer("weight_t", linear.weight.detach().t().contiguous())
-        self.register_buffer("bias", linear.bias.detach().clone())
-
-    def forward(self, x: Tensor) -> Tensor:
-        """x W^T + b."""
-        return torch.addmm(self.bias, x, self.weight_t)
-
-
-def pack_model(model: GestureModel) -> GestureModel:
-    """An eval-mode copy of `model` whose generator GRU cells and output Linear are packed (the
-    original is untouched; already quantised or packed modules are kept as they are)."""
-    packed = copy.deepcopy(model).eval()
-    generator = packed.generator
-    generator.cells = nn.ModuleList(PackedGRUCell(c) if type(c) is nn.GRUCell else c for c in generator.cells)
-    if type(generator.out) is nn.Linear:
-        generator.out = PackedLinear(generator.out)
-    return packed
-
-
-def _array(tensor: Tensor) -> np.ndarray:
-    """A contiguous float32 numpy view of a tensor (a copy only when it is not contiguous float32 already)."""
-    return np.ascontiguousarray(tensor.detach().numpy(), dtype=np.float32)
-
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.nets.config import ModelConfig
+from gesturecast.model.nets.states import ConvState, GeneratorState, GestureState, SpeechState
 
 # numpy's OpenBLAS multiplies a few rows by a large matrix through its general product, which first copies the
 # whole matrix, so two rows cost several times two matrix-vector products (docs/performance.md has the timings):
@@ -105,17 +49,50 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 + 0.5 * np.tanh(0.5 * x)
 
 
+def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
+    """`x` of shape (dim,) or (batch, dim) as a new float32 (batch, dim) array; anything else is a GesturecastError."""
+    x = np.asarray(x, dtype=np.float32)
+    if x.shape[-1:] != (dim,) or x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[0] != batch):
+        raise GesturecastError(f"{what} must have shape ({dim},) or ({batch}, {dim}), got {tuple(x.shape)}")
+    return np.array(np.broadcast_to(x, (batch, dim)))
+
+
+class _Weights:
+    """A checkpoint's weights, handed out as contiguous float32 arrays after their shapes are checked against the
+    config (a clear error names the first that does not fit)."""
+
+    def __init__(self, weights: Mapping[str, np.ndarray], config_name: str) -> None:
+        self._weights, self._config = weights, config_name
+
+    def take(self, name: str, *shape: int, transpose: bool = False) -> np.ndarray:
+        """Weight `name` of `shape`, transposed when asked (the (in, out) layout the products use)."""
+        value = self._weights.get(name)
+        found = getattr(value, "shape", None)
+        if found != shape:
+            have = "missing" if value is None else f"{list(found) if found is not None else type(value).__name__}"
+            raise GesturecastError(
+                f"weights do not fit its config '{self._config}' (saved by another config?): "
+                f"{name} is {have} in the file, {list(shape)} for the config"
+            )
+        array = np.asarray(value, dtype=np.float32)
+        return np.ascontiguousarray(array.reshape(shape[0], -1).T if transpose else array)
+
+
 class NumpyConv:
     """CausalConv1d.step in numpy: the same mirrored ring buffer (ConvState, updated in place), one product."""
 
-    def __init__(self, conv: CausalConv1d) -> None:
-        self.kernel_size = conv.kernel_size
-        self.weight_t = _array(conv.conv.weight.reshape(conv.conv.out_channels, -1).t())
-        self.bias = _array(conv.conv.bias)
+    def __init__(self, weights: _Weights, prefix: str, in_channels: int, out_channels: int, kernel: int) -> None:
+        self.in_channels, self.kernel_size = in_channels, kernel
+        self.weight_t = weights.take(f"{prefix}.conv.weight", out_channels, in_channels, kernel, transpose=True)
+        self.bias = weights.take(f"{prefix}.conv.bias", out_channels)
+
+    def init_state(self, batch: int) -> ConvState:
+        """A stream that has seen only zeros (the zeros the sequence forward pads with)."""
+        return ConvState(buffer=np.zeros((batch, self.in_channels, 2 * self.kernel_size), np.float32), pos=0)
 
     def step(self, x: np.ndarray, state: ConvState) -> np.ndarray:
         """(B, C_in) -> (B, C_out), advancing the ring."""
-        k, p, ring = self.kernel_size, state.pos, state.buffer.numpy()
+        k, p, ring = self.kernel_size, state.pos, state.buffer
         ring[:, :, p] = x
         ring[:, :, p + k] = x
         state.pos = (p + 1) % k
@@ -123,33 +100,104 @@ class NumpyConv:
 
 
 class NumpyStepModel:
-    """GestureModel.step, init_state and restyle of a packed model, the step in numpy (see the module doc).
+    """The live half of GestureModel in numpy (see the module doc): init_state, restyle and step on numpy arrays,
+    and the choice latent's prior for a style."""
 
-    init_state and restyle (FiLM, once per style) are the torch model's; step takes and returns tensors."""
-
-    def __init__(self, packed: GestureModel) -> None:
-        encoder, generator = packed.speech_encoder, packed.generator
-        packed_cells = all(isinstance(c, PackedGRUCell) for c in generator.cells)
-        if not packed_cells or not isinstance(generator.out, PackedLinear):
-            raise TypeError("NumpyStepModel needs the fp32 packed model of pack_model")
-        self.torch_model = packed
-        self.convs = (NumpyConv(encoder.conv_1), NumpyConv(encoder.conv_2))
-        self.speech_out = (_array(encoder.out.weight.t()), _array(encoder.out.bias))
+    def __init__(self, weights: Mapping[str, np.ndarray], config: ModelConfig, pose_dim: int) -> None:
+        checked = _Weights(weights, config.name)
+        take = checked.take
+        s, g = config.speech_encoder, config.generator
+        self.in_dim, self.pose_dim, self.gru_size = s.in_dim, pose_dim, g.gru_size
+        self.latent_dim, self.choice_dim = config.style_encoder.latent_dim, g.choice_dim
+        self.cond_dim = self.latent_dim + self.choice_dim
+        self.convs = (
+            NumpyConv(checked, "speech_encoder.conv_1", s.in_dim, s.channels, s.kernel_1),
+            NumpyConv(checked, "speech_encoder.conv_2", s.channels, s.channels, s.kernel_2),
+        )
+        self.speech_out = (
+            take("speech_encoder.out.weight", s.out_dim, s.channels, transpose=True),
+            take("speech_encoder.out.bias", s.out_dim),
+        )
+        sizes = [s.out_dim + pose_dim] + [g.gru_size] * (g.layers - 1)
+        gates = 3 * g.gru_size
         self.cells = [
-            (c.weight_ih_t.numpy(), c.weight_hh_t.numpy(), c.bias_ih.numpy(), c.bias_hh.numpy())
-            for c in generator.cells
+            (
+                take(f"generator.cells.{i}.weight_ih", gates, size, transpose=True),
+                take(f"generator.cells.{i}.weight_hh", gates, g.gru_size, transpose=True),
+                take(f"generator.cells.{i}.bias_ih", gates),
+                take(f"generator.cells.{i}.bias_hh", gates),
+            )
+            for i, size in enumerate(sizes)
         ]
-        self.pose_out = (generator.out.weight_t.numpy(), generator.out.bias.numpy())
+        self.film = [
+            (
+                take(f"generator.film.{i}.weight", 2 * g.gru_size, self.cond_dim, transpose=True),
+                take(f"generator.film.{i}.bias", 2 * g.gru_size),
+            )
+            for i in range(g.layers)
+        ]
+        self.pose_out = (
+            take("generator.out.weight", pose_dim, g.gru_size, transpose=True),
+            take("generator.out.bias", pose_dim),
+        )
+        self.prior = None
+        if g.choice_dim > 0 and g.choice_prior_channels > 0:
+            channels = g.choice_prior_channels
+            self.prior = (
+                take("choice_prior.hidden.weight", channels, self.latent_dim, transpose=True),
+                take("choice_prior.hidden.bias", channels),
+                take("choice_prior.head.weight", 2 * g.choice_dim, channels, transpose=True),
+                take("choice_prior.head.bias", 2 * g.choice_dim),
+            )
 
-    def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:
-        """As GestureModel.init_state (its tensors are what `step` updates), without autograd history."""
-        with torch.no_grad():
-            return self.torch_model.init_state(batch, style_embedding, y0)
+    def condition(self, style: np.ndarray) -> np.ndarray:
+        """The FiLM input (..., cond_dim): a style embedding (..., latent) with the choice latent's prior mean (zeros)
+        appended, or a full condition as it is (GestureGenerator.condition)."""
+        style = np.asarray(style, dtype=np.float32)
+        if style.shape[-1] == self.cond_dim:
+            return style
+        if style.shape[-1] != self.latent_dim:
+            raise GesturecastError(
+                f"style embedding must have {self.latent_dim} values (or {self.cond_dim} with the choice latent), "
+                f"got {style.shape[-1]}"
+            )
+        return np.concatenate([style, np.zeros((*style.shape[:-1], self.choice_dim), np.float32)], axis=-1)
 
-    def restyle(self, state: GestureState, style_embedding: Tensor) -> GestureState:
-        """As GestureModel.restyle, without autograd history."""
-        with torch.no_grad():
-            return self.torch_model.restyle(state, style_embedding)
+    def film_params(self, condition: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Condition (B, cond_dim) -> (gamma, beta), each (layers, B, H), as GestureGenerator.film_params."""
+        films = np.stack([product(condition, weight_t) + bias for weight_t, bias in self.film])
+        return films[..., : self.gru_size].copy(), films[..., self.gru_size :].copy()
+
+    def choice_prior_of(self, style: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation (..., choice_dim) of the choice latent's prior for style embeddings
+        (..., latent), as GestureModel.choice_prior_of: the learned prior's, else N(0, I)'s."""
+        style = np.asarray(style, dtype=np.float32)
+        if self.prior is None:
+            zeros = np.zeros((*style.shape[:-1], self.choice_dim), np.float32)
+            return zeros, zeros + 1.0
+        hidden_t, hidden_b, head_t, head_b = self.prior
+        out = _elu(style @ hidden_t + hidden_b) @ head_t + head_b
+        return out[..., : self.choice_dim], np.exp(0.5 * out[..., self.choice_dim :])
+
+    def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
+        """State of `batch` streams that heard nothing, FiLM cached from the style (or condition), y_{-1} = y0."""
+        gamma, beta = self.film_params(_rows(self.condition(style_embedding), batch, self.cond_dim, "style condition"))
+        return GestureState(
+            speech=SpeechState(conv_1=self.convs[0].init_state(batch), conv_2=self.convs[1].init_state(batch)),
+            generator=GeneratorState(
+                hidden=np.zeros((len(self.cells), batch, self.gru_size), np.float32),
+                prev=_rows(y0, batch, self.pose_dim, "initial pose features"),
+                gamma=gamma,
+                beta=beta,
+            ),
+        )
+
+    def restyle(self, state: GestureState, style_embedding: np.ndarray) -> GestureState:
+        """Replace the cached FiLM with that of a new style or condition (B, ·) or (·,), keeping the motion state."""
+        batch = state.generator.prev.shape[0]
+        condition = _rows(self.condition(style_embedding), batch, self.cond_dim, "style condition")
+        state.generator.gamma, state.generator.beta = self.film_params(condition)
+        return state
 
     def speech_step(self, frame: np.ndarray, state: GestureState) -> np.ndarray:
         """SpeechEncoder.step: audio features (B, in_dim) -> speech embedding (B, out_dim)."""
@@ -159,9 +207,8 @@ class NumpyStepModel:
 
     def generator_step(self, speech: np.ndarray, state: GeneratorState) -> np.ndarray:
         """GestureGenerator.step: speech embedding (B, S) -> y_t (B, D); new hiddens and y_t go into `state`."""
-        gamma, beta = state.gamma.numpy(), state.beta.numpy()
-        hidden = state.hidden.numpy()
-        x = np.concatenate([speech, state.prev.numpy()], axis=-1)
+        gamma, beta, hidden = state.gamma, state.beta, state.hidden
+        x = np.concatenate([speech, state.prev], axis=-1)
         new_hidden = np.empty_like(hidden)
         for layer, (weight_ih_t, weight_hh_t, bias_ih, bias_hh) in enumerate(self.cells):
             h = hidden[layer]
@@ -172,10 +219,10 @@ class NumpyStepModel:
             new_hidden[layer] = new + reset_update[:, size:] * (h - new)
             x = (1.0 + gamma[layer]) * new_hidden[layer] + beta[layer]
         y = product(x, self.pose_out[0]) + self.pose_out[1]
-        state.hidden, state.prev = torch.from_numpy(new_hidden), torch.from_numpy(y)
+        state.hidden, state.prev = new_hidden, y
         return y
 
-    def step(self, audio_frame: Tensor, state: GestureState) -> tuple[Tensor, GestureState]:
-        """One audio feature frame (B, 81) -> pose features y_t (B, D), as GestureModel.step."""
-        speech = self.speech_step(_array(audio_frame), state)
-        return torch.from_numpy(self.generator_step(speech, state.generator)), state
+    def step(self, audio_frame: np.ndarray, state: GestureState) -> tuple[np.ndarray, GestureState]:
+        """One audio feature frame (B, in_dim) -> pose features y_t (B, D), as GestureModel.step."""
+        speech = self.speech_step(np.asarray(audio_frame, dtype=np.float32), state)
+        return self.generator_step(speech, state.generator), state

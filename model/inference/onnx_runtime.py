@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, STATE_PAIRS, export_step_bytes
@@ -30,9 +29,9 @@ class OnnxState:
         return int(self.feeds["prev_pose"].shape[0])
 
 
-def _rows(x: torch.Tensor, batch: int, dim: int, what: str) -> np.ndarray:
-    """A (dim,) or (batch, dim) tensor as a contiguous (batch, dim) float32 array."""
-    array = x.detach().cpu().numpy().astype(np.float32)
+def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
+    """A (dim,) or (batch, dim) array as a contiguous (batch, dim) float32 array."""
+    array = np.asarray(x, dtype=np.float32)
     if array.shape[-1:] != (dim,) or array.ndim not in (1, 2) or (array.ndim == 2 and array.shape[0] != batch):
         raise GesturecastError(f"{what} must have shape ({dim},) or ({batch}, {dim}), got {array.shape}")
     return np.ascontiguousarray(np.broadcast_to(array, (batch, dim)))
@@ -72,30 +71,33 @@ class OnnxStepBackend:
         """An all-zero input tensor for `batch` streams (the batch axis is the only dynamic one)."""
         return np.zeros([batch if d is None else d for d in self._shapes[name]], dtype=np.float32)
 
-    def _condition(self, style: torch.Tensor) -> torch.Tensor:
+    def _condition(self, style: np.ndarray) -> np.ndarray:
         """The graph's style input: a style embedding shorter than it gets the choice latent's prior mean (zeros)
         appended, as GestureGenerator.condition does; a full condition is returned as it is."""
+        style = np.asarray(style, dtype=np.float32)
         missing = self._shapes["style"][1] - style.shape[-1]
-        return torch.cat([style, style.new_zeros(*style.shape[:-1], missing)], dim=-1) if missing > 0 else style
+        if missing <= 0:
+            return style
+        return np.concatenate([style, np.zeros((*style.shape[:-1], missing), np.float32)], axis=-1)
 
-    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> OnnxState:
+    def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> OnnxState:
         """State of `batch` streams that heard nothing, with this style and y_{-1} = y0."""
         feeds = {name: self._zeros(name, batch) for name in INPUT_NAMES[2:]}
         feeds["style"] = _rows(self._condition(style_embedding), batch, self._shapes["style"][1], "style embedding")
         feeds["prev_pose"] = _rows(y0, batch, self._shapes["prev_pose"][1], "initial pose features")
         return OnnxState(feeds)
 
-    def restyle(self, state: OnnxState, style_embedding: torch.Tensor) -> OnnxState:
+    def restyle(self, state: OnnxState, style_embedding: np.ndarray) -> OnnxState:
         """Switch to another style embedding without resetting the motion."""
         state.feeds["style"] = _rows(
             self._condition(style_embedding), state.batch, self._shapes["style"][1], "style embedding"
         )
         return state
 
-    def step(self, audio_frame: torch.Tensor, state: OnnxState) -> tuple[torch.Tensor, OnnxState]:
+    def step(self, audio_frame: np.ndarray, state: OnnxState) -> tuple[np.ndarray, OnnxState]:
         """One normalised audio feature frame (B, 81) -> y_t (B, D), advancing `state`."""
-        feeds = dict(state.feeds, audio=np.ascontiguousarray(audio_frame.detach().cpu().numpy(), dtype=np.float32))
+        feeds = dict(state.feeds, audio=np.ascontiguousarray(audio_frame, dtype=np.float32))
         outputs = dict(zip(OUTPUT_NAMES, self.session.run(OUTPUT_NAMES, feeds)))
         for state_name, output_name in STATE_PAIRS:
             state.feeds[state_name] = outputs[output_name]
-        return torch.from_numpy(outputs["pose"]), state
+        return outputs["pose"], state

@@ -8,20 +8,22 @@ import math
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, motion_to_features
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
-from gesturecast.model.inference.numpy_step import NumpyStepModel, pack_model
+from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.nets.checkpoint import load_checkpoint
-from gesturecast.model.nets.choices import ChoiceSchedule, choice_path
+from gesturecast.model.nets.choice_noise import ChoiceSchedule, choice_path, prior_latent
 from gesturecast.model.nets.config import ModelConfig
-from gesturecast.model.nets.networks import GestureModel
+
+if TYPE_CHECKING:
+    from gesturecast.model.nets.networks import GestureModel
 
 DEFAULT_MODEL = "default"
 #: Style temperatures beyond this scale sigma to no use (the WebSocket variation control has the same bound).
@@ -42,72 +44,47 @@ def default_model_path() -> Path:
     return asset_path("default.pt")
 
 
-def weights_mismatch(expected: dict[str, torch.Tensor], weights: object) -> str | None:
-    """What keeps `weights` from loading into a model whose state dict is `expected` (None when they fit)."""
-    if not isinstance(weights, dict):
-        return "the weights are not a mapping of tensors"
-    shape = _tensor_shape
-    wrong = [key for key in expected if key in weights and shape(weights[key]) != tuple(expected[key].shape)]
-    missing = [key for key in expected if key not in weights]
-    unexpected = [key for key in weights if key not in expected]
-    if wrong:
-        key = wrong[0]
-        found = list(shape(weights[key])) if shape(weights[key]) is not None else type(weights[key]).__name__
-        first = f"{key} is {found} in the file, {list(expected[key].shape)} for the config"
-    elif missing:
-        first = f"{missing[0]} is missing"
-    elif unexpected:
-        first = f"{unexpected[0]} is not part of the model"
-    else:
-        return None
-    count = len(wrong) + len(missing) + len(unexpected)
-    return f"{count} tensor{'s' if count > 1 else ''} do not fit, e.g. {first}"
-
-
-def _tensor_shape(value: object) -> tuple[int, ...] | None:
-    """The shape of a tensor, None for anything else."""
-    return tuple(value.shape) if isinstance(value, torch.Tensor) else None
-
-
-def style_vector_problem(mu: torch.Tensor, logvar: torch.Tensor) -> str | None:
+def style_vector_problem(mu: np.ndarray, logvar: np.ndarray) -> str | None:
     """What makes a style's (mu, logvar) unusable (non-finite, or beyond MAX_STYLE_MU / LOGVAR_RANGE), or None."""
-    if not (torch.isfinite(mu).all() and torch.isfinite(logvar).all()):
+    if not (np.isfinite(mu).all() and np.isfinite(logvar).all()):
         return "mu or logvar holds NaN or infinite values"
     low, high = LOGVAR_RANGE
-    if float(mu.abs().max()) > MAX_STYLE_MU or not low <= float(logvar.min()) <= float(logvar.max()) <= high:
+    if float(np.abs(mu).max()) > MAX_STYLE_MU or not low <= float(logvar.min()) <= float(logvar.max()) <= high:
         return f"mu beyond +-{MAX_STYLE_MU:g} or logvar outside {low:g}..{high:g}: not a trained style"
     return None
 
 
-def build_model(config: ModelConfig, pose_dim: int, weights: object) -> GestureModel:
-    """The networks of `config` holding `weights`; the shapes are checked on a storage-less (meta) copy first,
-    so another config's weights give a clear error and a crafted config cannot allocate huge tensors."""
-    with torch.device("meta"):
-        expected = GestureModel(config, pose_dim).state_dict()
-    problem = weights_mismatch(expected, weights)
-    if problem is not None:
-        raise GesturecastError(f"weights do not fit its config '{config.name}' (saved by another config?): {problem}")
-    model = GestureModel(config, pose_dim)
-    model.load_state_dict(weights)
-    return model
+def sample_style(mu: np.ndarray, logvar: np.ndarray, seed: int | None, temperature: float) -> np.ndarray:
+    """A style sample mu + temperature * sigma * eps, eps ~ N(0, I) drawn with `seed` (float32; the inference twin of
+    training's StyleEncoder.sample, drawn by numpy so that streams need no torch)."""
+    eps = np.random.default_rng(seed).standard_normal(mu.shape).astype(np.float32)
+    return (mu + np.float32(temperature) * np.exp(np.float32(0.5) * logvar) * eps).astype(np.float32)
+
+
+def _vector(values: object) -> np.ndarray:
+    """A float32 vector of a checkpoint's list of numbers."""
+    return np.asarray(values, dtype=np.float32)
 
 
 @dataclass
 class PretrainedModel:
-    """Networks and their data conventions, read from one checkpoint."""
+    """Networks and their data conventions, read from one checkpoint. The live path needs only numpy (`numpy_model`);
+    the torch networks (`model`: offline generation, style clips, int8, training) are built on first use."""
 
     path: Path
     config: ModelConfig
-    model: GestureModel
+    weights: dict[str, np.ndarray]  # the checkpoint's state dict
     skeleton: Skeleton
     full_skeleton: Skeleton
     layout: FeatureLayout
     audio_norm: Normalizer
     motion_norm: Normalizer
-    styles: dict[str, tuple[torch.Tensor, torch.Tensor]]
+    styles: dict[str, tuple[np.ndarray, np.ndarray]]  # (mu, logvar) float32, by name
     fps: float
-    rest_pose: torch.Tensor  # (D,) normalised; zeros (the mean pose) for checkpoints made before it was stored
-    clips: dict[str, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)  # encoded style clips, by name
+    rest_pose: np.ndarray  # (D,) float32, normalised; zeros (the mean pose) for checkpoints made before it was stored
+    numpy_model: NumpyStepModel  # the live networks in numpy (numpy_step.py): what streams step by default
+    clips: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # encoded style clips, by name
+    networks: GestureModel | None = field(default=None, repr=False)  # the torch networks, once `model` built them
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_MODEL) -> PretrainedModel:
@@ -124,30 +101,26 @@ class PretrainedModel:
             config = ModelConfig.from_dict(content["config"])
             data = content["data"]
             layout = FeatureLayout.from_dict(data["layout"])
-            model = build_model(config, int(content["pose_dim"]), content["state_dict"])
+            if int(content["pose_dim"]) != layout.dim:
+                raise GesturecastError("feature layout does not match the networks")
+            weights = dict(content["state_dict"])
             loaded = cls(
                 path,
                 config,
-                model.eval(),
+                weights,
                 Skeleton.from_dict(content["skeleton"]),
                 Skeleton.from_dict(data["full_skeleton"]),
                 layout,
                 Normalizer.from_dict(content["normalizers"]["audio"]),
                 Normalizer.from_dict(content["normalizers"]["motion"]),
-                {
-                    name: (torch.tensor(v["mu"], dtype=torch.float32), torch.tensor(v["logvar"], dtype=torch.float32))
-                    for name, v in content["styles"].items()
-                },
+                {name: (_vector(v["mu"]), _vector(v["logvar"])) for name, v in content["styles"].items()},
                 float(data["fps"]),
-                torch.tensor(data.get("rest_pose", [0.0] * layout.dim), dtype=torch.float32),
+                _vector(data.get("rest_pose", [0.0] * layout.dim)),
+                NumpyStepModel(weights, config, layout.dim),  # checks the live weights' shapes against the config
             )
         except (GesturecastError, RuntimeError, KeyError, TypeError, ValueError) as exc:
             raise InputFileError(path, f"inconsistent checkpoint: {str(exc).splitlines()[0]}") from None
-        if (
-            layout.dim != loaded.model.pose_dim
-            or loaded.skeleton.num_joints != layout.num_joints
-            or loaded.rest_pose.shape != (layout.dim,)
-        ):
+        if loaded.skeleton.num_joints != layout.num_joints or loaded.rest_pose.shape != (layout.dim,):
             raise InputFileError(path, "inconsistent checkpoint: feature layout does not match the networks")
         for name, (mu, logvar) in loaded.styles.items():
             problem = style_vector_problem(mu, logvar)
@@ -155,19 +128,33 @@ class PretrainedModel:
                 raise InputFileError(path, f"checkpoint style {name!r}: {problem}")
         return loaded
 
+    @property
+    def pose_dim(self) -> int:
+        """Size of a frame's pose features."""
+        return self.layout.dim
+
+    @property
+    def model(self) -> GestureModel:
+        """The torch networks in eval mode, built from `weights` on first use (this imports torch); an error names
+        the checkpoint when its weights do not fit its config."""
+        if self.networks is None:
+            from gesturecast.model.inference.torch_step import build_model
+
+            try:
+                self.networks = build_model(self.config, self.pose_dim, self.weights)
+            except GesturecastError as exc:
+                raise InputFileError(self.path, f"inconsistent checkpoint: {exc}") from None
+        return self.networks
+
     @functools.cached_property
     def inference_model(self) -> GestureModel:
-        """The networks as fp32 inference runs them (generator weights pre-transposed: model/inference/numpy_step.py),
-        built on first use; streaming, offline generation and evaluation all step this one."""
+        """The torch networks as fp32 inference runs them (generator weights pre-transposed: model/inference/
+        packed.py), built on first use; offline generation and evaluation step this one."""
+        from gesturecast.model.inference.packed import pack_model
+
         return pack_model(self.model)
 
-    @functools.cached_property
-    def numpy_model(self) -> NumpyStepModel:
-        """The frame step in numpy on the inference model's weights (model/inference/numpy_step.py): what streams
-        step by default."""
-        return NumpyStepModel(self.inference_model)
-
-    def style_distribution(self, style: str) -> tuple[torch.Tensor, torch.Tensor]:
+    def style_distribution(self, style: str) -> tuple[np.ndarray, np.ndarray]:
         """(mu, logvar) of a style: a name stored in the checkpoint, a clip already encoded (`add_style_clip`),
         or a BVH exemplar clip (read and encoded once, then kept under that path)."""
         if style in self.styles:
@@ -180,23 +167,25 @@ class PretrainedModel:
             raise GesturecastError(f"unknown style {style!r}: give a .bvh clip or one of the model's styles ({known})")
         return self.add_style_clip(style, path)
 
-    def add_style_clip(self, name: str, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
-        """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file); a clip
-        whose values or embedding are not sane is an InputFileError naming it."""
+    def add_style_clip(self, name: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """Read and encode a BVH exemplar (the style encoder is torch's), kept as style `name` (so switching to it later
+        reads no file); a clip whose values or embedding are not sane is an InputFileError naming it."""
+        import torch
+
         if name in self.styles:
             raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
         clip = self.style_clip_features(path)
         with torch.no_grad():
-            mu, logvar = self.model.encode_style(clip[None])
-        problem = style_vector_problem(mu[0], logvar[0])
+            mu, logvar = (x[0].numpy() for x in self.model.encode_style(torch.from_numpy(clip)[None]))
+        problem = style_vector_problem(mu, logvar)
         if problem is not None:
             raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")
-        self.clips[name] = mu[0], logvar[0]
+        self.clips[name] = mu, logvar
         return self.clips[name]
 
-    def style_clip_features(self, path: Path, max_frames: int = 512) -> torch.Tensor:
-        """Normalised pose features (M, D) of a BVH exemplar (at most `max_frames`): a clip with every joint of the
-        model's skeleton is read as it is, any other is retargeted onto it by the shipped skeleton maps."""
+    def style_clip_features(self, path: Path, max_frames: int = 512) -> np.ndarray:
+        """Normalised pose features (M, D) float32 of a BVH exemplar (at most `max_frames`): a clip with every joint of
+        the model's skeleton is read as it is, any other is retargeted onto it by the shipped skeleton maps."""
         motion = resample(read_bvh(path), self.fps)
         if all(name in motion.skeleton.names for name in self.skeleton.names):
             motion = select_joints(motion, list(self.skeleton.names))
@@ -205,8 +194,8 @@ class PretrainedModel:
         if motion.num_frames < 2:
             raise InputFileError(path, "style clip is too short (needs at least 2 frames)")
         features, _ = motion_to_features(motion, self.layout.root_joint, self.layout.forward_axis)
-        clip = self.motion_norm.apply(torch.from_numpy(features[:max_frames]).float())
-        if not torch.isfinite(clip).all() or float(clip.abs().max()) > MAX_STYLE_Z:
+        clip = self.motion_norm.apply(features[:max_frames].astype(np.float32))
+        if not np.isfinite(clip).all() or float(np.abs(clip).max()) > MAX_STYLE_Z:
             raise InputFileError(
                 path,
                 f"style clip values are absurd: beyond {MAX_STYLE_Z:g} standard deviations of "
@@ -216,32 +205,33 @@ class PretrainedModel:
 
     def style_embedding(
         self, style: str, blend: list[tuple[str, float]] = (), seed: int | None = None, temperature: float = 0.0
-    ) -> torch.Tensor:
-        """The 64-d embedding: mu of `style` (or a sample scaled by `temperature` when > 0, seeded),
-        linearly blended with other styles given as (style, weight) pairs."""
+    ) -> np.ndarray:
+        """The 64-d embedding (float32): mu of `style` (or mu + temperature * sigma * eps when > 0, eps ~ N(0, I)
+        seeded), linearly blended with other styles given as (style, weight) pairs."""
         if not (math.isfinite(temperature) and 0.0 <= temperature <= MAX_TEMPERATURE):
             raise GesturecastError(f"temperature must be a number from 0 to {MAX_TEMPERATURE:g}, got {temperature}")
         mu, logvar = self.style_distribution(style)
-        embedding = mu
+        embedding = mu.copy()
         if temperature > 0:
-            embedding = self.model.style_encoder.sample(mu, logvar, seed, temperature)
+            embedding = sample_style(mu, logvar, seed, temperature)
         if blend:
             total = sum(w for _, w in blend)
             if not 0.0 <= total <= 1.0:
                 raise GesturecastError(f"blend weights must sum to a value in [0, 1], got {total}")
-            embedding = (1.0 - total) * embedding + sum(w * self.style_distribution(s)[0] for s, w in blend)
+            mixed = (1.0 - total) * embedding + sum(w * self.style_distribution(s)[0] for s, w in blend)
+            embedding = mixed.astype(np.float32)
         return embedding
 
-    def initial_pose(self) -> torch.Tensor:
-        """y_{-1}, where every stream starts: the training data's normalised rest pose (`rest_pose`)."""
-        return self.rest_pose.clone()
+    def initial_pose(self) -> np.ndarray:
+        """y_{-1}, where every stream starts: the training data's normalised rest pose (`rest_pose`), a copy."""
+        return self.rest_pose.copy()
 
     def choice_schedule(self, seed: int) -> ChoiceSchedule | None:
-        """The seeded choice latent of one stream (model/nets/choices.py), or None when the model has none."""
+        """The seeded choice latent of one stream (model/nets/choice_noise.py), or None when the model has none."""
         g = self.config.generator
         return ChoiceSchedule(g.choice_dim, g.choice_frames, g.choice_blend, seed) if g.choice_dim > 0 else None
 
-    def choice_latents(self, seed: int, frames: int, embedding: torch.Tensor) -> torch.Tensor | None:
+    def choice_latents(self, seed: int, frames: int, embedding: np.ndarray) -> np.ndarray | None:
         """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
         with under the style `embedding` (latent,), or None when the model has none: offline generation equals
         streaming."""
@@ -249,11 +239,9 @@ class PretrainedModel:
         if schedule is None or frames < 1:
             return None
         g = self.config.generator
-        noise = choice_path(torch.from_numpy(schedule.segments(frames))[None], frames, g.choice_frames, g.choice_blend)
-        with torch.no_grad():
-            return self.inference_model.choice_latent(embedding.to(noise.dtype), noise[0])
+        noise = choice_path(schedule.segments(frames)[None], frames, g.choice_frames, g.choice_blend)[0]
+        return prior_latent(*self.numpy_model.choice_prior_of(embedding), noise)
 
-    def audio_features(self, features: np.ndarray) -> torch.Tensor:
-        """Normalised speech features (T, 81) as a float tensor (normalised in numpy: cheaper per frame, same
-        float32 arithmetic)."""
-        return torch.from_numpy(self.audio_norm.apply(np.asarray(features, dtype=np.float32)))
+    def audio_features(self, features: np.ndarray) -> np.ndarray:
+        """Normalised speech features (T, 81), float32."""
+        return self.audio_norm.apply(np.asarray(features, dtype=np.float32))

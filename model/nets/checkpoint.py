@@ -1,7 +1,8 @@
 """One-file checkpoints: weights, model config, normalisation statistics, skeleton, named style
-embeddings and (for resuming) the training state — plain data and tensors only, so loading uses
-`torch.load(weights_only=True)` and a checkpoint that carries code is refused, never run. Before loading, the
-archive's checksums are verified (torch.load does not); after, its numbers are checked against sane ranges."""
+embeddings and (for resuming) the training state — plain data and tensors only, written by `torch.save` and read
+without torch (model/nets/torch_archive.py: the tensors come back as numpy arrays, and a checkpoint that carries
+code is refused, never run). Before reading, the archive's checksums are verified; after, its numbers are checked
+against sane ranges."""
 
 from __future__ import annotations
 
@@ -12,10 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.nets.torch_archive import read_torch_archive
 
 FORMAT = "gesturecast-checkpoint"
 VERSION = 1
@@ -24,32 +25,50 @@ MIN_FPS, MAX_FPS = 1.0, 240.0
 MAX_POSE_DIM = 65536
 
 
+def as_tensors(value: Any) -> Any:
+    """`value` with every numpy array inside dicts, lists and tuples made a torch tensor (what `torch.save` and a
+    resumed optimizer take; `load_checkpoint` gives arrays back)."""
+    import torch
+
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value)
+    if isinstance(value, dict):
+        return type(value)((key, as_tensors(item)) for key, item in value.items())
+    if isinstance(value, (list, tuple)):
+        return type(value)(as_tensors(item) for item in value)
+    return value
+
+
 def save_checkpoint(path: str | Path, content: dict[str, Any]) -> None:
-    """Write `content` (the REQUIRED keys, plus optional "training") atomically to `path`."""
+    """Write `content` (the REQUIRED keys, plus optional "training"; tensors or numpy arrays) atomically to `path`."""
+    import torch
+
     missing = [key for key in REQUIRED if key not in content]
     if missing:
         raise ValueError(f"checkpoint content lacks {missing}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(path, "wb") as handle:
-        torch.save({"format": FORMAT, "version": VERSION, **content}, handle)
+        torch.save(as_tensors({"format": FORMAT, "version": VERSION, **content}), handle)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read and validate a checkpoint; every failure is an `InputFileError` naming the file."""
+    """Read and validate a checkpoint, its tensors as numpy arrays; every failure is an `InputFileError` naming
+    the file."""
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "checkpoint not found")
     _verify_archive(path)
     try:
-        content = torch.load(path, map_location="cpu", weights_only=True)
+        with zipfile.ZipFile(path) as archive:
+            content = read_torch_archive(archive)
     except pickle.UnpicklingError:
         raise InputFileError(
             path,
             "refused: the checkpoint holds pickled objects that could run code "
             "(only tensors and plain data are accepted)",
         ) from None
-    except Exception:  # damaged pickle bytes escape torch's unpickler as struct.error, IndexError, TypeError, ...
+    except Exception:  # damaged pickle bytes escape the unpickler as struct.error, IndexError, TypeError, ...
         raise InputFileError(path, "corrupt or not a gesturecast checkpoint") from None
     if not isinstance(content, dict) or content.get("format") != FORMAT:
         raise InputFileError(path, "not a gesturecast checkpoint")
@@ -67,10 +86,10 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def _verify_archive(path: Path) -> None:
-    """Check the CRC of every member of a zip checkpoint, so a damaged (bit-flipped) file is refused rather
-    than loaded with wrong weights; a file that is no zip at all is left to torch.load to judge."""
+    """Check that the file is a zip archive and the CRC of every member, so a damaged (bit-flipped) file is refused
+    rather than loaded with wrong weights."""
     if not zipfile.is_zipfile(path):
-        return
+        raise InputFileError(path, "corrupt or not a gesturecast checkpoint (not a zip archive)")
     try:
         with zipfile.ZipFile(path) as archive:
             damaged = archive.testzip()
@@ -110,8 +129,8 @@ def _check_numbers(path: Path, content: dict[str, Any]) -> None:
         raise InputFileError(path, f"checkpoint pose_dim is {pose_dim!r}: expected a whole number 1..{MAX_POSE_DIM}")
     if not isinstance(content["state_dict"], dict):
         raise InputFileError(path, "checkpoint state_dict is not a mapping of tensors")
-    for name, tensor in content["state_dict"].items():
-        if isinstance(tensor, torch.Tensor) and tensor.is_floating_point() and not torch.isfinite(tensor).all():
+    for name, weight in content["state_dict"].items():
+        if isinstance(weight, np.ndarray) and weight.dtype.kind == "f" and not np.isfinite(weight).all():
             raise InputFileError(path, f"checkpoint weight {name} holds NaN or infinite values")
     if "rest_pose" in data:
         _finite_array(path, "data.rest_pose", data["rest_pose"])

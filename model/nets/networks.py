@@ -7,16 +7,16 @@ floating-point summation order), so one set of weights serves training and live 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior, choice_path, prior_latent
+from gesturecast.model.nets.choice_noise import choice_path, prior_latent
+from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior
 from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
-from gesturecast.model.nets.streaming import StreamingModule, StreamState, new_zeros
+from gesturecast.model.nets.states import ConvState, GeneratorState, GestureState, SpeechState
+from gesturecast.model.nets.streaming import StreamingModule, new_zeros
 
 
 def _rows(x: Tensor, batch: int, dim: int, what: str) -> Tensor:
@@ -31,15 +31,6 @@ def _check_features(x: Tensor, dim: int, what: str) -> None:
     mistake)."""
     if x.dim() != 3 or x.shape[-1] != dim or x.shape[1] < 1:
         raise GesturecastError(f"{what} must have shape (batch, frames>=1, {dim}), got {tuple(x.shape)}")
-
-
-@dataclass
-class ConvState(StreamState):
-    """Mirrored ring buffer of the last k inputs: slot p and p+k hold the same frame, so the window
-    buffer[..., pos+1 : pos+1+k] is always the last k inputs oldest-first, without shifting."""
-
-    buffer: Tensor
-    pos: int
 
 
 class CausalConv1d(StreamingModule[ConvState]):
@@ -67,14 +58,6 @@ class CausalConv1d(StreamingModule[ConvState]):
         weight = self.conv.weight.reshape(self.conv.out_channels, -1)
         state.pos = (p + 1) % k
         return F.linear(window, weight, self.conv.bias), state
-
-
-@dataclass
-class SpeechState(StreamState):
-    """Ring buffers of the speech encoder's two causal convolutions."""
-
-    conv_1: ConvState
-    conv_2: ConvState
 
 
 class SpeechEncoder(StreamingModule[SpeechState]):
@@ -149,16 +132,6 @@ class StyleEncoder(nn.Module):
             generator = torch.Generator(device=mu.device).manual_seed(generator)
         eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
         return mu + temperature * torch.exp(0.5 * logvar) * eps
-
-
-@dataclass
-class GeneratorState(StreamState):
-    """GRU hiddens (layers, B, H), the previous prediction y_{t-1} (B, D) and the cached FiLM (layers, B, H)."""
-
-    hidden: Tensor
-    prev: Tensor
-    gamma: Tensor
-    beta: Tensor
 
 
 class GestureGenerator(StreamingModule[GeneratorState]):
@@ -256,14 +229,6 @@ class GestureGenerator(StreamingModule[GeneratorState]):
         y, hidden = self._advance(speech, state.prev, list(state.hidden.unbind(0)), state.gamma, state.beta)
         state.hidden, state.prev = torch.stack(hidden), y
         return y, state
-
-
-@dataclass
-class GestureState(StreamState):
-    """Everything one batch of live streams carries between frames."""
-
-    speech: SpeechState
-    generator: GeneratorState
 
 
 class GestureModel(StreamingModule[GestureState]):

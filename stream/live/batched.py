@@ -25,21 +25,20 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 
+from gesturecast.model.core.arrays import namespace
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.nets.networks import ConvState
-from gesturecast.model.nets.streaming import StreamState
+from gesturecast.model.nets.states import ConvState, StreamState, is_leaf
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, decode_streams, listen_many
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
-    """Rebuild a state from `fn(dim, *leaves)` over parallel tensor leaves; `dims` is the tree of batch
-    dims (see `batch_dims`), non-tensor leaves (ring positions) are taken from the first state."""
+    """Rebuild a state from `fn(dim, *leaves)` over parallel array leaves (numpy or torch); `dims` is the tree of
+    batch dims (see `batch_dims`), other leaves (ring positions) are taken from the first state."""
     first = states[0]
-    if isinstance(first, torch.Tensor):
+    if is_leaf(first):
         return fn(dims, *states)
     if isinstance(first, StreamState):
         return type(first)(
@@ -55,8 +54,8 @@ def batch_dims(one: StreamState, two: StreamState) -> Any:
     """The batch dimension of every tensor of a state, found by comparing the same state at batch 1 and 2
     (so it holds for any StreamState: the conv rings are batch-first, the GRU hiddens batch-second)."""
 
-    def dim(_: Any, a: torch.Tensor, b: torch.Tensor) -> int:
-        differing = [d for d in range(a.dim()) if a.shape[d] != b.shape[d]]
+    def dim(_: Any, a: Any, b: Any) -> int:
+        differing = [d for d in range(a.ndim) if a.shape[d] != b.shape[d]]
         if len(differing) != 1:
             raise GesturecastError(f"cannot find the batch dimension of a state tensor of shape {tuple(a.shape)}")
         return differing[0]
@@ -66,27 +65,44 @@ def batch_dims(one: StreamState, two: StreamState) -> Any:
 
 def concat_rows(state: StreamState, joiner: StreamState, dims: Any) -> StreamState:
     """`state` with the rows of a fresh `joiner` state appended (its ring positions are the batch's)."""
-    return _zip_leaves(lambda d, a, b: torch.cat([a, b], dim=d), dims, state, joiner)
+    return _zip_leaves(lambda d, a, b: namespace(a).concat([a, b], axis=d), dims, state, joiner)
+
+
+def _at(dim: int, rows: Any) -> tuple[Any, ...]:
+    """The index that picks `rows` along axis `dim` (of a numpy array or a torch tensor alike)."""
+    return (slice(None),) * dim + (rows,)
 
 
 def take_rows(state: StreamState, rows: Sequence[int], dims: Any) -> StreamState:
-    """The state of the streams in `rows` only, in that order (new tensors)."""
-    index = torch.as_tensor(list(rows), dtype=torch.long)
-    return _zip_leaves(lambda d, a: a.index_select(d, index), dims, state)
+    """The state of the streams in `rows` only, in that order (new arrays)."""
+    index = np.asarray(list(rows), dtype=np.int64)
+    return _zip_leaves(lambda d, a: a[_at(d, index)], dims, state)
+
+
+def set_rows(state: StreamState, rows: Sequence[int], source: StreamState, dims: Any) -> None:
+    """Overwrite the rows `rows` of `state` in place with the rows of `source` (a state of len(rows) streams)."""
+    index = np.asarray(list(rows), dtype=np.int64)
+
+    def copy(d: int, a: Any, b: Any) -> Any:
+        a[_at(d, index)] = b
+        return a
+
+    _zip_leaves(copy, dims, state, source)
 
 
 def hold_rows(stepped: StreamState, before: StreamState, rows: Sequence[int], dims: Any) -> None:
-    """Undo one step for `rows` in place: their tensors back to `before` (a clone taken before the step)
+    """Undo one step for `rows` in place: their arrays back to `before` (a clone taken before the step)
     and their conv rings rolled by one slot, because the shared ring position has advanced past them."""
-    index = torch.as_tensor(list(rows), dtype=torch.long)
+    index = np.asarray(list(rows), dtype=np.int64)
     if isinstance(stepped, ConvState):
-        saved = before.buffer.index_select(dims.buffer, index)
-        stepped.buffer.index_copy_(dims.buffer, index, torch.roll(saved, 1, dims=-1))
+        saved = before.buffer[_at(dims.buffer, index)]
+        rolled = np.roll(np.arange(saved.shape[-1]), 1)  # slot i takes slot i - 1
+        stepped.buffer[_at(dims.buffer, index)] = saved[..., rolled]
         return
     for field in dataclasses.fields(stepped):
         value, old, dim = getattr(stepped, field.name), getattr(before, field.name), getattr(dims, field.name)
-        if isinstance(value, torch.Tensor):
-            value.index_copy_(dim, index, old.index_select(dim, index))
+        if is_leaf(value):
+            value[_at(dim, index)] = old[_at(dim, index)]
         elif isinstance(value, StreamState):
             hold_rows(value, old, rows, dim)
 
@@ -96,7 +112,7 @@ class _Lane:
     """One stream of the batch: its generator (features, style, decoding) and its frames not yet stepped."""
 
     generator: StreamingGenerator
-    pending: deque[tuple[int, torch.Tensor, float]]
+    pending: deque[tuple[int, np.ndarray, float]]
 
 
 class BatchedGenerator:
@@ -113,7 +129,7 @@ class BatchedGenerator:
         self._dims: Any = None
         self._lanes: dict[str, _Lane] = {}
         self._state: Any = None
-        self._embeddings = torch.zeros(0, model.model.generator.cond_dim)  # each row's FiLM condition
+        self._embeddings = np.zeros((0, model.numpy_model.cond_dim), np.float32)  # each row's FiLM condition
         self.step_seconds: deque[float] = deque(maxlen=1024)
 
     @property
@@ -138,7 +154,7 @@ class BatchedGenerator:
         embedding = generator.current_condition
         fresh = self.backend.init_state(1, embedding, self.model.initial_pose())
         self._state = fresh if self._state is None else concat_rows(self._state, fresh, self._batch_dims())
-        self._embeddings = torch.cat([self._embeddings, embedding.reshape(1, -1)])
+        self._embeddings = np.concatenate([self._embeddings, embedding.reshape(1, -1)])
         self._lanes[name] = _Lane(generator, deque())
 
     def remove(self, name: str) -> StreamingGenerator:
@@ -160,9 +176,7 @@ class BatchedGenerator:
         if len(self._lanes) == 1:
             self._state = fresh
             return
-        dims = self._batch_dims()
-        index = torch.as_tensor([row], dtype=torch.long)
-        _zip_leaves(lambda d, a, b: a.index_copy_(d, index, b), dims, self._state, fresh)  # in place, row only
+        set_rows(self._state, [row], fresh, self._batch_dims())
 
     def push(self, name: str, samples: np.ndarray) -> int:
         """Feed stream `name` 16 kHz mono samples (feature extraction only); returns how many frames it queued."""
@@ -198,14 +212,13 @@ class BatchedGenerator:
                 if embedding is not None:
                     self._embeddings[row] = embedding
                     restyle = True
-        feats = torch.stack([lane.pending[0][1] if lane.pending else self._silence() for lane in lanes])
-        with torch.no_grad():
-            if restyle:
-                self.backend.restyle(self._state, self._embeddings)
-            before = self._state.clone() if missing else None
-            y, _ = self.backend.step(feats, self._state)
-            if missing:
-                hold_rows(self._state, before, missing, self._dims)
+        feats = np.stack([lane.pending[0][1] if lane.pending else self._silence() for lane in lanes])
+        if restyle:
+            self.backend.restyle(self._state, self._embeddings)
+        before = self._state.clone() if missing else None
+        y, _ = self.backend.step(feats, self._state)
+        if missing:
+            hold_rows(self._state, before, missing, self._dims)
         rows = [row for row, lane in enumerate(lanes) if lane.pending]
         frames = [lanes[row].pending.popleft() for row in rows]
         outputs = y if len(rows) == len(lanes) else y[rows]  # indexing by a list copies: only when some are held
@@ -223,16 +236,16 @@ class BatchedGenerator:
     def _batch_dims(self) -> Any:
         """The batch dimension of every state tensor (found once, when a second stream joins)."""
         if self._dims is None:
-            y0, probe = self.model.initial_pose(), self._embeddings.new_zeros(self._embeddings.shape[1])
+            y0, probe = self.model.initial_pose(), np.zeros(self._embeddings.shape[1], np.float32)
             one, two = self.backend.init_state(1, probe, y0), self.backend.init_state(2, probe, y0)
             if not isinstance(one, StreamState):
                 raise GesturecastError("batched streams need the numpy or torch backend, not onnx")
             self._dims = batch_dims(one, two)
         return self._dims
 
-    def _silence(self) -> torch.Tensor:
+    def _silence(self) -> np.ndarray:
         """A placeholder feature row for a held stream (its result is discarded)."""
-        return torch.zeros(self.model.model.speech_encoder.in_dim)
+        return np.zeros(self.model.numpy_model.in_dim, np.float32)
 
     def _lane(self, name: str) -> _Lane:
         """The lane of `name`, or a GesturecastError naming the running streams."""

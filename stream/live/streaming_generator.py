@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
@@ -33,7 +32,7 @@ from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
 from gesturecast.model.geometry.units import metres_per_unit
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.nets.choices import prior_latent
+from gesturecast.model.nets.choice_noise import prior_latent
 from gesturecast.stream.live.energy import EnergyRamp, EnergyScaler
 from gesturecast.stream.live.listening import ListeningLayer
 from gesturecast.stream.live.root_modes import ANCHOR_RADIUS_M as ANCHOR_RADIUS_M
@@ -68,7 +67,7 @@ class Pose:
 
 
 def decode_streams(
-    generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: torch.Tensor, levels: Sequence[float]
+    generators: Sequence[StreamingGenerator], indices: Sequence[int], outputs: np.ndarray, levels: Sequence[float]
 ) -> list[Pose]:
     """The Poses of one frame of several streams of one model from their normalised outputs (B, D),
     decoded in one batch (`StreamingGenerator.decode` for each, in one go); paused streams hold."""
@@ -82,7 +81,7 @@ def decode_streams(
             active.append(k)
     if active:
         model = generators[active[0]].model
-        features = model.motion_norm.invert(outputs[active].double().numpy())
+        features = model.motion_norm.invert(np.asarray(outputs, dtype=np.float64)[active])
         streams = [generators[k] for k in active]
         for row, generator in enumerate(streams):
             generator.apply_listening(features[row])
@@ -110,7 +109,7 @@ def decode_streams(
 
 def listen_many(
     generators: Sequence[StreamingGenerator], chunks: Sequence[np.ndarray]
-) -> list[tuple[int, torch.Tensor, np.ndarray]]:
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """`StreamingGenerator.listen` of one chunk for each of several streams of one model, with one FFT and one
     normalisation for all of them (the per-stream audio work of many avatars in one process)."""
     if not generators:
@@ -127,7 +126,7 @@ def listen_many(
     frames = push_many([g._speech for g in generators], mono)
     counts = [f.shape[0] for f in frames]
     levels = [g._levels(chunk, first, n) for g, chunk, first, n in zip(generators, mono, firsts, counts)]
-    feats = generators[0].model.audio_features(np.concatenate(frames)).split(counts)
+    feats = np.split(generators[0].model.audio_features(np.concatenate(frames)), np.cumsum(counts)[:-1])
     return list(zip(firsts, feats, levels))
 
 
@@ -140,8 +139,8 @@ def _read_only(*arrays: np.ndarray) -> None:
 class StreamingGenerator:
     """One live stream of poses from audio with a style; `push` audio as it arrives, get poses back.
 
-    The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets torch's
-    intra-op and numpy's BLAS threads for the process (one is best for latency: docs/design.md, "Performance").
+    The style starts at its mu, or at a sample (seeded, `temperature` > 0). `threads` sets numpy's BLAS threads (and
+    torch's, once in use) for the process (one is best for latency: docs/design.md, "Performance").
     `backend` steps the networks (default: the numpy fp32 step; see `make_step_backend`). `energy` scales the
     joints' motion about the rest pose (energy.py; 1: as generated). `listening` adds seeded nods and a weight shift
     after a long silence (listening.py; False: the model's output as is). Deterministic for given inputs.
@@ -183,8 +182,8 @@ class StreamingGenerator:
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self._choices = model.choice_schedule(seed)
-        self._prior_style: torch.Tensor | None = None  # the embedding whose choice prior `_prior` holds
-        self._prior: tuple[torch.Tensor, torch.Tensor] = (torch.zeros(0), torch.zeros(0))
+        self._prior_style: np.ndarray | None = None  # the embedding whose choice prior `_prior` holds
+        self._prior: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
         self._energy_scaler = EnergyScaler(
@@ -202,7 +201,7 @@ class StreamingGenerator:
         if self._choices is not None:
             self._choices.reset()
         self._state = self.backend.init_state(1, self._condition(self._initial_embedding), self.model.initial_pose())
-        self._embedding = self._initial_embedding.clone()
+        self._embedding = self._initial_embedding.copy()
         self._fade_from = self._fade_to = self._embedding
         self._fade_pos = self._fade_len = 0
         self._style, self._blend = self._initial_style, ()
@@ -226,8 +225,8 @@ class StreamingGenerator:
         self._root_mode.reset()
         self._hold.reset()
         self._wrists.reset()
-        if not (torch.isfinite(self._embedding).all() and torch.isfinite(self._fade_to).all()):
-            self._embedding = self._initial_embedding.clone()
+        if not (np.isfinite(self._embedding).all() and np.isfinite(self._fade_to).all()):
+            self._embedding = self._initial_embedding.copy()
             self._fade_from = self._fade_to = self._embedding
             self._fade_pos = self._fade_len = 0
             self._style, self._blend, self._label = self._initial_style, (), self._initial_style
@@ -235,27 +234,25 @@ class StreamingGenerator:
         self._last = last if last is not None else self._rest_pose()
 
     @property
-    def current_embedding(self) -> torch.Tensor:
+    def current_embedding(self) -> np.ndarray:
         """The style embedding (64,) the generator's FiLM was last computed from (a copy)."""
-        return self._embedding.clone()
+        return self._embedding.copy()
 
     @property
-    def current_condition(self) -> torch.Tensor:
+    def current_condition(self) -> np.ndarray:
         """What the generator's FiLM was last computed from: the style embedding followed by this frame's choice
-        latent when the model has one (a new tensor)."""
+        latent when the model has one (a new array)."""
         return self._condition(self._embedding)
 
-    def _condition(self, embedding: torch.Tensor) -> torch.Tensor:
+    def _condition(self, embedding: np.ndarray) -> np.ndarray:
         """`embedding` with the current choice latent appended (its seeded noise through the style's prior,
         model/nets/choices.py), or a copy of it alone."""
         if self._choices is None:
-            return embedding.clone()
+            return embedding.copy()
         if self._prior_style is not embedding:  # the prior's MLP once per style embedding, not per new choice
-            with torch.no_grad():
-                self._prior = self.model.inference_model.choice_prior_of(embedding)
+            self._prior = self.model.numpy_model.choice_prior_of(embedding)
             self._prior_style = embedding
-        noise = torch.from_numpy(self._choices.noise).to(embedding.dtype)
-        return torch.cat([embedding, prior_latent(*self._prior, noise)])
+        return np.concatenate([embedding, prior_latent(*self._prior, self._choices.noise)]).astype(np.float32)
 
     @property
     def paused(self) -> bool:
@@ -331,16 +328,15 @@ class StreamingGenerator:
         """Feed 16 kHz mono float samples (any length); returns the poses that became complete."""
         first, feats, levels = self.listen(samples)
         poses = []
-        with torch.no_grad():
-            for offset in range(feats.shape[0]):
-                embedding = self.advance_style()
-                if embedding is not None:
-                    self.backend.restyle(self._state, embedding)
-                y, _ = self.backend.step(feats[offset : offset + 1], self._state)
-                poses.append(self.decode(first + offset, y[0], float(levels[offset])))
+        for offset in range(feats.shape[0]):
+            embedding = self.advance_style()
+            if embedding is not None:
+                self.backend.restyle(self._state, embedding)
+            y, _ = self.backend.step(feats[offset : offset + 1], self._state)
+            poses.append(self.decode(first + offset, y[0], float(levels[offset])))
         return poses
 
-    def listen(self, samples: np.ndarray) -> tuple[int, torch.Tensor, np.ndarray]:
+    def listen(self, samples: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
         """The audio half of `push` (no network step): samples -> (index of the first new frame, its
         normalised audio features (n, 81), the frames' audio levels (n,)). A batched caller steps them."""
         return listen_many([self], [samples])[0]
@@ -363,7 +359,7 @@ class StreamingGenerator:
             self._tail[-chunk.shape[0] :] = chunk
         self._received += chunk.shape[0]
 
-    def _fade(self, target: torch.Tensor, frames: int | None) -> None:
+    def _fade(self, target: np.ndarray, frames: int | None) -> None:
         """Start a linear crossfade from the current embedding to `target`."""
         frames = self.crossfade_frames if frames is None else frames
         if frames < 0:
@@ -371,7 +367,7 @@ class StreamingGenerator:
         self._fade_from, self._fade_to = self._embedding, target
         self._fade_pos, self._fade_len = 0, max(frames, 1)
 
-    def advance_style(self) -> torch.Tensor | None:
+    def advance_style(self) -> np.ndarray | None:
         """One crossfade step of the style and one frame of the choice latent, before each frame's network step:
         the condition to restyle the network with (`current_condition`), or None when neither changed (then the
         cached FiLM is used as is)."""
@@ -383,7 +379,7 @@ class StreamingGenerator:
             self._embedding = self._fade_to
         else:
             weight = self._fade_pos / self._fade_len
-            self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to
+            self._embedding = ((1.0 - weight) * self._fade_from + weight * self._fade_to).astype(np.float32)
         return self.current_condition
 
     def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -438,9 +434,9 @@ class StreamingGenerator:
 
     def _rest_features(self) -> np.ndarray:
         """The model's rest pose as raw (denormalised) pose features (D,), a new array."""
-        return self.model.motion_norm.invert(self.model.initial_pose().double().numpy())
+        return self.model.motion_norm.invert(self.model.initial_pose().astype(np.float64))
 
-    def decode(self, index: int, y: torch.Tensor, level: float) -> Pose:
+    def decode(self, index: int, y: np.ndarray, level: float) -> Pose:
         """The Pose of frame `index` from the model's normalised output y (D,) (advancing the root), or
         the held pose when paused. Called once per frame, in order, by whoever stepped the network."""
         return decode_streams([self], [index], y[None], [level])[0]

@@ -7,7 +7,6 @@ import time
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.features.speech_features import SpeechFeatureConfig
 from gesturecast.model.inference.backends import StepBackend
@@ -28,21 +27,20 @@ BATCHES = (1, 2, 4, 8, 16, 24, 32, 48, 64, 100, 128)
 def batched_costs(model: PretrainedModel, backend: StepBackend, settings: BenchSettings) -> dict[str, Any]:
     """p50/p99 of one batched model step (speech encoder + generator) for each B in BATCHES."""
     embedding = model.style_embedding(next(iter(model.styles)))
-    generator = torch.Generator().manual_seed(0)
+    rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
-    with torch.no_grad():
-        for batch in BATCHES:
-            state = backend.init_state(batch, embedding, model.initial_pose())
-            frames = torch.randn(64, batch, model.model.speech_encoder.in_dim, generator=generator)
-            for i in range(3):
-                backend.step(frames[i], state)
-            timings: list[float] = []
-            deadline = time.perf_counter() + settings.batch_seconds
-            while len(timings) < settings.batch_min_iterations or time.perf_counter() < deadline:
-                start = time.perf_counter()
-                backend.step(frames[len(timings) % 64], state)
-                timings.append(time.perf_counter() - start)
-            out[str(batch)] = percentiles(timings)
+    for batch in BATCHES:
+        state = backend.init_state(batch, embedding, model.initial_pose())
+        frames = rng.standard_normal((64, batch, model.numpy_model.in_dim)).astype(np.float32)
+        for i in range(3):
+            backend.step(frames[i], state)
+        timings: list[float] = []
+        deadline = time.perf_counter() + settings.batch_seconds
+        while len(timings) < settings.batch_min_iterations or time.perf_counter() < deadline:
+            start = time.perf_counter()
+            backend.step(frames[len(timings) % 64], state)
+            timings.append(time.perf_counter() - start)
+        out[str(batch)] = percentiles(timings)
     return out
 
 
@@ -54,7 +52,7 @@ def batched_decode_costs(model: PretrainedModel, settings: BenchSettings) -> dic
     style = next(iter(model.styles))
     for batch in BATCHES:
         generators = [StreamingGenerator(model, style, root_mode="free") for _ in range(batch)]
-        outputs = torch.from_numpy(rng.standard_normal((8, batch, model.layout.dim)).astype(np.float32))
+        outputs = rng.standard_normal((8, batch, model.layout.dim)).astype(np.float32)
         timings: list[float] = []
         deadline = time.perf_counter() + settings.batch_seconds / 4
         while len(timings) < settings.batch_min_iterations or time.perf_counter() < deadline:
@@ -87,16 +85,15 @@ def avatar_frame_costs(model: PretrainedModel, backend: StepBackend, settings: B
                 runner.add(f"avatar{i}", lane)
                 rigs[f"avatar{i}"] = FrameRig(model, lane, sink, retargeter)
             timings = []
-            with torch.no_grad():
-                for chunk in chunks:
-                    start = time.perf_counter()
-                    runner.push_many({name: chunk for name in runner.names})
-                    poses = runner.step()
-                    frames = fill_many([rigs[name].engine for name in poses], list(poses.values()))
-                    for name, frame in zip(poses, frames):
-                        rigs[name].send(frame)
-                    timings.append(time.perf_counter() - start)
-                    sink.drain()
+            for chunk in chunks:
+                start = time.perf_counter()
+                runner.push_many({name: chunk for name in runner.names})
+                poses = runner.step()
+                frames = fill_many([rigs[name].engine for name in poses], list(poses.values()))
+                for name, frame in zip(poses, frames):
+                    rigs[name].send(frame)
+                timings.append(time.perf_counter() - start)
+                sink.drain()
             for rig in rigs.values():
                 rig.close()
             out[str(batch)] = percentiles(timings[settings.avatar_warmup :])

@@ -7,13 +7,12 @@ import time
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures
 from gesturecast.model.inference.backends import StepBackend
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.stream.live.batched import BatchedGenerator
 from gesturecast.stream.live.engine import fill_many
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
@@ -39,41 +38,41 @@ def component_costs(
     speech = StreamingSpeechFeatures(SpeechFeatureConfig(fps=int(model.fps)))
     embedding = model.style_embedding(next(iter(model.styles)))
     state = backend.init_state(1, embedding, model.initial_pose())
-    split = isinstance(backend, GestureModel)
-    numpy_split = isinstance(backend, NumpyStepModel)
     decoder = StreamingGenerator(model, next(iter(model.styles)), root_mode="free", backend=backend)
     timings: dict[str, list[float]] = {name: [] for name in COMPONENTS}
-    with torch.no_grad():
-        for index, chunk in enumerate(chunks):
-            start = time.perf_counter()
-            feats = model.audio_features(speech.push(chunk))
-            now = _clock(timings, "audio_features", start)
-            step_start = now
-            if split:
-                embedded, _ = backend.speech_encoder.step(feats, state.speech)
+    for index, chunk in enumerate(chunks):
+        start = time.perf_counter()
+        feats = model.audio_features(speech.push(chunk))
+        now = _clock(timings, "audio_features", start)
+        step_start = now
+        if isinstance(backend, TorchStepBackend):
+            import torch
+
+            with torch.no_grad():
+                embedded, _ = backend.model.speech_encoder.step(torch.from_numpy(feats), state.speech)
                 now = _clock(timings, "speech_encoder", now)
-                y, _ = backend.generator.step(embedded, state.generator)
+                y = backend.model.generator.step(embedded, state.generator)[0].numpy()
                 now = _clock(timings, "generator", now)
-            elif numpy_split:
-                embedded = backend.speech_step(feats.numpy(), state)
-                now = _clock(timings, "speech_encoder", now)
-                y = torch.from_numpy(backend.generator_step(embedded, state.generator))
-                now = _clock(timings, "generator", now)
-            else:
-                y, _ = backend.step(feats, state)
-            now = _clock(timings, "model_step", step_start)
-            pose = decoder.decode(index, y[0], 0.0)
-            now = _clock(timings, "decode", now)
-            if rig.engine.face is not None:  # the face of this frame; fill below then only copies it
-                rig.engine.face.hear(chunk)
-                rig.engine.face.fill(pose.index, rig.engine.frame.face)
-            now = _clock(timings, "face", now)
-            frame = rig.engine.fill(pose)
-            now = _clock(timings, "retarget", now)
-            for publisher in rig.publishers:
-                publisher.publish(frame)
-            _clock(timings, "publish", now)
-            rig.sink.drain()
+        elif isinstance(backend, NumpyStepModel):
+            embedded = backend.speech_step(feats, state)
+            now = _clock(timings, "speech_encoder", now)
+            y = backend.generator_step(embedded, state.generator)
+            now = _clock(timings, "generator", now)
+        else:
+            y, _ = backend.step(feats, state)
+        now = _clock(timings, "model_step", step_start)
+        pose = decoder.decode(index, y[0], 0.0)
+        now = _clock(timings, "decode", now)
+        if rig.engine.face is not None:  # the face of this frame; fill below then only copies it
+            rig.engine.face.hear(chunk)
+            rig.engine.face.fill(pose.index, rig.engine.frame.face)
+        now = _clock(timings, "face", now)
+        frame = rig.engine.fill(pose)
+        now = _clock(timings, "retarget", now)
+        for publisher in rig.publishers:
+            publisher.publish(frame)
+        _clock(timings, "publish", now)
+        rig.sink.drain()
     if not rig.retargets:
         timings["retarget"] = []
     if rig.engine.face is None:

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from gesturecast.model.features.motion_features import Normalizer, motion_to_features
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, samples_needed
@@ -16,7 +15,6 @@ from gesturecast.model.geometry.skeleton import Motion, Skeleton, drop_joints_ma
 from gesturecast.model.inference.pretrained import DEFAULT_MODEL, default_model_path
 from gesturecast.model.nets.checkpoint import save_checkpoint
 from gesturecast.model.nets.config import load_config
-from gesturecast.model.nets.networks import GestureModel
 
 RANDOM_STYLE = "random"
 
@@ -43,6 +41,10 @@ def random_checkpoint_content(config: str, seed: int = 0, full_skeleton: Skeleto
     """A loadable checkpoint of `config` (small, paper or a TOML) with random weights on `full_skeleton` (default
     the humanoid) less the config's dropped joints; motion statistics centred on its rest pose, so decoded poses
     stay plausible."""
+    import torch
+
+    from gesturecast.model.nets.networks import GestureModel
+
     cfg = load_config(config)
     full = humanoid_skeleton() if full_skeleton is None else full_skeleton
     rest = drop_joints_matching(

@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 
 def read_bandwidth_gb_s(megabytes: int = 128, repeats: int = 7) -> float:
@@ -35,6 +34,8 @@ def cpu_name() -> str:
 
 def library_versions() -> dict[str, str]:
     """Versions of the libraries that set the figures."""
+    import torch
+
     versions = {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__}
     try:
         import onnxruntime

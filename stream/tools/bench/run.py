@@ -104,7 +104,7 @@ def run_bench(spec: str, settings: BenchSettings, progress: Callable[[str], None
                 frames = avatar_frame_costs(model, backends[name], settings)
                 report["avatars"][name] = {"frames": frames, "streams_at_30fps": streams_at_30fps(frames)}
         progress("offline generation")
-        int8_model = dataclasses.replace(model, model=backends["int8"])
+        int8_model = dataclasses.replace(model, networks=backends["int8"].model)
         report["offline"] = {
             "fp32": offline_throughput(model, settings.offline_seconds),
             "int8": offline_throughput(int8_model, settings.offline_seconds),

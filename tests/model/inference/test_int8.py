@@ -56,7 +56,7 @@ def _root_space_positions(model: PretrainedModel, features: np.ndarray) -> np.nd
 def test_int8_offline_stays_within_the_bound_over_60s(model, speech):
     embedding = model.style_embedding(next(iter(model.styles)))
     fp32 = generate_features(model, speech, embedding)
-    int8 = generate_features(dataclasses.replace(model, model=quantize_model(model.model)), speech, embedding)
+    int8 = generate_features(dataclasses.replace(model, networks=quantize_model(model.model)), speech, embedding)
     assert fp32.shape == int8.shape and fp32.shape[0] >= 1800  # 60 s at 30 fps
     error = np.linalg.norm(_root_space_positions(model, fp32) - _root_space_positions(model, int8), axis=-1)
     assert error.mean() < INT8_MAE_CM
@@ -82,17 +82,16 @@ def test_int8_streaming_matches_fp32_streaming(model, speech):
 
 def test_int8_batched_step_is_close_per_stream(model):
     """Batched int8 quantises activations per batch, so rows influence each other slightly: still close."""
-    quantized = quantize_model(model.model)
-    torch.manual_seed(0)
-    frames = torch.randn(30, 3, 81)
+    quantized = make_step_backend(model, "torch", "int8")
+    frames = np.random.default_rng(0).standard_normal((30, 3, 81)).astype(np.float32)
     embedding = model.style_embedding(next(iter(model.styles)))
-    with torch.no_grad():
-        batch = quantized.init_state(3, embedding, model.initial_pose())
-        singles = [quantized.init_state(1, embedding, model.initial_pose()) for _ in range(3)]
-        for frame in frames:
-            together, _ = quantized.step(frame, batch)
-            alone = torch.cat([quantized.step(frame[i : i + 1], singles[i])[0] for i in range(3)])
-    torch.testing.assert_close(together, alone, atol=0.05, rtol=0.0)
+    batch = quantized.init_state(3, embedding, model.initial_pose())
+    singles = [quantized.init_state(1, embedding, model.initial_pose()) for _ in range(3)]
+    for frame in frames:
+        together, _ = quantized.step(frame, batch)
+        alone = np.concatenate([quantized.step(frame[i : i + 1], singles[i])[0] for i in range(3)])
+    np.testing.assert_allclose(together, alone, atol=0.05, rtol=0.0)
+    assert not np.array_equal(together[0], together[1])
 
 
 def test_unknown_backend_or_precision_is_a_clear_error(model):
@@ -102,7 +101,7 @@ def test_unknown_backend_or_precision_is_a_clear_error(model):
         make_step_backend(model, "tensorrt")
     with pytest.raises(GesturecastError, match="int8 runs on the torch backend"):
         make_step_backend(model, "numpy", "int8")
-    assert is_quantized(make_step_backend(model, None, "int8"))  # int8 alone picks the torch backend
+    assert is_quantized(make_step_backend(model, None, "int8").model)  # int8 alone picks the torch backend
 
 
 @pytest.mark.parametrize("flags", [["--precision", "int8"], ["--backend", "torch"]])

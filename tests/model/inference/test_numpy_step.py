@@ -1,5 +1,4 @@
-"""The packed fp32 inference copy (pre-transposed generator weights) and the numpy step against the original
-networks."""
+"""The numpy live model (frame step, FiLM, choice prior) against the torch networks it mirrors."""
 
 from __future__ import annotations
 
@@ -9,22 +8,14 @@ import numpy as np
 import pytest
 import torch
 from threadpoolctl import threadpool_info
-from torch import nn
 
+from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.features.motion_decoding import features_to_world
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features
-from gesturecast.model.inference.int8 import is_quantized, quantize_model
-from gesturecast.model.inference.numpy_step import (
-    ROWWISE_MAX_ROWS,
-    ROWWISE_MIN_WEIGHTS,
-    NumpyStepModel,
-    PackedGRUCell,
-    PackedLinear,
-    pack_model,
-    product,
-)
+from gesturecast.model.inference.numpy_step import ROWWISE_MAX_ROWS, ROWWISE_MIN_WEIGHTS, NumpyStepModel, product
 from gesturecast.model.inference.pretrained import PretrainedModel, default_model_path
+from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
 from helpers.data import real_speech
@@ -36,7 +27,8 @@ POSE_DIM = 48
 def model() -> GestureModel:
     torch.set_num_threads(1)
     torch.manual_seed(3)
-    return GestureModel(load_config("default"), POSE_DIM).eval()  # the small size with the choice latent
+    cfg = load_config("default")  # the small size with the choice latent, and a learned prior of it
+    return _randomised(GestureModel(cfg, POSE_DIM).eval())
 
 
 @pytest.fixture(scope="module")
@@ -45,37 +37,22 @@ def wide_model() -> GestureModel:
     torch.manual_seed(4)
     cfg = load_config("small")
     cfg = dataclasses.replace(cfg, generator=dataclasses.replace(cfg.generator, gru_size=512))
-    return GestureModel(cfg, POSE_DIM).eval()
+    return _randomised(GestureModel(cfg, POSE_DIM).eval())
 
 
-def test_packed_cell_is_the_gru_cell_math() -> None:
-    torch.manual_seed(0)
-    cell = nn.GRUCell(40, 32)
-    x, h = torch.randn(5, 40), torch.randn(5, 32)
-    torch.testing.assert_close(PackedGRUCell(cell)(x, h), cell(x, h), rtol=0, atol=2e-6)
-    linear = nn.Linear(32, 7)
-    torch.testing.assert_close(PackedLinear(linear)(h), linear(h), rtol=0, atol=2e-6)
+def _randomised(model: GestureModel) -> GestureModel:
+    """`model` with its choice prior's zero-initialised head made random, so that the prior is tested too."""
+    if model.choice_prior is not None:
+        with torch.no_grad():
+            model.choice_prior.head.weight.normal_(0.0, 0.3)
+            model.choice_prior.head.bias.normal_(0.0, 0.3)
+    return model
 
 
-def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel) -> None:
-    packed = pack_model(model)
-    assert all(type(c) is PackedGRUCell for c in packed.generator.cells) and type(packed.generator.out) is PackedLinear
-    assert all(type(c) is nn.GRUCell for c in model.generator.cells)  # the original is untouched
-    frames = torch.randn(2, 300, model.speech_encoder.in_dim)
-    style, y0 = torch.randn(2, model.cfg.style_encoder.latent_dim), torch.zeros(POSE_DIM)
-    with torch.no_grad():
-        reference = model.generate(frames, style, y0)
-        state = packed.init_state(2, style, y0)
-        stepped = torch.stack([packed.step(frames[:, t], state)[0] for t in range(300)], dim=1)
-        offline = packed.generate(frames, style, y0)
-    torch.testing.assert_close(stepped, offline, rtol=0, atol=1e-6)
-    assert (stepped - reference).abs().max().item() < 1e-4  # autoregressive over 300 frames: float32 rounding only
-
-
-def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -> None:
-    packed = pack_model(quantize_model(model))
-    assert is_quantized(packed.generator)
-    assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
+def _numpy(model: GestureModel) -> NumpyStepModel:
+    """The numpy twin of `model`, from its weights as a checkpoint gives them (numpy arrays)."""
+    weights = {name: value.detach().numpy().copy() for name, value in model.state_dict().items()}
+    return NumpyStepModel(weights, model.cfg, model.pose_dim)
 
 
 def _leaves(state) -> list[torch.Tensor]:
@@ -108,43 +85,53 @@ def test_numpy_step_is_the_torch_step_over_300_frames_with_a_restyle(
     model_name: str, request: pytest.FixtureRequest
 ) -> None:
     model = request.getfixturevalue(model_name)
-    packed = pack_model(model)
-    numpy_model = NumpyStepModel(packed)
-    frames = torch.randn(300, 3, model.speech_encoder.in_dim)
-    styles = torch.randn(2, 3, model.cfg.style_encoder.latent_dim)
-    y0 = torch.randn(POSE_DIM)
+    numpy_model = _numpy(model)
+    rng = np.random.default_rng(0)
+    frames = rng.standard_normal((300, 3, model.speech_encoder.in_dim)).astype(np.float32)
+    styles = rng.standard_normal((2, 3, model.generator.cond_dim)).astype(np.float32)  # full conditions
+    y0 = rng.standard_normal(POSE_DIM).astype(np.float32)
     with torch.no_grad():
-        torch_state, numpy_state = packed.init_state(3, styles[0], y0), numpy_model.init_state(3, styles[0], y0)
+        torch_state = model.init_state(3, torch.from_numpy(styles[0]), torch.from_numpy(y0))
+        numpy_state = numpy_model.init_state(3, styles[0], y0)
         for t in range(300):
             if t == 150:  # a style switch mid-stream: the cached FiLM changes, the motion state stays
-                packed.restyle(torch_state, styles[1])
+                model.restyle(torch_state, torch.from_numpy(styles[1]))
                 numpy_model.restyle(numpy_state, styles[1])
-            expected, _ = packed.step(frames[t], torch_state)
+            expected, _ = model.step(torch.from_numpy(frames[t]), torch_state)
             got, _ = numpy_model.step(frames[t], numpy_state)
-            assert got.dtype == torch.float32 and got.shape == (3, POSE_DIM)
-            torch.testing.assert_close(got, expected, rtol=0, atol=1e-5)
+            assert isinstance(got, np.ndarray) and got.dtype == np.float32 and got.shape == (3, POSE_DIM)
+            np.testing.assert_allclose(got, expected.numpy(), rtol=0, atol=1e-5)
     for a, b in zip(_leaves(numpy_state), _leaves(torch_state)):
-        torch.testing.assert_close(a, b, rtol=0, atol=1e-5)
+        assert isinstance(a, np.ndarray)
+        np.testing.assert_allclose(a, b.numpy(), rtol=0, atol=1e-5)
     assert numpy_state.speech.conv_2.pos == torch_state.speech.conv_2.pos
-    assert not torch.equal(frames[0], frames[1])  # the rows differ, so a mixed-up row would fail above
+    assert not np.array_equal(frames[0, 0], frames[0, 1])  # the rows differ, so a mixed-up row would fail above
 
 
-def test_numpy_step_runs_on_a_state_made_with_autograd_on(model: GestureModel) -> None:
-    """init_state and restyle outside torch.no_grad (as a caller may) must not leave tensors numpy cannot read."""
-    numpy_model = NumpyStepModel(pack_model(model))
-    state = numpy_model.init_state(1, torch.randn(model.cfg.style_encoder.latent_dim), torch.zeros(POSE_DIM))
-    numpy_model.restyle(state, torch.randn(model.cfg.style_encoder.latent_dim))
-    assert not state.generator.gamma.requires_grad
-    y, _ = numpy_model.step(torch.randn(1, model.speech_encoder.in_dim), state)
-    assert y.shape == (1, POSE_DIM) and torch.isfinite(y).all()
+def test_numpy_film_and_choice_prior_are_the_torch_ones(model: GestureModel) -> None:
+    numpy_model = _numpy(model)
+    rng = np.random.default_rng(1)
+    style = rng.standard_normal((4, model.cfg.style_encoder.latent_dim)).astype(np.float32)
+    with torch.no_grad():
+        mean, scale = model.choice_prior_of(torch.from_numpy(style))
+        gamma, beta = model.generator.film_params(torch.from_numpy(style))  # a style alone: zero choice appended
+    got_mean, got_scale = numpy_model.choice_prior_of(style)
+    np.testing.assert_allclose(got_mean, mean.numpy(), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got_scale, scale.numpy(), rtol=1e-6, atol=1e-6)
+    assert np.ptp(got_mean) > 0.1 and np.ptp(got_scale) > 0.1  # a fitted-looking prior, not N(0, I)
+    got_gamma, got_beta = numpy_model.film_params(numpy_model.condition(style))
+    np.testing.assert_allclose(got_gamma, gamma.numpy(), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got_beta, beta.numpy(), rtol=0, atol=1e-6)
 
 
-def test_numpy_step_shares_the_packed_weights_and_needs_them(model: GestureModel) -> None:
-    packed = pack_model(model)
-    numpy_model = NumpyStepModel(packed)
-    assert np.shares_memory(numpy_model.cells[0][0], packed.generator.cells[0].weight_ih_t.numpy())
-    with pytest.raises(TypeError, match="packed"):
-        NumpyStepModel(model)
+def test_numpy_model_names_a_weight_that_does_not_fit(model: GestureModel) -> None:
+    weights = {name: value.detach().numpy() for name, value in model.state_dict().items()}
+    weights["generator.out.weight"] = weights["generator.out.weight"][:, :-1]
+    with pytest.raises(GesturecastError, match=r"generator.out.weight is \[48, 255\] in the file, \[48, 256\]"):
+        NumpyStepModel(weights, model.cfg, POSE_DIM)
+    del weights["generator.out.weight"]
+    with pytest.raises(GesturecastError, match="generator.out.weight is missing"):
+        NumpyStepModel(weights, model.cfg, POSE_DIM)
 
 
 def test_set_threads_limits_numpy_blas_too() -> None:
@@ -168,11 +155,10 @@ def test_numpy_step_stays_within_float_rounding_of_torch_over_60s_of_real_speech
     assert feats.shape[0] >= 1800
     embedding = model.style_embedding(next(iter(model.styles)))
     positions = []
-    for backend in (model.inference_model, model.numpy_model):
+    for backend in (TorchStepBackend(model.inference_model), model.numpy_model):
         state = backend.init_state(1, embedding, model.initial_pose())
-        with torch.no_grad():
-            steps = torch.cat([backend.step(feats[t : t + 1], state)[0] for t in range(feats.shape[0])])
-        features = model.motion_norm.invert(steps.double().numpy())
+        steps = np.concatenate([backend.step(feats[t : t + 1], state)[0] for t in range(feats.shape[0])])
+        features = model.motion_norm.invert(steps.astype(np.float64))
         positions.append(features_to_world(features, model.layout, model.skeleton, model.fps)[1])
     error = np.linalg.norm(positions[0] - positions[1], axis=-1)
     assert error.max() < 1e-2

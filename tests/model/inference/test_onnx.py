@@ -23,6 +23,7 @@ from gesturecast.model.inference.backends import make_step_backend  # noqa: E402
 from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
 from gesturecast.model.inference.onnx_runtime import OnnxStepBackend  # noqa: E402
 from gesturecast.model.inference.pretrained import PretrainedModel  # noqa: E402
+from gesturecast.model.inference.torch_step import TorchStepBackend  # noqa: E402
 from gesturecast.stream.cli import main  # noqa: E402
 from gesturecast.stream.tools.bench.batching import BATCHES  # noqa: E402
 from gesturecast.stream.tools.bench.frame_costs import COMPONENTS  # noqa: E402
@@ -80,15 +81,14 @@ def test_onnx_step_matches_the_torch_step_over_300_frames(exported, model, speec
     feats = model.audio_features(speech_features(speech[: 11 * 16000], SpeechFeatureConfig(fps=int(model.fps))))[:300]
     assert feats.shape[0] == 300
     embedding = model.style_embedding(next(iter(model.styles)))
-    backend = OnnxStepBackend(exported)
+    backend, reference = OnnxStepBackend(exported), TorchStepBackend(model.model)
     onnx_state = backend.init_state(1, embedding, model.initial_pose())
-    torch_state = model.model.init_state(1, embedding, model.initial_pose())
+    torch_state = reference.init_state(1, embedding, model.initial_pose())
     worst = 0.0
-    with torch.no_grad():
-        for t in range(300):
-            got, _ = backend.step(feats[t : t + 1], onnx_state)
-            want, _ = model.model.step(feats[t : t + 1], torch_state)
-            worst = max(worst, float((got - want).abs().max()))
+    for t in range(300):
+        got, _ = backend.step(feats[t : t + 1], onnx_state)
+        want, _ = reference.step(feats[t : t + 1], torch_state)
+        worst = max(worst, float(np.abs(got - want).max()))
     assert worst <= STEP_PARITY
     hidden = torch_state.generator.hidden.numpy()
     np.testing.assert_allclose(onnx_state.feeds["hidden"], hidden, atol=STEP_PARITY)
@@ -97,16 +97,16 @@ def test_onnx_step_matches_the_torch_step_over_300_frames(exported, model, speec
 
 def test_batched_onnx_rows_are_independent_streams(exported, model):
     backend = OnnxStepBackend(exported)
-    torch.manual_seed(1)
-    styles = torch.randn(3, 64)
-    frames = torch.randn(20, 3, 81)
+    rng = np.random.default_rng(1)
+    styles = rng.standard_normal((3, 64)).astype(np.float32)
+    frames = rng.standard_normal((20, 3, 81)).astype(np.float32)
     batch = backend.init_state(3, styles, model.initial_pose())
     single = backend.init_state(1, styles[1], model.initial_pose())
     for frame in frames:
         together, _ = backend.step(frame, batch)
         alone, _ = backend.step(frame[1:2], single)
-    torch.testing.assert_close(together[1:2], alone, atol=1e-5, rtol=0.0)
-    assert not torch.allclose(together[0], together[1])
+    np.testing.assert_allclose(together[1:2], alone, atol=1e-5, rtol=0.0)
+    assert not np.allclose(together[0], together[1])
 
 
 def test_step_graph_in_torch_equals_the_ring_buffer_step(model):
@@ -115,10 +115,11 @@ def test_step_graph_in_torch_equals_the_ring_buffer_step(model):
     shapes = state_shapes(model.model, 2)
     torch.manual_seed(2)
     style = torch.randn(2, 64)
-    state = model.model.init_state(2, style, model.initial_pose())
+    rest = torch.from_numpy(model.initial_pose())
+    state = model.model.init_state(2, style, rest)
     inputs = {name: torch.zeros(shape) for name, shape in shapes.items()}
     inputs["style"] = style
-    inputs["prev_pose"] = model.initial_pose().expand(2, -1).clone()  # the rest pose, as init_state starts
+    inputs["prev_pose"] = rest.expand(2, -1).clone()  # the rest pose, as init_state starts
     with torch.no_grad():
         for _ in range(40):
             inputs["audio"] = torch.randn(2, 81)
@@ -134,11 +135,10 @@ def test_onnx_stays_within_the_bound_of_torch_over_60s(exported, model, speech):
     assert feats.shape[0] >= 1800
     embedding = model.style_embedding(next(iter(model.styles)))
     outputs = {}
-    for name, backend in (("torch", model.model), ("onnx", OnnxStepBackend(exported))):
+    for name, backend in (("torch", TorchStepBackend(model.model)), ("onnx", OnnxStepBackend(exported))):
         state = backend.init_state(1, embedding, model.initial_pose())
-        with torch.no_grad():
-            steps = [backend.step(feats[t : t + 1], state)[0][0] for t in range(feats.shape[0])]
-        features = model.motion_norm.invert(torch.stack(steps).double().numpy())
+        steps = [backend.step(feats[t : t + 1], state)[0][0] for t in range(feats.shape[0])]
+        features = model.motion_norm.invert(np.stack(steps).astype(np.float64))
         outputs[name] = features_to_world(features, model.layout, model.skeleton, model.fps)[1]
     error = np.linalg.norm(outputs["torch"] - outputs["onnx"], axis=-1)
     assert error.mean() < STREAM_MAE_CM
@@ -148,11 +148,12 @@ def test_onnx_stays_within_the_bound_of_torch_over_60s(exported, model, speech):
 def test_exporting_leaves_the_torch_model_as_it_was(model):
     """torch.onnx.export re-applies the wrapper's train/eval mode to every sub-module afterwards."""
     frame = torch.randn(1, 81)
-    embedding = model.style_embedding(next(iter(model.styles)))
+    embedding = torch.from_numpy(model.style_embedding(next(iter(model.styles))))
 
     def step() -> torch.Tensor:
         with torch.no_grad():
-            return model.model.step(frame, model.model.init_state(1, embedding, model.initial_pose()))[0]
+            state = model.model.init_state(1, embedding, torch.from_numpy(model.initial_pose()))
+            return model.model.step(frame, state)[0]
 
     before = step()
     make_step_backend(model, "onnx")

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import numpy as np
 import torch
 
 from gesturecast.model.features.motion_features import motion_to_features
@@ -41,18 +42,18 @@ def test_a_clip_on_the_models_skeleton_encodes_exactly_as_before(model: Pretrain
     with torch.no_grad():
         mu, logvar = model.model.encode_style(clip[None])
     got_mu, got_logvar = model.style_distribution(str(clips["humanoid"]))
-    assert torch.equal(got_mu, mu[0]) and torch.equal(got_logvar, logvar[0])
+    assert np.array_equal(got_mu, mu[0].numpy()) and np.array_equal(got_logvar, logvar[0].numpy())
 
 
 def test_the_same_motion_on_a_mixamo_rig_encodes_to_nearly_the_same_style(model: PretrainedModel, clips: dict) -> None:
     humanoid = model.style_distribution(str(clips["humanoid"]))[0]
     mixamo = model.style_distribution(str(clips["mixamo"]))[0]
-    spread = min(float((humanoid - mu).norm()) for mu, _ in model.styles.values())  # about 1 to the nearest named style
-    assert float((humanoid - mixamo).norm()) < 1e-3 * spread
+    spread = min(float(np.linalg.norm(humanoid - mu)) for mu, _ in model.styles.values())  # about 1 to the nearest
+    assert float(np.linalg.norm(humanoid - mixamo)) < 1e-3 * spread
 
 
 def test_the_zeggs_take_as_exemplar(model: PretrainedModel, zeggs_dir: Path) -> None:
     take = zeggs_dir / "067_Speech_2_x_1_0.bvh"
     mu, logvar = model.style_distribution(str(take))
     assert style_vector_problem(mu, logvar) is None
-    assert all(not torch.equal(mu, named) for named, _ in model.styles.values())
+    assert all(not np.array_equal(mu, named) for named, _ in model.styles.values())

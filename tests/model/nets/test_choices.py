@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from gesturecast.model.core.errors import GesturecastError
-from gesturecast.model.nets.choices import ChoiceEncoder, ChoiceSchedule, blend_weight, choice_path
+from gesturecast.model.nets.choice_noise import ChoiceSchedule, blend_weight, choice_path
+from gesturecast.model.nets.choices import ChoiceEncoder
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
 

@@ -15,7 +15,7 @@ from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.inference.backends import make_step_backend
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.pretrained import PretrainedModel
-from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.avatars import AvatarRunner, parse_avatars
 from gesturecast.stream.live.batched import BatchedGenerator
@@ -263,7 +263,7 @@ def test_avatars_step_numpy_by_default_torch_on_request_and_refuse_onnx(tmp_path
         tmp_path / "avatars.toml", AVATAR.format(name="a", wav=data_dir / "speech" / "arctic_a0007.wav", port=9)
     )
     checkpoint = str(trained_run / "model.pt")
-    for backend, kind in ((None, NumpyStepModel), ("torch", GestureModel)):
+    for backend, kind in ((None, NumpyStepModel), ("torch", TorchStepBackend)):
         runner = AvatarRunner(path, model=checkpoint, fast=True, backend=backend, status=None)
         try:
             assert type(runner.batch_of("a").backend) is kind

@@ -33,7 +33,7 @@ def model() -> PretrainedModel:
 
 @pytest.fixture(scope="module")
 def rest(model: PretrainedModel) -> np.ndarray:
-    return model.motion_norm.invert(model.initial_pose().double().numpy())
+    return model.motion_norm.invert(model.initial_pose().astype(np.float64))
 
 
 @pytest.fixture(scope="module")

@@ -86,7 +86,7 @@ def test_energy_one_leaves_every_pose_as_generated(
 
 def test_energy_zero_is_the_rest_pose_and_scaling_follows_the_rotation(model: PretrainedModel) -> None:
     layout = model.layout
-    rest = model.motion_norm.invert(model.initial_pose().double().numpy())
+    rest = model.motion_norm.invert(model.initial_pose().astype(np.float64))
     scaler = EnergyScaler(layout, rest)
     moved = model.motion_norm.invert(np.random.default_rng(0).normal(0.0, 1.0, layout.dim))
     still = moved.copy()

@@ -46,8 +46,8 @@ def _poison(state: Any, dims: Any, row: int) -> None:
     """Fill batch row `row` of every floating-point tensor of a state with NaN (dims: batch_dims of the state)."""
     for field in dataclasses.fields(state):
         value, dim = getattr(state, field.name), getattr(dims, field.name, None)
-        if isinstance(value, torch.Tensor) and value.is_floating_point():
-            value.select(dim, row).fill_(math.nan)
+        if isinstance(value, np.ndarray) and value.dtype.kind == "f":
+            np.moveaxis(value, dim, 0)[row] = math.nan
         elif isinstance(value, StreamState):
             _poison(value, dim, row)
 
@@ -58,20 +58,20 @@ class NanOnce:
 
     def __init__(self, model: PretrainedModel, row: int = 0) -> None:
         self.inner, self.row, self.steps = make_step_backend(model), row, 0
-        probe, y0 = torch.zeros(model.styles["calm"][0].shape), model.initial_pose()
+        probe, y0 = np.zeros(model.styles["calm"][0].shape, np.float32), model.initial_pose()
         self.dims = batch_dims(self.inner.init_state(1, probe, y0), self.inner.init_state(2, probe, y0))
 
-    def init_state(self, batch: int, style_embedding: torch.Tensor, y0: torch.Tensor) -> Any:
+    def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> Any:
         return self.inner.init_state(batch, style_embedding, y0)
 
-    def restyle(self, state: Any, style_embedding: torch.Tensor) -> Any:
+    def restyle(self, state: Any, style_embedding: np.ndarray) -> Any:
         return self.inner.restyle(state, style_embedding)
 
-    def step(self, audio_frame: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]:
+    def step(self, audio_frame: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
         y, state = self.inner.step(audio_frame, state)
         self.steps += 1
         if self.steps == BAD_STEP:
-            y = y.clone()
+            y = y.copy()
             y[self.row] = math.nan
             _poison(state, self.dims, self.row)
         return y, state

@@ -133,7 +133,7 @@ def test_deterministic_for_a_seed_and_vary_differs(
     np.testing.assert_array_equal(first, again)
     assert np.abs(first - other).max() > 1e-3
     sampled = StreamingGenerator(tiny_model, style, seed=4, temperature=1.0)
-    torch.testing.assert_close(sampled.current_embedding, tiny_model.style_embedding(style, seed=4, temperature=1.0))
+    np.testing.assert_array_equal(sampled.current_embedding, tiny_model.style_embedding(style, seed=4, temperature=1.0))
 
 
 def test_the_seed_draws_the_choices_offline_and_live_alike(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
@@ -157,7 +157,7 @@ def test_the_seed_draws_the_choices_offline_and_live_alike(tiny_model: Pretraine
 def other_style(tiny_model: PretrainedModel) -> Iterator[str]:
     """A second named style, for as long as one test runs (the tiny model was trained on one take)."""
     old_mu, old_logvar = tiny_model.styles[_style(tiny_model)]
-    tiny_model.styles["other"] = (old_mu + torch.linspace(-1.0, 1.0, old_mu.shape[0]), old_logvar)
+    tiny_model.styles["other"] = (old_mu + np.linspace(-1.0, 1.0, old_mu.shape[0], dtype=np.float32), old_logvar)
     yield "other"
     del tiny_model.styles["other"]
 
@@ -175,12 +175,12 @@ def test_crossfade_moves_monotonically_over_exactly_n_frames(
     for k in range(30, 55):  # push exactly the audio each next frame needs: one pose per push
         (pose,) = generator.push(speech[samples_needed(k - 1) : samples_needed(k)])
         done = (generator.current_embedding - old) / (new - old)
-        torch.testing.assert_close(done, done[0].expand_as(done))  # on the straight line old -> new
+        np.testing.assert_allclose(done, done[0], rtol=1e-4, atol=1e-5)  # on the straight line old -> new
         fractions.append(float(done[0]))
         labels.append(pose.style)
     assert fractions[:15] == pytest.approx([(k + 1) / 15 for k in range(15)])
     assert all(f == 1.0 for f in fractions[14:])
-    torch.testing.assert_close(generator.current_embedding, new, atol=0, rtol=0)
+    np.testing.assert_array_equal(generator.current_embedding, new)
     assert set(labels) == {other_style}
 
 
@@ -257,7 +257,7 @@ def test_reset_restores_the_initial_state(tiny_model: PretrainedModel, speech: n
     generator.push(speech[SR : 2 * SR])
     generator.reset()
     assert not generator.paused
-    torch.testing.assert_close(generator.current_embedding, start, atol=0, rtol=0)
+    np.testing.assert_array_equal(generator.current_embedding, start)
     again = _stream(generator, speech[:SR], 700)
     assert again[0].index == 0
     np.testing.assert_array_equal(_features(again), first)
@@ -287,13 +287,14 @@ def test_the_choice_prior_follows_a_style_switch() -> None:
     generator = StreamingGenerator(model, "neutral")
     latent_dim = model.style_embedding("neutral").shape[0]
 
-    def expected(style: str) -> torch.Tensor:
+    def expected(style: str) -> np.ndarray:
+        """The torch model's choice latent for this style and the stream's current noise."""
         noise = torch.from_numpy(generator._choices.noise)
         with torch.no_grad():
-            return model.inference_model.choice_latent(model.style_embedding(style), noise)
+            return model.model.choice_latent(torch.from_numpy(model.style_embedding(style)), noise).numpy()
 
-    torch.testing.assert_close(generator.current_condition[latent_dim:], expected("neutral"))
+    np.testing.assert_allclose(generator.current_condition[latent_dim:], expected("neutral"), rtol=1e-5, atol=1e-6)
     generator.set_style("tired", frames=0)
     generator.advance_style()
-    torch.testing.assert_close(generator.current_condition[latent_dim:], expected("tired"))
-    assert not torch.allclose(expected("tired"), expected("neutral"))
+    np.testing.assert_allclose(generator.current_condition[latent_dim:], expected("tired"), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(expected("tired"), expected("neutral"))

@@ -1,0 +1,51 @@
+"""The packed fp32 torch inference copy (pre-transposed generator weights) against the original networks."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from gesturecast.model.inference.int8 import is_quantized, quantize_model
+from gesturecast.model.inference.packed import PackedGRUCell, PackedLinear, pack_model
+from gesturecast.model.nets.config import load_config
+from gesturecast.model.nets.networks import GestureModel
+
+POSE_DIM = 48
+
+
+@pytest.fixture(scope="module")
+def model() -> GestureModel:
+    torch.set_num_threads(1)
+    torch.manual_seed(3)
+    return GestureModel(load_config("default"), POSE_DIM).eval()
+
+
+def test_packed_cell_is_the_gru_cell_math() -> None:
+    torch.manual_seed(0)
+    cell = nn.GRUCell(40, 32)
+    x, h = torch.randn(5, 40), torch.randn(5, 32)
+    torch.testing.assert_close(PackedGRUCell(cell)(x, h), cell(x, h), rtol=0, atol=2e-6)
+    linear = nn.Linear(32, 7)
+    torch.testing.assert_close(PackedLinear(linear)(h), linear(h), rtol=0, atol=2e-6)
+
+
+def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel) -> None:
+    packed = pack_model(model)
+    assert all(type(c) is PackedGRUCell for c in packed.generator.cells) and type(packed.generator.out) is PackedLinear
+    assert all(type(c) is nn.GRUCell for c in model.generator.cells)  # the original is untouched
+    frames = torch.randn(2, 300, model.speech_encoder.in_dim)
+    style, y0 = torch.randn(2, model.cfg.style_encoder.latent_dim), torch.zeros(POSE_DIM)
+    with torch.no_grad():
+        reference = model.generate(frames, style, y0)
+        state = packed.init_state(2, style, y0)
+        stepped = torch.stack([packed.step(frames[:, t], state)[0] for t in range(300)], dim=1)
+        offline = packed.generate(frames, style, y0)
+    torch.testing.assert_close(stepped, offline, rtol=0, atol=1e-6)
+    assert (stepped - reference).abs().max().item() < 1e-4  # autoregressive over 300 frames: float32 rounding only
+
+
+def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -> None:
+    packed = pack_model(quantize_model(model))
+    assert is_quantized(packed.generator)
+    assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
