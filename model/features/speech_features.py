@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import scipy.fft
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.features.loudness import TARGET_LUFS, CausalGain, apply_causal_gain, process_many
@@ -229,7 +228,7 @@ def push_many(streams: list[StreamingSpeechFeatures], chunks: list[np.ndarray]) 
     if cfg.causal_gain:
         xs = process_many([stream._gain for stream in streams], xs)
     windows = [stream._windows(x) for stream, x in zip(streams, xs)]
-    spectrum = scipy.fft.rfft(np.concatenate(windows), axis=-1)
+    spectrum = np.fft.rfft(np.concatenate(windows), axis=-1)
     mel = log_features(spectrum.real**2 + spectrum.imag**2, streams[0]._matrix)
     bounds = np.cumsum([w.shape[0] for w in windows])[:-1].tolist()
     return [stream._emit(new) for stream, new in zip(streams, np.split(mel, bounds))]

@@ -37,7 +37,7 @@ def _run(model: PretrainedModel, rows: np.ndarray, levels: list[float]) -> tuple
 def _two_poses(model: PretrainedModel, frames: int, switch: int) -> np.ndarray:
     """Frames of the rest pose whose arm and spine rotations jump to other values at `switch` (the model dropping
     its hands the moment the speech stops)."""
-    rest = model.motion_norm.invert(model.initial_pose().double().numpy())
+    rest = model.motion_norm.invert(model.initial_pose().astype(np.float64))
     rows = np.repeat(rest[None], frames, axis=0)
     rows[switch:, _arm_columns(model)] += 0.3
     rows[switch:, model.layout.rotations.start : model.layout.rotations.start + 6] += 0.2  # the first joint's

@@ -27,7 +27,7 @@ def _slot(model: PretrainedModel, name: str) -> slice:
 def _swing(model: PretrainedModel, axis: np.ndarray, rate: float, frames: int) -> tuple[np.ndarray, np.ndarray]:
     """Rest features with the left forearm turning at `rate` rad/s about `axis` (in its own frame), before and
     after the follow-through."""
-    rest = model.motion_norm.invert(model.initial_pose().double().numpy())
+    rest = model.motion_norm.invert(model.initial_pose().astype(np.float64))
     rows = np.repeat(rest[None], frames, axis=0)
     forearm = _slot(model, "LeftLowerArm")
     base = sixd_to_matrix(rest[forearm])

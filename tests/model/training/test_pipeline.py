@@ -168,17 +168,18 @@ def test_init_starts_from_another_runs_weights(prepared_take, trained_run, tmp_p
         train(load_config("paper"), prepared_take, tmp_path / "other", max_steps=1, init=trained_run / "model.pt")
 
 
-def test_checkpoint_loads_with_weights_only_and_has_styles(trained_run):
+def test_checkpoint_loads_without_torch_objects_and_has_styles(trained_run):
     model = PretrainedModel.load(trained_run / "model.pt")
     assert list(model.styles) == [STYLE]
     mu, logvar = model.styles[STYLE]
     assert mu.shape == logvar.shape == (64,)
     samples = [model.style_embedding(STYLE, seed=s, temperature=1.0) for s in (1, 2)]
-    assert (samples[0] - samples[1]).abs().max() > 1e-3  # named styles keep their spread for variations
+    assert np.abs(samples[0] - samples[1]).max() > 1e-3  # named styles keep their spread for variations
     assert model.full_skeleton.num_joints == 22 and model.skeleton.num_joints == 22
     rest = model.initial_pose()  # streams start at the data's rest pose, not at the mean (zeros)
-    assert rest.shape == (model.layout.dim,) and rest.abs().max() > 0.1
-    assert np.abs(model.motion_norm.invert(rest.double().numpy())[model.layout.velocities]).max() < 1e-4
+    assert rest.shape == (model.layout.dim,) and np.abs(rest).max() > 0.1
+    assert np.abs(model.motion_norm.invert(rest.astype(np.float64))[model.layout.velocities]).max() < 1e-4
+    assert all(isinstance(w, np.ndarray) for w in model.weights.values())  # read as arrays, no torch objects
 
 
 def test_generate_writes_a_valid_bvh(data_dir, trained_run, tmp_path):

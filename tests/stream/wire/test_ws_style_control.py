@@ -143,7 +143,7 @@ def test_remote_controls_name_only_allowed_styles_and_never_open_a_file(model, f
 
 def test_style_dir_names_clips_by_stem_and_refuses_bad_folders(model, files, tmp_path) -> None:
     assert load_style_dir(model, str(files["allowed"])) == ("sway", "wave")
-    assert np.isfinite(model.clips["wave"][0].numpy()).all()
+    assert np.isfinite(model.clips["wave"][0]).all()
     with pytest.raises(InputFileError, match="no .bvh clips"):
         load_style_dir(model, str(tmp_path))
     write_clip(tmp_path / "calm.bvh", model, 10)
