@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 import numpy as np
+import pytest
 import torch
 
 from gesturecast.model.features.motion_features import motion_to_features
