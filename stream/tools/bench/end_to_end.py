@@ -1,7 +1,7 @@
 """`gesturecast bench --skeleton zeggs`: the whole `gesturecast stream` command on a ZEGGS-shaped model (random
 weights of a model config on the 75-joint skeleton, 24 joints kept), WAV in, raw OSC, VMC and WebSocket on, `--fast`;
-with `--record` and without, alternating. Then the recorder alone, in this process, on the
-poses that run recorded: its cost per frame amortised (adds and close) and the p99 of one add."""
+with `--record` and without, and `--precision int8 --record`, alternating. Then the recorder alone, in this process,
+on the poses that run recorded: its cost per frame amortised (adds and close) and the p99 of one add."""
 
 from __future__ import annotations
 
@@ -46,8 +46,13 @@ def _free_port(kind: int) -> int:
         return int(probe.getsockname()[1])
 
 
-def _stream(checkpoint: Path, wav: Path, record: Path | None) -> dict[str, Any]:
-    """Run `gesturecast stream --fast` with every publisher (and `--record`) in a fresh process; time it whole."""
+#: The command's variants: name -> (record, precision).
+VARIANTS = {"with_recorder": (True, "fp32"), "without_recorder": (False, "fp32"), "int8_with_recorder": (True, "int8")}
+
+
+def _stream(checkpoint: Path, wav: Path, record: Path | None, precision: str) -> dict[str, Any]:
+    """Run `gesturecast stream --fast` with every publisher (and `--record`) at `precision` in a fresh process; time
+    it whole."""
     command = [
         sys.executable,
         "-m",
@@ -64,6 +69,8 @@ def _stream(checkpoint: Path, wav: Path, record: Path | None) -> dict[str, Any]:
         f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
         "--ws",
         f"127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
+        "--precision",
+        precision,
     ]
     command += ["--record", str(record)] if record is not None else []
     start = time.perf_counter()
@@ -142,17 +149,18 @@ def run_end_to_end(
             sf.write(speech, synthetic_speech(QUICK_SECONDS if quick else SECONDS), 16000, subtype="PCM_16")
         report["wav"] = wav or "synthetic speech"
         source = Path(wav) if wav is not None else speech
-        runs: dict[str, list[dict[str, Any]]] = {"with_recorder": [], "without_recorder": []}
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name in VARIANTS}
         for run in range(QUICK_COMMAND_RUNS if quick else COMMAND_RUNS):
-            progress(f"gesturecast stream --fast with OSC, VMC, WebSocket, with and without --record ({run + 1})")
-            runs["with_recorder"].append(_stream(checkpoint, source, workdir / "take.bvh"))
-            runs["without_recorder"].append(_stream(checkpoint, source, None))
+            progress(f"gesturecast stream --fast, every publisher: fp32 with and without --record, int8 ({run + 1})")
+            for name, (record, precision) in VARIANTS.items():
+                target = workdir / f"{name}.bvh" if record else None
+                runs[name].append(_stream(checkpoint, source, target, precision))
         for name, results in runs.items():
             report[name] = sorted(results, key=lambda r: r["command_s"])[len(results) // 2]
             report[name]["runs"] = len(results)
         progress("the recorder alone on the recorded poses")
         report["recorder"] = recorder_costs(
-            model, workdir / "take.bvh", workdir, QUICK_RECORDER_RUNS if quick else RECORDER_RUNS
+            model, workdir / "with_recorder.bvh", workdir, QUICK_RECORDER_RUNS if quick else RECORDER_RUNS
         )
     report["load_average_end"] = list(os.getloadavg())
     return report
@@ -161,7 +169,7 @@ def run_end_to_end(
 def format_end_to_end(report: dict[str, Any]) -> str:
     """The end-to-end report as `gesturecast bench --skeleton` prints it."""
     m, rec = report["model"], report["recorder"]
-    with_rec, without = report["with_recorder"], report["without_recorder"]
+    with_rec, without, int8 = report["with_recorder"], report["without_recorder"], report["int8_with_recorder"]
     lines = [
         f"model: config {m['config']} ({m['weights']} weights) on the {report['skeleton']} skeleton: "
         f"{m['joints']} joints kept, {m['full_joints']} recorded, pose dim {m['pose_dim']}; "
@@ -170,7 +178,7 @@ def format_end_to_end(report: dict[str, Any]) -> str:
         f"audio), a fresh process each, the median of {with_rec['runs']} alternating runs; load average "
         f"{report['load_average_start'][0]:.2f} at start, {report['load_average_end'][0]:.2f} at end",
         "",
-        f"  {'':<34}{'with --record':>16}{'without':>16}",
+        f"  {'':<34}{'with --record':>16}{'without':>16}{'int8 --record':>16}",
     ]
     rows = (
         ("whole command, frames / s", "command_fps", ".1f"),
@@ -178,7 +186,9 @@ def format_end_to_end(report: dict[str, Any]) -> str:
         ("frame loop, frames / s", "loop_fps", ".1f"),
         ("frame loop, s per s of audio", "loop_s_per_audio_s", ".4f"),
     )
-    lines += [f"  {label:<34}{with_rec[key]:>16{fmt}}{without[key]:>16{fmt}}" for label, key, fmt in rows]
+    lines += [
+        f"  {label:<34}{with_rec[key]:>16{fmt}}{without[key]:>16{fmt}}{int8[key]:>16{fmt}}" for label, key, fmt in rows
+    ]
     lines += [
         "",
         f"  {'recorder alone, ms per frame':<34}{rec['amortised_ms']:>16.4f}   (amortised over "

@@ -32,10 +32,10 @@ def test_the_end_to_end_bench_runs_on_a_zeggs_shaped_model(tmp_path: Path) -> No
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     assert (report["model"]["joints"], report["model"]["full_joints"]) == (24, 75)
-    for run in ("with_recorder", "without_recorder"):
+    for run in ("with_recorder", "without_recorder", "int8_with_recorder"):
         assert report[run]["frames"] == 121 and report[run]["command_fps"] > 0 and report[run]["audio_s"] == 4.0
     assert report["recorder"]["frames"] == 121 and 0 < report["recorder"]["amortised_ms"] < 50
-    for label in ("whole command, frames / s", "s per s of audio", "recorder alone, ms per frame"):
+    for label in ("whole command, frames / s", "s per s of audio", "int8 --record", "recorder alone, ms per frame"):
         assert label in done.stdout
 
 
