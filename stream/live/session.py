@@ -43,6 +43,10 @@ from gesturecast.stream.wire.ws_protocol import MAX_NAME_LENGTH
 VIEWER_PACKAGE = "gesturecast.web"
 #: The most clips a --style-dir may offer (each is encoded at start and listed in every WebSocket hello).
 MAX_STYLE_CLIPS = 256
+#: Blocks of a WAV replayed with --fast: one 30 fps pose frame of audio. Paced replay keeps the microphone's 10 ms
+#: blocks; a file replayed as fast as it goes has no device to mimic, and each block costs a feature push (the
+#: poses, and a recording, are the same for any block size).
+FAST_WAV_BLOCK_MS = 1000.0 / 30.0
 
 
 def packaged_viewer() -> Path | None:
@@ -246,7 +250,9 @@ def open_source(options: SessionOptions) -> AudioSource:
             int(options.device) if options.device and options.device.isdigit() else options.device
         )
         return MicSource(device)
-    return WavSource(options.wav, realtime=not options.fast, loop=options.loop)
+    if options.fast:
+        return WavSource(options.wav, realtime=False, loop=options.loop, block_ms=FAST_WAV_BLOCK_MS)
+    return WavSource(options.wav, realtime=True, loop=options.loop)
 
 
 def build_engine(

@@ -19,6 +19,7 @@ from gesturecast.model.inference.generate import generate_features
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.training.train import train, with_overrides
+from gesturecast.stream.live.session import FAST_WAV_BLOCK_MS
 from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, anchor_step
 from helpers.corpus import TAKE
 
@@ -88,6 +89,20 @@ def test_streaming_equals_offline(tiny_model: PretrainedModel, speech: np.ndarra
     np.testing.assert_allclose(np.stack([p.world_rotations for p in poses]), world_rot, atol=1e-5, rtol=0)
     np.testing.assert_allclose(np.stack([p.local_positions for p in poses]), motion.positions, atol=1e-3, rtol=0)
     assert np.abs(world_pos[-1, 0] - world_pos[0, 0]).max() > 1e-3  # the root really moved
+
+
+def test_the_block_size_leaves_every_pose_bit_identical(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
+    """A microphone's 10 ms blocks and the one-frame blocks of a --fast WAV replay (session.FAST_WAV_BLOCK_MS) give
+    the same poses to the last bit, so the replay's block size changes its speed, not its output."""
+    style = _style(tiny_model)
+    blocks = {ms: round(SR * ms / 1000) for ms in (10.0, FAST_WAV_BLOCK_MS)}
+    poses = {ms: _stream(StreamingGenerator(tiny_model, style), speech, size) for ms, size in blocks.items()}
+    small, large = poses.values()
+    assert len(small) == len(large) > 60 and blocks[FAST_WAV_BLOCK_MS] == 533
+    np.testing.assert_array_equal(_features(small), _features(large))
+    np.testing.assert_array_equal(
+        np.stack([p.world_positions for p in small]), np.stack([p.world_positions for p in large])
+    )
 
 
 def test_a_pause_is_held_alike_live_and_offline(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
