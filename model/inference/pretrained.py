@@ -61,9 +61,10 @@ def sample_style(mu: np.ndarray, logvar: np.ndarray, seed: int | None, temperatu
     return (mu + np.float32(temperature) * np.exp(np.float32(0.5) * logvar) * eps).astype(np.float32)
 
 
-def _vector(values: object) -> np.ndarray:
-    """A float32 vector of a checkpoint's list of numbers."""
-    return np.asarray(values, dtype=np.float32)
+def _float32(values: object) -> np.ndarray:
+    """`values` as float32; one beyond float32's range becomes inf, quietly, for the checks that refuse it."""
+    with np.errstate(over="ignore"):
+        return np.asarray(values, dtype=np.float32)
 
 
 @dataclass
@@ -113,9 +114,9 @@ class PretrainedModel:
                 layout,
                 Normalizer.from_dict(content["normalizers"]["audio"]),
                 Normalizer.from_dict(content["normalizers"]["motion"]),
-                {name: (_vector(v["mu"]), _vector(v["logvar"])) for name, v in content["styles"].items()},
+                {name: (_float32(v["mu"]), _float32(v["logvar"])) for name, v in content["styles"].items()},
                 float(data["fps"]),
-                _vector(data.get("rest_pose", [0.0] * layout.dim)),
+                _float32(data.get("rest_pose", [0.0] * layout.dim)),
                 NumpyStepModel(weights, config, layout.dim),  # checks the live weights' shapes against the config
             )
         except (GesturecastError, RuntimeError, KeyError, TypeError, ValueError) as exc:
@@ -194,7 +195,7 @@ class PretrainedModel:
         if motion.num_frames < 2:
             raise InputFileError(path, "style clip is too short (needs at least 2 frames)")
         features, _ = motion_to_features(motion, self.layout.root_joint, self.layout.forward_axis)
-        clip = self.motion_norm.apply(features[:max_frames].astype(np.float32))
+        clip = self.motion_norm.apply(_float32(features[:max_frames]))
         if not np.isfinite(clip).all() or float(np.abs(clip).max()) > MAX_STYLE_Z:
             raise InputFileError(
                 path,

@@ -4,13 +4,13 @@ torch GestureModel (fp32 packed, or int8) behind the numpy boundary every step b
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import threads_for_torch
+from gesturecast.model.nets.checkpoint import as_tensors
 from gesturecast.model.nets.config import ModelConfig
 from gesturecast.model.nets.networks import GestureModel
 from gesturecast.model.nets.states import GestureState
@@ -42,11 +42,6 @@ def weights_mismatch(expected: Mapping[str, torch.Tensor], weights: object) -> s
     return f"{count} tensor{'s' if count > 1 else ''} do not fit, e.g. {first}"
 
 
-def as_weights(weights: Mapping[str, Any]) -> dict[str, torch.Tensor]:
-    """A state dict of tensors from one of tensors or numpy arrays (what `load_checkpoint` gives)."""
-    return {key: torch.from_numpy(value) if isinstance(value, np.ndarray) else value for key, value in weights.items()}
-
-
 def build_model(config: ModelConfig, pose_dim: int, weights: object) -> GestureModel:
     """The networks of `config` holding `weights`, in eval mode; the shapes are checked on a storage-less (meta) copy
     first, so another config's weights give a clear error and a crafted config cannot allocate huge tensors."""
@@ -57,7 +52,7 @@ def build_model(config: ModelConfig, pose_dim: int, weights: object) -> GestureM
     if problem is not None:
         raise GesturecastError(f"weights do not fit its config '{config.name}' (saved by another config?): {problem}")
     model = GestureModel(config, pose_dim)
-    model.load_state_dict(as_weights(weights))  # type: ignore[arg-type]
+    model.load_state_dict(as_tensors(weights))
     return model.eval()
 
 

@@ -25,7 +25,7 @@ from gesturecast.model.core.interrupts import interrupt_on_signals, signals_defe
 from gesturecast.model.core.progress import Progress
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, rest_pose
 from gesturecast.model.geometry.skeleton import Skeleton
-from gesturecast.model.inference.torch_step import as_weights, weights_mismatch
+from gesturecast.model.inference.torch_step import weights_mismatch
 from gesturecast.model.nets.checkpoint import as_tensors, load_checkpoint, save_checkpoint
 from gesturecast.model.nets.config import ModelConfig, TrainConfig
 from gesturecast.model.nets.networks import GestureModel
@@ -306,7 +306,7 @@ def _load_weights(path: Path, model: GestureModel) -> None:
     problem = weights_mismatch(model.state_dict(), weights)
     if problem is not None:
         raise InputFileError(path, f"its weights do not fit this config and data: {problem}")
-    model.load_state_dict(as_weights(weights))
+    model.load_state_dict(as_tensors(weights))
 
 
 def _without_cadence(config: dict[str, Any]) -> dict[str, Any]:
@@ -333,7 +333,7 @@ def _restore(
         raise InputFileError(path, "holds no training state (resume needs last.pt)")
     if _without_cadence(content["config"]) != _without_cadence(cfg.to_dict()):
         raise InputFileError(path, "was trained with a different config")
-    model.load_state_dict(as_weights(content["state_dict"]))
+    model.load_state_dict(as_tensors(content["state_dict"]))
     training = as_tensors(content["training"])
     optimizer.load_state_dict(training["optimizer"])
     schedule.load_state_dict(training["schedule"])
