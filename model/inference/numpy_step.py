@@ -49,6 +49,15 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 + 0.5 * np.tanh(0.5 * x)
 
 
+def gru_cell(gates_x: np.ndarray, gates_h: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """torch's GRU update h' = (1 - z) n + z h from the input's and the hidden's gate pre-activations (B, 3H), in its
+    r, z, n order, and the hidden h (B, H)."""
+    size = h.shape[-1]
+    reset_update = _sigmoid(gates_x[:, : 2 * size] + gates_h[:, : 2 * size])
+    new = np.tanh(gates_x[:, 2 * size :] + reset_update[:, :size] * gates_h[:, 2 * size :])
+    return new + reset_update[:, size:] * (h - new)
+
+
 def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
     """`x` of shape (dim,) or (batch, dim) as a new float32 (batch, dim) array; anything else is a GesturecastError."""
     x = np.asarray(x, dtype=np.float32)
@@ -57,7 +66,7 @@ def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
     return np.array(np.broadcast_to(x, (batch, dim)))
 
 
-class _Weights:
+class CheckedWeights:
     """A checkpoint's weights, handed out as contiguous float32 arrays after their shapes are checked against the
     config (a clear error names the first that does not fit)."""
 
@@ -81,7 +90,7 @@ class _Weights:
 class NumpyConv:
     """CausalConv1d.step in numpy: the same mirrored ring buffer (ConvState, updated in place), one product."""
 
-    def __init__(self, weights: _Weights, prefix: str, in_channels: int, out_channels: int, kernel: int) -> None:
+    def __init__(self, weights: CheckedWeights, prefix: str, in_channels: int, out_channels: int, kernel: int) -> None:
         self.in_channels, self.kernel_size = in_channels, kernel
         self.weight_t = weights.take(f"{prefix}.conv.weight", out_channels, in_channels, kernel, transpose=True)
         self.bias = weights.take(f"{prefix}.conv.bias", out_channels)
@@ -104,7 +113,7 @@ class NumpyStepModel:
     and the choice latent's prior for a style."""
 
     def __init__(self, weights: Mapping[str, np.ndarray], config: ModelConfig, pose_dim: int) -> None:
-        checked = _Weights(weights, config.name)
+        checked = CheckedWeights(weights, config.name)
         take = checked.take
         s, g = config.speech_encoder, config.generator
         self.in_dim, self.pose_dim, self.gru_size = s.in_dim, pose_dim, g.gru_size
@@ -212,11 +221,7 @@ class NumpyStepModel:
         new_hidden = np.empty_like(hidden)
         for layer, (weight_ih_t, weight_hh_t, bias_ih, bias_hh) in enumerate(self.cells):
             h = hidden[layer]
-            size = h.shape[-1]
-            gates_x, gates_h = product(x, weight_ih_t) + bias_ih, product(h, weight_hh_t) + bias_hh
-            reset_update = _sigmoid(gates_x[:, : 2 * size] + gates_h[:, : 2 * size])
-            new = np.tanh(gates_x[:, 2 * size :] + reset_update[:, :size] * gates_h[:, 2 * size :])
-            new_hidden[layer] = new + reset_update[:, size:] * (h - new)
+            new_hidden[layer] = gru_cell(product(x, weight_ih_t) + bias_ih, product(h, weight_hh_t) + bias_hh, h)
             x = (1.0 + gamma[layer]) * new_hidden[layer] + beta[layer]
         y = product(x, self.pose_out[0]) + self.pose_out[1]
         state.hidden, state.prev = new_hidden, y

@@ -18,6 +18,7 @@ from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
 from gesturecast.model.inference.numpy_step import NumpyStepModel
+from gesturecast.model.inference.numpy_style import NumpyStyleEncoder
 from gesturecast.model.nets.checkpoint import load_checkpoint
 from gesturecast.model.nets.choice_noise import ChoiceSchedule, choice_path, prior_latent
 from gesturecast.model.nets.config import ModelConfig
@@ -69,8 +70,8 @@ def _float32(values: object) -> np.ndarray:
 
 @dataclass
 class PretrainedModel:
-    """Networks and their data conventions, read from one checkpoint. The live path needs only numpy (`numpy_model`);
-    the torch networks (`model`: offline generation, style clips, int8, training) are built on first use."""
+    """Networks and their data conventions, read from one checkpoint. The live path needs only numpy (`numpy_model`,
+    `style_encoder`); the torch networks (`model`: offline generation, int8, ONNX, training) are built on first use."""
 
     path: Path
     config: ModelConfig
@@ -168,16 +169,21 @@ class PretrainedModel:
             raise GesturecastError(f"unknown style {style!r}: give a .bvh clip or one of the model's styles ({known})")
         return self.add_style_clip(style, path)
 
-    def add_style_clip(self, name: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
-        """Read and encode a BVH exemplar (the style encoder is torch's), kept as style `name` (so switching to it later
-        reads no file); a clip whose values or embedding are not sane is an InputFileError naming it."""
-        import torch
+    @functools.cached_property
+    def style_encoder(self) -> NumpyStyleEncoder:
+        """The style encoder in numpy (model/inference/numpy_style.py), built on the first clip; an error names the
+        checkpoint when its weights do not fit its config."""
+        try:
+            return NumpyStyleEncoder(self.weights, self.config, self.pose_dim)
+        except GesturecastError as exc:
+            raise InputFileError(self.path, f"inconsistent checkpoint: {exc}") from None
 
+    def add_style_clip(self, name: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file); a clip whose
+        values or embedding are not sane is an InputFileError naming it."""
         if name in self.styles:
             raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
-        clip = self.style_clip_features(path)
-        with torch.no_grad():
-            mu, logvar = (x[0].numpy() for x in self.model.encode_style(torch.from_numpy(clip)[None]))
+        mu, logvar = self.style_encoder.encode(self.style_clip_features(path))
         problem = style_vector_problem(mu, logvar)
         if problem is not None:
             raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")

@@ -34,15 +34,17 @@ def clips(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str,
     return {"humanoid": folder / "humanoid.bvh", "mixamo": folder / "mixamo.bvh"}
 
 
-def test_a_clip_on_the_models_skeleton_encodes_exactly_as_before(model: PretrainedModel, clips: dict) -> None:
-    """The clip is read as it always was (joints selected, no retargeting): a byte-identical embedding."""
+def test_a_clip_on_the_models_skeleton_encodes_as_before(model: PretrainedModel, clips: dict) -> None:
+    """The clip is read as it always was (joints selected, no retargeting) and encodes as torch's style encoder
+    encodes it, to float32 rounding (the numpy encoder: model/inference/numpy_style.py)."""
     motion = select_joints(resample(read_bvh(clips["humanoid"]), model.fps), list(model.skeleton.names))
     features, _ = motion_to_features(motion, model.layout.root_joint, model.layout.forward_axis)
     clip = model.motion_norm.apply(torch.from_numpy(features[:512]).float())
     with torch.no_grad():
         mu, logvar = model.model.encode_style(clip[None])
     got_mu, got_logvar = model.style_distribution(str(clips["humanoid"]))
-    assert np.array_equal(got_mu, mu[0].numpy()) and np.array_equal(got_logvar, logvar[0].numpy())
+    np.testing.assert_allclose(got_mu, mu[0].numpy(), rtol=1e-4, atol=2e-5)
+    np.testing.assert_allclose(got_logvar, logvar[0].numpy(), rtol=1e-4, atol=2e-5)
 
 
 def test_the_same_motion_on_a_mixamo_rig_encodes_to_nearly_the_same_style(model: PretrainedModel, clips: dict) -> None:

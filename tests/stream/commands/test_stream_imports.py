@@ -1,7 +1,7 @@
 """What a stream's launch imports: the whole `gesturecast stream` command on the numpy backend (OSC, VMC, WebSocket,
-face and fingers on) never loads torch, scipy or librosa's and pyloudnorm's modules, each of which cost a large part
-of the launch before the live path was written without them; the torch backend does load torch (so the check sees
-it when it is there)."""
+face and fingers on, a named style or a BVH style clip) never loads torch, scipy or librosa's and pyloudnorm's
+modules, each of which cost a large part of the launch before the live path was written without them; the torch
+backend does load torch (so the check sees it when it is there)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import subprocess
 import sys
 
 from helpers.browser import free_port
-from helpers.data import ARCTIC
+from helpers.data import ARCTIC, DATA
 
 NOT_LIVE = ("torch", "scipy.fft", "scipy.signal", "pyloudnorm", "librosa.filters", "librosa.core")
 
@@ -35,6 +35,10 @@ def _loaded(*flags: str) -> list[str]:
 
 def test_a_numpy_stream_launches_without_torch_or_the_offline_modules() -> None:
     assert _loaded() == []
+
+
+def test_a_style_clip_is_encoded_without_torch_too() -> None:
+    assert _loaded("--style", str(DATA / "bvh" / "test_freebvh.bvh")) == []
 
 
 def test_the_torch_backend_loads_torch() -> None:
