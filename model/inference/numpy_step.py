@@ -58,7 +58,7 @@ def gru_cell(gates_x: np.ndarray, gates_h: np.ndarray, h: np.ndarray) -> np.ndar
     return new + reset_update[:, size:] * (h - new)
 
 
-def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
+def batch_rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
     """`x` of shape (dim,) or (batch, dim) as a new float32 (batch, dim) array; anything else is a GesturecastError."""
     x = np.asarray(x, dtype=np.float32)
     if x.shape[-1:] != (dim,) or x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[0] != batch):
@@ -190,12 +190,14 @@ class NumpyStepModel:
 
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
         """State of `batch` streams that heard nothing, FiLM cached from the style (or condition), y_{-1} = y0."""
-        gamma, beta = self.film_params(_rows(self.condition(style_embedding), batch, self.cond_dim, "style condition"))
+        gamma, beta = self.film_params(
+            batch_rows(self.condition(style_embedding), batch, self.cond_dim, "style condition")
+        )
         return GestureState(
             speech=SpeechState(conv_1=self.convs[0].init_state(batch), conv_2=self.convs[1].init_state(batch)),
             generator=GeneratorState(
                 hidden=np.zeros((len(self.cells), batch, self.gru_size), np.float32),
-                prev=_rows(y0, batch, self.pose_dim, "initial pose features"),
+                prev=batch_rows(y0, batch, self.pose_dim, "initial pose features"),
                 gamma=gamma,
                 beta=beta,
             ),
@@ -204,7 +206,7 @@ class NumpyStepModel:
     def restyle(self, state: GestureState, style_embedding: np.ndarray) -> GestureState:
         """Replace the cached FiLM with that of a new style or condition (B, ·) or (·,), keeping the motion state."""
         batch = state.generator.prev.shape[0]
-        condition = _rows(self.condition(style_embedding), batch, self.cond_dim, "style condition")
+        condition = batch_rows(self.condition(style_embedding), batch, self.cond_dim, "style condition")
         state.generator.gamma, state.generator.beta = self.film_params(condition)
         return state
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError, InputFileError
+from gesturecast.model.inference.numpy_step import batch_rows
 from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, STATE_PAIRS, export_step_bytes
 from gesturecast.model.inference.pretrained import PretrainedModel
 
@@ -27,14 +28,6 @@ class OnnxState:
     def batch(self) -> int:
         """Number of streams."""
         return int(self.feeds["prev_pose"].shape[0])
-
-
-def _rows(x: np.ndarray, batch: int, dim: int, what: str) -> np.ndarray:
-    """A (dim,) or (batch, dim) array as a contiguous (batch, dim) float32 array."""
-    array = np.asarray(x, dtype=np.float32)
-    if array.shape[-1:] != (dim,) or array.ndim not in (1, 2) or (array.ndim == 2 and array.shape[0] != batch):
-        raise GesturecastError(f"{what} must have shape ({dim},) or ({batch}, {dim}), got {array.shape}")
-    return np.ascontiguousarray(np.broadcast_to(array, (batch, dim)))
 
 
 class OnnxStepBackend:
@@ -83,13 +76,15 @@ class OnnxStepBackend:
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> OnnxState:
         """State of `batch` streams that heard nothing, with this style and y_{-1} = y0."""
         feeds = {name: self._zeros(name, batch) for name in INPUT_NAMES[2:]}
-        feeds["style"] = _rows(self._condition(style_embedding), batch, self._shapes["style"][1], "style embedding")
-        feeds["prev_pose"] = _rows(y0, batch, self._shapes["prev_pose"][1], "initial pose features")
+        feeds["style"] = batch_rows(
+            self._condition(style_embedding), batch, self._shapes["style"][1], "style embedding"
+        )
+        feeds["prev_pose"] = batch_rows(y0, batch, self._shapes["prev_pose"][1], "initial pose features")
         return OnnxState(feeds)
 
     def restyle(self, state: OnnxState, style_embedding: np.ndarray) -> OnnxState:
         """Switch to another style embedding without resetting the motion."""
-        state.feeds["style"] = _rows(
+        state.feeds["style"] = batch_rows(
             self._condition(style_embedding), state.batch, self._shapes["style"][1], "style embedding"
         )
         return state
