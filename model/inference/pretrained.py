@@ -59,7 +59,7 @@ def sample_style(mu: np.ndarray, logvar: np.ndarray, seed: int | None, temperatu
     """A style sample mu + temperature * sigma * eps, eps ~ N(0, I) drawn with `seed` (float32; the inference twin of
     training's StyleEncoder.sample, drawn by numpy so that streams need no torch)."""
     eps = np.random.default_rng(seed).standard_normal(mu.shape).astype(np.float32)
-    return (mu + np.float32(temperature) * np.exp(np.float32(0.5) * logvar) * eps).astype(np.float32)
+    return mu + np.float32(temperature) * np.exp(np.float32(0.5) * logvar) * eps
 
 
 def _float32(values: object) -> np.ndarray:

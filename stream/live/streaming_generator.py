@@ -252,7 +252,7 @@ class StreamingGenerator:
         if self._prior_style is not embedding:  # the prior's MLP once per style embedding, not per new choice
             self._prior = self.model.numpy_model.choice_prior_of(embedding)
             self._prior_style = embedding
-        return np.concatenate([embedding, prior_latent(*self._prior, self._choices.noise)]).astype(np.float32)
+        return np.concatenate([embedding, prior_latent(*self._prior, self._choices.noise)])
 
     @property
     def paused(self) -> bool:
@@ -379,7 +379,7 @@ class StreamingGenerator:
             self._embedding = self._fade_to
         else:
             weight = self._fade_pos / self._fade_len
-            self._embedding = ((1.0 - weight) * self._fade_from + weight * self._fade_to).astype(np.float32)
+            self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to  # stays float32
         return self.current_condition
 
     def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
