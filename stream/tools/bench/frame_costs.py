@@ -7,6 +7,7 @@ import time
 from typing import Any
 
 import numpy as np
+import torch
 
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures
 from gesturecast.model.inference.backends import StepBackend
@@ -46,8 +47,6 @@ def component_costs(
         now = _clock(timings, "audio_features", start)
         step_start = now
         if isinstance(backend, TorchStepBackend):
-            import torch
-
             with torch.no_grad():
                 embedded, _ = backend.model.speech_encoder.step(torch.from_numpy(feats), state.speech)
                 now = _clock(timings, "speech_encoder", now)
