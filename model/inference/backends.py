@@ -18,8 +18,9 @@ PRECISIONS = ("fp32", "int8")
 
 
 class StepBackend(Protocol):
-    """What a streaming generator steps once per frame, on float32 numpy arrays: the numpy step, a torch
-    GestureModel (fp32 or its int8 copy, model/inference/torch_step.py) or an onnxruntime session."""
+    """What a streaming generator steps once per frame, on float32 numpy arrays: the numpy step, its int8 twin
+    (model/inference/int8_step.py), a torch GestureModel (model/inference/torch_step.py) or an onnxruntime
+    session."""
 
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> Any: ...
 
@@ -37,8 +38,9 @@ def default_backend(precision: str = "fp32") -> str:
 def make_step_backend(
     model: PretrainedModel, backend: str | None = None, precision: str = "fp32", threads: int = 1
 ) -> StepBackend:
-    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), torch int8
-    (dynamic quantisation) or onnxruntime fp32; `backend` None picks `default_backend(precision)`."""
+    """The step backend for `model`: numpy fp32 (the default), torch fp32 (its packed inference copy), int8 (the
+    numpy step with torch's dynamic int8 GRU cells and output) or onnxruntime fp32; `backend` None picks
+    `default_backend(precision)`."""
     backend = default_backend(precision) if backend is None else backend
     if backend not in BACKENDS:
         raise GesturecastError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
@@ -52,10 +54,10 @@ def make_step_backend(
         return OnnxStepBackend.from_model(model, threads)
     if backend == "numpy":
         return model.numpy_model
+    if precision == "int8":
+        from gesturecast.model.inference.int8_step import Int8StepModel
+
+        return Int8StepModel(model.numpy_model)
     from gesturecast.model.inference.torch_step import TorchStepBackend
 
-    if precision == "int8":
-        from gesturecast.model.inference.int8 import quantize_model
-
-        return TorchStepBackend(quantize_model(model.model))
     return TorchStepBackend(model.inference_model)

@@ -15,6 +15,7 @@ import torch
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.inference.backends import make_step_backend
+from gesturecast.model.inference.int8 import quantize_model
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.networks import parameter_counts
 from gesturecast.stream.tools.bench.batching import (
@@ -104,7 +105,7 @@ def run_bench(spec: str, settings: BenchSettings, progress: Callable[[str], None
                 frames = avatar_frame_costs(model, backends[name], settings)
                 report["avatars"][name] = {"frames": frames, "streams_at_30fps": streams_at_30fps(frames)}
         progress("offline generation")
-        int8_model = dataclasses.replace(model, networks=backends["int8"].model)
+        int8_model = dataclasses.replace(model, networks=quantize_model(model.model))
         report["offline"] = {
             "fp32": offline_throughput(model, settings.offline_seconds),
             "int8": offline_throughput(int8_model, settings.offline_seconds),

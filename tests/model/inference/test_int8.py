@@ -15,7 +15,9 @@ from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.inference.backends import make_step_backend
 from gesturecast.model.inference.generate import generate_features
 from gesturecast.model.inference.int8 import is_quantized, quantize_model
+from gesturecast.model.inference.int8_step import Int8StepModel
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.stream.cli import main
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
 from helpers.data import real_speech
@@ -101,7 +103,27 @@ def test_unknown_backend_or_precision_is_a_clear_error(model):
         make_step_backend(model, "tensorrt")
     with pytest.raises(GesturecastError, match="int8 runs on the torch backend"):
         make_step_backend(model, "numpy", "int8")
-    assert is_quantized(make_step_backend(model, None, "int8").model)  # int8 alone picks the torch backend
+    assert isinstance(make_step_backend(model, None, "int8"), Int8StepModel)  # int8 alone picks torch's kernels
+
+
+def test_the_live_int8_step_is_the_quantized_torch_models_step(model):
+    """The numpy step with torch's int8 cells and output computes what the int8 GestureModel computes, on numpy
+    state, for a batch of two over 100 frames with a restyle."""
+    live, reference = Int8StepModel(model.numpy_model), TorchStepBackend(quantize_model(model.model))
+    frames = np.random.default_rng(1).standard_normal((100, 2, 81)).astype(np.float32)
+    styles = [model.style_embedding(name) for name in list(model.styles)[:2]]
+    states = [backend.init_state(2, styles[0], model.initial_pose()) for backend in (live, reference)]
+    assert isinstance(states[0].generator.hidden, np.ndarray)
+    for t, frame in enumerate(frames):
+        if t == 50:
+            states = [b.restyle(s, styles[-1]) for b, s in zip((live, reference), states)]
+        ours, _ = live.step(frame, states[0])
+        theirs, _ = reference.step(frame, states[1])
+        np.testing.assert_allclose(ours, theirs, atol=1e-4, rtol=0.0)
+    fp32 = model.numpy_model
+    state = fp32.init_state(2, styles[0], model.initial_pose())
+    plain = fp32.step(frames[0], state)[0]
+    assert not np.allclose(plain, live.step(frames[0], live.init_state(2, styles[0], model.initial_pose()))[0])
 
 
 @pytest.mark.parametrize("flags", [["--precision", "int8"], ["--backend", "torch"]])
