@@ -9,22 +9,36 @@ starts every `segment` frames and is crossfaded in over `blend` frames, in train
 never snaps the pose.
 
 What the posterior reads from a segment includes its style (a tired take's segments sit elsewhere in z than an
-energetic one's), so a draw from N(0, I) mixes the styles. A `ChoicePrior`, fitted after training to the posteriors
-of each style (model/training/choice_prior.py), maps the style embedding to where that style's choices lie: live,
-z = mean(style) + scale(style) * noise, with the seeded noise ~ N(0, I) that `ChoiceSchedule` draws
-(model/nets/choice_noise.py, which needs no torch).
+energetic one's), so a draw from N(0, I) mixes the styles. A `ChoicePrior` maps the style embedding to where that
+style's choices lie: live, z = mean(style) + scale(style) * noise, with the seeded noise ~ N(0, I) that
+`ChoiceSchedule` draws (model/nets/choice_noise.py, which needs no torch). It is trained with the generator (the
+choice KL towards it instead of N(0, I), `loss.choice_prior_kl`, which also rewards the style code for predicting
+where the choices lie) and fitted once more to the final posteriors when training ends
+(model/training/choice_prior.py).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 
+class ChoiceTerms(NamedTuple):
+    """What training's KL of the choice latent reads, per segment (B, S, dim) each: the posterior's mean and log
+    variance, and the prior's for the window's style (zeros, N(0, I), when the model has no learned prior)."""
+
+    mu: Tensor
+    logvar: Tensor
+    prior_mu: Tensor
+    prior_logvar: Tensor
+
+
 class ChoicePrior(nn.Module):
     """p(z | style) = N(mean, scale^2), diagonal: a small MLP from the style embedding. Its last layer starts at zero,
-    so an unfitted prior is N(0, I), the prior the generator was trained towards."""
+    so an untrained prior is N(0, I)."""
 
     def __init__(self, latent_dim: int, channels: int, dim: int) -> None:
         super().__init__()

@@ -120,9 +120,12 @@ class LossConfig:
     kl_anneal_steps: int = 10000
     #: KL weight of the choice latent (annealed like `kl`), per segment.
     choice_kl: float = 0.05
+    #: Whether the choice KL goes towards the learned prior p(z | style) (trained with the rest, the style code
+    #: rewarded for predicting where the choices lie) instead of N(0, I); needs generator.choice_prior_channels.
+    choice_prior_kl: bool = False
 
     def __post_init__(self) -> None:
-        weights = [getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kl_anneal_steps"]
+        weights = [getattr(self, f.name) for f in dataclasses.fields(self) if f.type == "float"]
         _require(min(weights) >= 0.0, "loss weights must be >= 0")
         _require(self.kl_anneal_steps >= 0, "loss.kl_anneal_steps must be >= 0")
 
@@ -193,6 +196,13 @@ class ModelConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     data: DataConfig = field(default_factory=DataConfig)
 
+    def __post_init__(self) -> None:
+        _require(
+            not self.loss.choice_prior_kl
+            or (self.generator.choice_dim > 0 and self.generator.choice_prior_channels > 0),
+            "loss.choice_prior_kl needs a learned choice prior (generator.choice_dim and choice_prior_channels > 0)",
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict of str/int/float/list values (what a weights-only checkpoint can hold)."""
         return _plain(dataclasses.asdict(self))
@@ -213,14 +223,16 @@ def _plain(value: Any) -> Any:
 
 
 def _convert(value: Any, kind: Any, where: str) -> Any:
-    """Check one leaf value against its field type (int, float, str, tuple[str, ...]) and convert it."""
+    """Check one leaf value against its field type (int, float, str, bool, tuple[str, ...]) and convert it."""
     if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
-    if kind in (int, str) and type(value) is kind:
+    if kind in (int, str, bool) and type(value) is kind:
         return value
     if kind == tuple[str, ...] and isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
         return tuple(value)
-    expected = {int: "an integer", float: "a number", str: "a string"}.get(kind, "a list of strings")
+    expected = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
+        kind, "a list of strings"
+    )
     raise GesturecastError(f"'{where}' must be {expected}, got {value!r}")
 
 

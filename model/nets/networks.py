@@ -13,7 +13,7 @@ from torch import Tensor, nn
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.nets.choice_noise import choice_path, prior_latent
-from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior
+from gesturecast.model.nets.choices import ChoiceEncoder, ChoicePrior, ChoiceTerms
 from gesturecast.model.nets.config import GeneratorConfig, ModelConfig, SpeechEncoderConfig, StyleEncoderConfig
 from gesturecast.model.nets.states import ConvState, GeneratorState, GestureState, SpeechState
 from gesturecast.model.nets.streaming import StreamingModule, new_zeros
@@ -282,10 +282,11 @@ class GestureModel(StreamingModule[GestureState]):
 
     def forward(
         self, audio_feats: Tensor, style_clip: Tensor, y0: Tensor, target: Tensor | None = None
-    ) -> tuple[Tensor, Tensor, Tensor, tuple[Tensor, Tensor] | None]:
-        """Training pass -> (pred (B, T, D), mu, logvar, choice posterior (mu, logvar) per segment or None): the style
-        is mu + sigma * eps in training mode, mu in eval; the choice latent is sampled from its posterior on
-        `target` (the normalised target motion, B, T, D) when the model has one and a target is given."""
+    ) -> tuple[Tensor, Tensor, Tensor, ChoiceTerms | None]:
+        """Training pass -> (pred (B, T, D), mu, logvar, the choice latent's posterior and prior per segment or None):
+        the style is mu + sigma * eps in training mode, mu in eval; the choice latent is sampled from its posterior
+        on `target` (the normalised target motion, B, T, D) when the model has one and a target is given, and its
+        prior is the learned prior's for that style (N(0, I) without one)."""
         mu, logvar = self.encode_style(style_clip)
         style = StyleEncoder.sample(mu, logvar) if self.training else mu
         if self.choice_encoder is None or target is None:
@@ -294,7 +295,12 @@ class GestureModel(StreamingModule[GestureState]):
         segments = StyleEncoder.sample(choice_mu, choice_logvar) if self.training else choice_mu
         g = self.cfg.generator
         choices = choice_path(segments, audio_feats.shape[1], g.choice_frames, g.choice_blend)
-        return self.generate(audio_feats, style, y0, choices), mu, logvar, (choice_mu, choice_logvar)
+        if self.choice_prior is None:
+            prior_mu, prior_logvar = torch.zeros_like(choice_mu), torch.zeros_like(choice_logvar)
+        else:
+            prior_mu, prior_logvar = (p[:, None].expand_as(choice_mu) for p in self.choice_prior(style))
+        terms = ChoiceTerms(choice_mu, choice_logvar, prior_mu, prior_logvar)
+        return self.generate(audio_feats, style, y0, choices), mu, logvar, terms
 
     def init_state(self, batch: int, style_embedding: Tensor, y0: Tensor) -> GestureState:
         """State of `batch` live streams with the FiLM of `style_embedding` cached and y_{-1} = y0."""

@@ -21,6 +21,7 @@ from gesturecast.model.features.motion_features import FeatureLayout, Normalizer
 from gesturecast.model.geometry.mirror import mirror_pairs
 from gesturecast.model.geometry.rotations import quat_apply, sixd_to_matrix
 from gesturecast.model.geometry.skeleton import Skeleton
+from gesturecast.model.nets.choices import ChoiceTerms
 from gesturecast.model.nets.config import LossConfig
 
 #: Floor of a joint's turning-speed scale in the turn profile, as a share of the mean over joints (joints that
@@ -167,10 +168,11 @@ class GestureLoss:
         mu: Tensor,
         logvar: Tensor,
         step: int,
-        choices: tuple[Tensor, Tensor] | None = None,
+        choices: ChoiceTerms | None = None,
     ) -> dict[str, Tensor]:
         """All terms by name plus "loss", their weighted sum (the KL weights annealed by `step`); `choices` is the
-        choice latent's posterior (mu, logvar) per segment, when the model has one."""
+        choice latent's posterior and prior per segment, when the model has one (the KL goes towards that prior
+        with `choice_prior_kl`, towards N(0, I) without)."""
         lay, cfg = self.layout, self.cfg
         terms = {
             "local_pos": _mae(pred[..., lay.positions], target[..., lay.positions]),
@@ -213,7 +215,9 @@ class GestureLoss:
         terms["facing"] = _mae(quat_apply(pred_root, forward), quat_apply(target_root, forward))
         terms["kl"] = kl_divergence(mu, logvar)
         if choices is not None:
-            terms["choice_kl"] = kl_divergence(*choices)
+            terms["choice_kl"] = (
+                gaussian_kl(*choices) if cfg.choice_prior_kl else kl_divergence(choices.mu, choices.logvar)
+            )
         weights = {name: getattr(cfg, name) for name in terms}
         weights["kl"] = kl_weight(cfg, step)
         weights["choice_kl"] = kl_weight(cfg, step, cfg.choice_kl)

@@ -149,3 +149,18 @@ def test_fitting_the_prior_moves_each_style_to_its_posteriors(prepared_take) -> 
         )
         mean, _ = model.choice_prior(style[:1])
     assert mean[0, :4].min() > 1.0 and mean[0, 4:].abs().max() < 0.5
+
+
+def test_the_training_forward_hands_the_loss_the_prior_of_the_windows_style() -> None:
+    model = _choice_model()
+    generator = dataclasses.replace(model.cfg.generator, choice_prior_channels=16)
+    model = GestureModel(dataclasses.replace(model.cfg, generator=generator), POSE_DIM).eval()
+    torch.nn.init.normal_(model.choice_prior.head.weight)
+    audio, clip, y0 = torch.randn(2, 20, 81), torch.randn(2, 128, POSE_DIM), torch.zeros(POSE_DIM)
+    _, mu, _, terms = model(audio, clip, y0, torch.randn(2, 20, POSE_DIM))
+    prior_mu, prior_logvar = model.choice_prior(mu)  # eval: the style is the encoder's mean
+    torch.testing.assert_close(terms.prior_mu, prior_mu[:, None].expand(-1, 4, -1))
+    torch.testing.assert_close(terms.prior_logvar, prior_logvar[:, None].expand(-1, 4, -1))
+    without = _choice_model()
+    _, _, _, plain = without(audio, clip, y0, torch.randn(2, 20, POSE_DIM))
+    assert not plain.prior_mu.any() and not plain.prior_logvar.any()  # N(0, I)

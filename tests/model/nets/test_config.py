@@ -113,6 +113,8 @@ def test_bad_toml_names_the_file_and_line(tmp_path: Path) -> None:
         ("[train]\nwindow = 300\n", "window <= style_min"),
         ("[speech_encoder]\ndropout = 1.0\n", "dropout must be in"),
         ("generator = 3\n", "'generator' must be a table"),
+        ("[loss]\nchoice_prior_kl = 1\n", "'loss.choice_prior_kl' must be true or false"),
+        ("[loss]\nchoice_prior_kl = true\n", "loss.choice_prior_kl needs a learned choice prior"),
     ],
 )
 def test_bad_values_are_input_errors(tmp_path: Path, text: str, problem: str) -> None:

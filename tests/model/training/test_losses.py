@@ -1,13 +1,20 @@
 """The profile loss terms (speed, acceleration, place, turn, mirror) and the Gaussian KLs on hand-made inputs with
-known answers."""
+known answers, and which prior the choice KL goes towards."""
 
 from __future__ import annotations
 
+import dataclasses
+
+import pytest
 import torch
 
 from gesturecast.model.features.motion_features import FeatureLayout
 from gesturecast.model.geometry.rotations import matrix_to_sixd
+from gesturecast.model.nets.config import load_config
+from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.training.dataset import PreparedData, WindowSampler
 from gesturecast.model.training.losses import (
+    GestureLoss,
     gaussian_kl,
     kl_divergence,
     mirror_agreement,
@@ -15,6 +22,7 @@ from gesturecast.model.training.losses import (
     pose_profiles,
     turn_speeds,
 )
+from gesturecast.model.training.train import TrainingSetup
 
 FPS = 30.0
 
@@ -112,3 +120,28 @@ def test_gaussian_kl_is_zero_for_the_prior_itself_and_equals_the_standard_kl_aga
     torch.testing.assert_close(gaussian_kl(mu, logvar, mu, logvar), torch.zeros(()))
     shifted = gaussian_kl(mu, logvar, mu + 1.0, logvar)
     torch.testing.assert_close(shifted, (0.5 * (-logvar).exp()).sum(-1).mean())  # (1 / sigma^2) / 2 per dim
+
+
+@pytest.mark.parametrize("towards_prior", [False, True])
+def test_the_choice_kl_trains_the_prior_and_the_style_code_only_when_asked(prepared_take, towards_prior) -> None:
+    cfg = load_config("default")
+    cfg = dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, choice_prior_kl=towards_prior))
+    setup = TrainingSetup.from_data(PreparedData.load(prepared_take))
+    torch.manual_seed(0)
+    model = GestureModel(cfg, setup.layout.dim).train()
+    with torch.no_grad():
+        torch.nn.init.normal_(model.choice_prior.head.weight, std=0.1)  # a trained prior (its head starts at zero)
+    loss = GestureLoss(cfg.loss, setup.layout, setup.skeleton, setup.motion_norm, setup.scales, 30.0)
+    batch = WindowSampler(**setup.window_args(cfg.train), seed=3).sample(2)
+    pred, mu, logvar, choices = model(batch["audio"], batch["style"], setup.rest, batch["motion"])
+    terms = loss(pred, batch["motion"], mu, logvar, 10**6, choices)
+    expected = gaussian_kl(*choices) if towards_prior else kl_divergence(choices.mu, choices.logvar)
+    torch.testing.assert_close(terms["choice_kl"], expected)
+    terms["choice_kl"].backward()
+    prior_grad = model.choice_prior.head.weight.grad
+    style_grad = model.style_encoder.head.weight.grad
+    if towards_prior:
+        assert prior_grad is not None and prior_grad.abs().sum() > 0
+        assert style_grad is not None and style_grad.abs().sum() > 0  # the style code predicts where choices lie
+    else:
+        assert prior_grad is None and style_grad is None
