@@ -1,7 +1,8 @@
 """`gesturecast bench --skeleton zeggs`: the whole `gesturecast stream` command on a ZEGGS-shaped model (random
-weights of a model config on the 75-joint skeleton, 24 joints kept), WAV in, raw OSC, VMC and WebSocket on, `--fast`;
-with `--record` and without, and `--precision int8 --record`, alternating. Then the recorder alone, in this process,
-on the poses that run recorded: its cost per frame amortised (adds and close) and the p99 of one add."""
+weights of a model config on the 75-joint skeleton, 24 joints kept), WAV in, `--fast`: with `--record` and without,
+and `--precision int8 --record`, each plain and with raw OSC, VMC and WebSocket on, alternating. Then the recorder
+alone, in this process, on the poses that run recorded: its cost per frame amortised (adds and close) and the p99
+of one add."""
 
 from __future__ import annotations
 
@@ -46,13 +47,21 @@ def _free_port(kind: int) -> int:
         return int(probe.getsockname()[1])
 
 
-#: The command's variants: name -> (record, precision).
-VARIANTS = {"with_recorder": (True, "fp32"), "without_recorder": (False, "fp32"), "int8_with_recorder": (True, "int8")}
+#: The command's variants: name -> (record, precision, every publisher on, its row's label): the plain
+#: `stream --fast [--record]` a user converting a file runs, then the same with raw OSC, VMC and WebSocket on.
+VARIANTS = {
+    "plain_with_recorder": (True, "fp32", False, "fp32 --record"),
+    "plain_without_recorder": (False, "fp32", False, "fp32"),
+    "plain_int8_with_recorder": (True, "int8", False, "int8 --record"),
+    "with_recorder": (True, "fp32", True, "fp32 --record, --osc --vmc --ws"),
+    "without_recorder": (False, "fp32", True, "fp32, --osc --vmc --ws"),
+    "int8_with_recorder": (True, "int8", True, "int8 --record, --osc --vmc --ws"),
+}
 
 
-def _stream(checkpoint: Path, wav: Path, record: Path | None, precision: str) -> dict[str, Any]:
-    """Run `gesturecast stream --fast` with every publisher (and `--record`) at `precision` in a fresh process; time
-    it whole."""
+def _stream(checkpoint: Path, wav: Path, record: Path | None, precision: str, publishers: bool) -> dict[str, Any]:
+    """Run `gesturecast stream --fast` at `precision` (with `--record`, with every publisher when asked) in a fresh
+    process; time it whole."""
     command = [
         sys.executable,
         "-m",
@@ -63,15 +72,13 @@ def _stream(checkpoint: Path, wav: Path, record: Path | None, precision: str) ->
         "--wav",
         str(wav),
         "--fast",
-        "--osc",
-        f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
-        "--vmc",
-        f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}",
-        "--ws",
-        f"127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
         "--precision",
         precision,
     ]
+    if publishers:
+        command += ["--osc", f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"]
+        command += ["--vmc", f"127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"]
+        command += ["--ws", f"127.0.0.1:{_free_port(socket.SOCK_STREAM)}"]
     command += ["--record", str(record)] if record is not None else []
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, timeout=3600)
@@ -151,10 +158,13 @@ def run_end_to_end(
         source = Path(wav) if wav is not None else speech
         runs: dict[str, list[dict[str, Any]]] = {name: [] for name in VARIANTS}
         for run in range(QUICK_COMMAND_RUNS if quick else COMMAND_RUNS):
-            progress(f"gesturecast stream --fast, every publisher: fp32 with and without --record, int8 ({run + 1})")
-            for name, (record, precision) in VARIANTS.items():
+            progress(
+                f"gesturecast stream --fast: fp32 with and without --record, int8, each plain and with every "
+                f"publisher ({run + 1})"
+            )
+            for name, (record, precision, publishers, _) in VARIANTS.items():
                 target = workdir / f"{name}.bvh" if record else None
-                runs[name].append(_stream(checkpoint, source, target, precision))
+                runs[name].append(_stream(checkpoint, source, target, precision, publishers))
         for name, results in runs.items():
             report[name] = sorted(results, key=lambda r: r["command_s"])[len(results) // 2]
             report[name]["runs"] = len(results)
@@ -169,26 +179,24 @@ def run_end_to_end(
 def format_end_to_end(report: dict[str, Any]) -> str:
     """The end-to-end report as `gesturecast bench --skeleton` prints it."""
     m, rec = report["model"], report["recorder"]
-    with_rec, without, int8 = report["with_recorder"], report["without_recorder"], report["int8_with_recorder"]
+    first = report["with_recorder"]
     lines = [
         f"model: config {m['config']} ({m['weights']} weights) on the {report['skeleton']} skeleton: "
         f"{m['joints']} joints kept, {m['full_joints']} recorded, pose dim {m['pose_dim']}; "
         f"audio: {report['wav']}",
-        f"gesturecast stream --fast --osc --vmc --ws, {with_rec['frames']} frames ({with_rec['audio_s']:.1f} s of "
-        f"audio), a fresh process each, the median of {with_rec['runs']} alternating runs; load average "
+        f"gesturecast stream --fast, {first['frames']} frames ({first['audio_s']:.1f} s of audio), a fresh process "
+        f"each, the median of {first['runs']} alternating runs; load average "
         f"{report['load_average_start'][0]:.2f} at start, {report['load_average_end'][0]:.2f} at end",
         "",
-        f"  {'':<34}{'with --record':>16}{'without':>16}{'int8 --record':>16}",
+        f"  {'':<46}{'whole command':>28}{'frame loop':>28}",
+        f"  {'':<46}{'frames / s':>14}{'s per s audio':>14}{'frames / s':>14}{'s per s audio':>14}",
     ]
-    rows = (
-        ("whole command, frames / s", "command_fps", ".1f"),
-        ("whole command, s per s of audio", "command_s_per_audio_s", ".4f"),
-        ("frame loop, frames / s", "loop_fps", ".1f"),
-        ("frame loop, s per s of audio", "loop_s_per_audio_s", ".4f"),
-    )
-    lines += [
-        f"  {label:<34}{with_rec[key]:>16{fmt}}{without[key]:>16{fmt}}{int8[key]:>16{fmt}}" for label, key, fmt in rows
-    ]
+    for name, (*_, label) in VARIANTS.items():
+        r = report[name]
+        lines.append(
+            f"  {label:<46}{r['command_fps']:>14.1f}{r['command_s_per_audio_s']:>14.4f}"
+            f"{r['loop_fps']:>14.1f}{r['loop_s_per_audio_s']:>14.4f}"
+        )
     lines += [
         "",
         f"  {'recorder alone, ms per frame':<34}{rec['amortised_ms']:>16.4f}   (amortised over "

@@ -4,9 +4,12 @@ the recorder, and the recorder alone, made without the ZEGGS data."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+from gesturecast.stream.tools.bench.end_to_end import VARIANTS
 
 
 def test_the_end_to_end_bench_runs_on_a_zeggs_shaped_model(tmp_path: Path) -> None:
@@ -32,11 +35,12 @@ def test_the_end_to_end_bench_runs_on_a_zeggs_shaped_model(tmp_path: Path) -> No
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     assert (report["model"]["joints"], report["model"]["full_joints"]) == (24, 75)
-    for run in ("with_recorder", "without_recorder", "int8_with_recorder"):
+    for run in VARIANTS:
         assert report[run]["frames"] == 121 and report[run]["command_fps"] > 0 and report[run]["audio_s"] == 4.0
     assert report["recorder"]["frames"] == 121 and 0 < report["recorder"]["amortised_ms"] < 50
-    for label in ("whole command, frames / s", "s per s of audio", "int8 --record", "recorder alone, ms per frame"):
-        assert label in done.stdout
+    for *_, label in VARIANTS.values():  # one row of four figures each
+        assert re.search(rf"^  {re.escape(label)} +[\d.]+ +[\d.]+ +[\d.]+ +[\d.]+$", done.stdout, re.M), label
+    assert "whole command" in done.stdout and "recorder alone, ms per frame" in done.stdout
 
 
 def test_wav_without_skeleton_is_refused_in_one_line() -> None:
