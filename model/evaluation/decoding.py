@@ -18,11 +18,15 @@ HANDS = ("LeftHand", "RightHand")
 
 
 def batch_choices(
-    model: PretrainedModel, seeds: Sequence[int], frames: int, embeddings: np.ndarray
+    model: PretrainedModel,
+    seeds: Sequence[int],
+    frames: int,
+    embeddings: np.ndarray,
+    repeat_every: int | None = None,
 ) -> np.ndarray | None:
     """The choice latents (B, frames, choice_dim) of streams seeded with `seeds` under the style embeddings
-    (B, latent), or None (no choice latent)."""
-    paths = [model.choice_latents(seed, frames, embedding) for seed, embedding in zip(seeds, embeddings)]
+    (B, latent), or None (no choice latent); `repeat_every` as in `PretrainedModel.choice_latents`."""
+    paths = [model.choice_latents(seed, frames, embedding, repeat_every) for seed, embedding in zip(seeds, embeddings)]
     return None if not paths or paths[0] is None else np.stack(paths)
 
 

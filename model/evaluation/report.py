@@ -70,7 +70,8 @@ def format_table(report: dict[str, Any]) -> str:
         f"{fmt(div['pairwise_cm'])} cm (generated vs ground truth: {fmt(div['position_error_vs_truth_cm'])} cm)"
     )
     compared = (
-        f"minute {stab['compared_minute'] + 1} (the same audio, the test speech loops every {stab['loop_minutes']} min)"
+        f"minute {stab['compared_minute'] + 1} (the same audio and choices: the test speech and the draws loop every "
+        f"{stab['loop_minutes']} min)"
         if stab["same_audio"]
         else "the last minute (other audio: too short to loop)"
     )

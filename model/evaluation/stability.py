@@ -1,5 +1,6 @@
 """Closed-loop stability: the generator stepped on its own output for a long run on looped test speech, checked
-for NaN and for drift of the hand-speed profile between minutes that hear the same audio."""
+for NaN and for drift of the hand-speed profile between minutes that hear the same audio and draw the same
+choices."""
 
 from __future__ import annotations
 
@@ -87,10 +88,11 @@ def stability(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes
-    (at most half the run), for each style (one stream per embedding, batched): no NaN, per-minute mean hand speed,
-    and the Hellinger distance between the first minute's hand-speed histogram and that of the last minute which
-    hears the same audio (drift, not the difference between two stretches of speech), and the last minute's.
-    `progress` advances once per minute stepped."""
+    (at most half the run) with the choice latent's draws looping with it, for each style (one stream per
+    embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger distance between the first minute's
+    hand-speed histogram and that of the last minute which hears the same audio and draws the same choices (drift,
+    not the difference between two stretches of speech or two draws), and the last minute's. `progress` advances
+    once per minute stepped."""
     fps, hands = model.fps, hand_indices(model)
     minute = int(round(60 * fps))
     frames = max(minute, int(round(minutes * minute)))
@@ -104,7 +106,10 @@ def stability(
     with torch.no_grad():
         speech = model.inference_model.speech_encoder(feats[None]).expand(streams, -1, -1)
         generator = model.inference_model.generator
-        choices = batch_choices(model, range(streams), frames, embeddings)
+        # the choices loop with the audio: a minute that hears the first minute's audio again also draws its
+        # choices, so what differs between the two is drift alone, not two draws of a stochastic model
+        repeat = loop * minute if loop and (loop * minute) % model.config.generator.choice_frames == 0 else None
+        choices = batch_choices(model, range(streams), frames, embeddings, repeat)
         choices = None if choices is None else torch.from_numpy(choices)
         styles = torch.from_numpy(embeddings)
         state = generator.init_state(streams, styles, torch.from_numpy(model.initial_pose()))

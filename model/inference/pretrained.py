@@ -238,15 +238,25 @@ class PretrainedModel:
         g = self.config.generator
         return ChoiceSchedule(g.choice_dim, g.choice_frames, g.choice_blend, seed) if g.choice_dim > 0 else None
 
-    def choice_latents(self, seed: int, frames: int, embedding: np.ndarray) -> np.ndarray | None:
+    def choice_latents(
+        self, seed: int, frames: int, embedding: np.ndarray, repeat_every: int | None = None
+    ) -> np.ndarray | None:
         """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
         with under the style `embedding` (latent,), or None when the model has none: offline generation equals
-        streaming."""
+        streaming. With `repeat_every` (a whole number of segments), the draws of its first that many frames come
+        round again and again, crossfaded in like any new draw (evaluation's stability run, whose audio loops)."""
         schedule = self.choice_schedule(seed)
         if schedule is None or frames < 1:
             return None
         g = self.config.generator
-        noise = choice_path(schedule.segments(frames)[None], frames, g.choice_frames, g.choice_blend)[0]
+        segments = schedule.segments(frames)
+        if repeat_every is not None:
+            if repeat_every < 1 or repeat_every % g.choice_frames:
+                raise GesturecastError(
+                    f"choices can repeat every whole number of {g.choice_frames}-frame segments, not {repeat_every}"
+                )
+            segments = np.resize(segments[: repeat_every // g.choice_frames], segments.shape)
+        noise = choice_path(segments[None], frames, g.choice_frames, g.choice_blend)[0]
         return prior_latent(*self.numpy_model.choice_prior_of(embedding), noise)
 
     def audio_features(self, features: np.ndarray) -> np.ndarray:

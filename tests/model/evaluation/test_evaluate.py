@@ -192,3 +192,27 @@ def test_evaluate_bad_inputs_are_one_line_errors(tiny_split, capsys):
         == 2
     )
     assert "--region" in capsys.readouterr().err
+
+
+def test_the_stability_run_compares_minutes_with_the_same_audio_and_the_same_choices(tiny_split):
+    """The choices loop with the audio, so the compared minute differs from the first only by what the stream's
+    state carries over (drift), far less than two seeds' draws of the same minute differ."""
+    import numpy as np
+
+    from gesturecast.model.evaluation.stability import stability
+    from gesturecast.model.inference.pretrained import PretrainedModel
+
+    _, path = tiny_split
+    model = PretrainedModel.load(path)
+    rng = np.random.default_rng(0)
+    minute = int(60 * model.fps)
+    audio = [model.audio_norm.mean + model.audio_norm.std * rng.standard_normal((minute, model.audio_norm.mean.size))]
+    embeddings = np.stack([model.style_embedding(name) for name in list(model.styles)[:2]])
+    report = stability(model, audio, embeddings, minutes=3.0)
+    assert report["loop_minutes"] == 1 and report["compared_minute"] == 2 and report["same_audio"]
+    assert report["hellinger_first_same_audio"] < 0.5 * report["hellinger_between_seeds"]
+    latents = model.choice_latents(3, 3 * minute, embeddings[0], repeat_every=minute)
+    np.testing.assert_array_equal(latents[minute + 30 : 2 * minute], latents[30:minute])  # draws come round again
+    assert not np.array_equal(latents[minute], latents[minute - 1])  # crossfaded in, as any new draw
+    with pytest.raises(GesturecastError, match="whole number of 30-frame segments"):
+        model.choice_latents(3, 100, embeddings[0], repeat_every=45)
