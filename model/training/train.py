@@ -255,8 +255,10 @@ def _train(
     if rank == 0:
         progress.close()
         if fit_choice_prior(model, windows, tc.choice_prior_windows, tc.seed) is not None:
+            # RUN/model.pt gets the fitted prior; RUN/last.pt keeps the prior as trained, so a resumed run goes on
+            # from exactly where training stopped (the prior takes part in the loss with loss.choice_prior_kl)
             with signals_deferred():
-                _save(run, cfg, model, optimizer, schedule, sampler, setup, step)
+                _save_model(run, cfg, model, setup)
     if world > 1:
         dist.barrier()
         dist.destroy_process_group()
@@ -275,9 +277,7 @@ def _save(
 ) -> None:
     """Write RUN/model.pt (inference) and RUN/last.pt (the same plus everything --resume needs)."""
     torch_rng = torch.get_rng_state()
-    content = checkpoint_content(model, cfg, setup, style_embeddings(model, setup))
-    torch.set_rng_state(torch_rng)
-    _write_checkpoint(run / FINAL, content)
+    content = _save_model(run, cfg, model, setup)
     training = {
         "step": step,
         "optimizer": optimizer.state_dict(),
@@ -286,6 +286,15 @@ def _save(
         "torch_rng": torch_rng,
     }
     _write_checkpoint(run / LAST, {**content, "training": training})
+
+
+def _save_model(run: Path, cfg: ModelConfig, model: GestureModel, setup: TrainingSetup) -> dict[str, Any]:
+    """Write RUN/model.pt (inference) and return its content; torch's RNG state is left as it was."""
+    torch_rng = torch.get_rng_state()
+    content = checkpoint_content(model, cfg, setup, style_embeddings(model, setup))
+    torch.set_rng_state(torch_rng)
+    _write_checkpoint(run / FINAL, content)
+    return content
 
 
 def _write_checkpoint(path: Path, content: dict[str, Any]) -> None:
