@@ -19,7 +19,6 @@ import torch
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import threads_for_torch
 from gesturecast.model.inference.numpy_step import NumpyStepModel
-from gesturecast.model.nets.states import GeneratorState, GestureState
 
 
 def _packed(weight: np.ndarray, bias: np.ndarray, observer: Any) -> torch.ScriptObject:
@@ -35,9 +34,9 @@ def _packed(weight: np.ndarray, bias: np.ndarray, observer: Any) -> torch.Script
     return torch.ops.quantized.linear_prepack(quantized, torch.from_numpy(np.ascontiguousarray(bias)))
 
 
-class Int8StepModel:
-    """A StepBackend on numpy arrays: `fp32`'s init_state, restyle and speech encoder, and a generator step whose
-    GRU cells and output Linear run in int8."""
+class Int8StepModel(NumpyStepModel):
+    """A StepBackend on numpy arrays: the numpy step of `fp32` (its weights, init_state, restyle, speech encoder and
+    FiLM), with the generator's GRU cells and output Linear run in int8."""
 
     def __init__(self, fp32: NumpyStepModel) -> None:
         try:
@@ -47,9 +46,9 @@ class Int8StepModel:
                 f"int8 needs torch.ao.quantization, which torch {torch.__version__} does not have: use --precision fp32"
             ) from None
         threads_for_torch()
+        self.__dict__.update(vars(fp32))  # the same arrays, not copies: built once from the checkpoint
         observer = default_dynamic_qconfig.weight
-        self.fp32 = fp32
-        self.cells = [
+        self.int8_cells = [
             (
                 _packed(w_ih_t.T, b_ih, observer()),
                 _packed(w_hh_t.T, b_hh, observer()),
@@ -58,37 +57,16 @@ class Int8StepModel:
             )
             for w_ih_t, w_hh_t, b_ih, b_hh in fp32.cells
         ]
-        self.out = _packed(fp32.pose_out[0].T, fp32.pose_out[1], observer())
+        self.int8_out = _packed(fp32.pose_out[0].T, fp32.pose_out[1], observer())
 
-    def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
-        """NumpyStepModel.init_state."""
-        return self.fp32.init_state(batch, style_embedding, y0)
-
-    def restyle(self, state: GestureState, style_embedding: np.ndarray) -> GestureState:
-        """NumpyStepModel.restyle."""
-        return self.fp32.restyle(state, style_embedding)
-
-    def speech_step(self, frame: np.ndarray, state: GestureState) -> np.ndarray:
-        """NumpyStepModel.speech_step (fp32)."""
-        return self.fp32.speech_step(frame, state)
-
-    def generator_step(self, speech: np.ndarray, state: GeneratorState) -> np.ndarray:
-        """NumpyStepModel.generator_step with int8 GRU cells and output Linear: y_t (B, D); new hiddens and y_t go
-        into `state`."""
-        gamma, beta, hidden = state.gamma, state.beta, state.hidden
-        x = np.concatenate([speech, state.prev], axis=-1)
-        new_hidden = np.empty_like(hidden)
+    def cell(self, layer: int, x: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """The GRU update of generator layer `layer` by torch's dynamic int8 GRU cell kernel."""
         with torch.no_grad():
-            for layer, (weight_ih, weight_hh, bias_ih, bias_hh) in enumerate(self.cells):
-                new_hidden[layer] = torch.ops.quantized.quantized_gru_cell_dynamic(
-                    torch.from_numpy(x), torch.from_numpy(hidden[layer]), weight_ih, weight_hh, bias_ih, bias_hh
-                ).numpy()
-                x = (1.0 + gamma[layer]) * new_hidden[layer] + beta[layer]
-            y = torch.ops.quantized.linear_dynamic(torch.from_numpy(x), self.out, reduce_range=True).numpy()
-        state.hidden, state.prev = new_hidden, y
-        return y
+            return torch.ops.quantized.quantized_gru_cell_dynamic(
+                torch.from_numpy(x), torch.from_numpy(h), *self.int8_cells[layer]
+            ).numpy()
 
-    def step(self, audio_frame: np.ndarray, state: GestureState) -> tuple[np.ndarray, GestureState]:
-        """One audio feature frame (B, in_dim) -> pose features y_t (B, D), as GestureModel.step in int8."""
-        speech = self.speech_step(np.asarray(audio_frame, dtype=np.float32), state)
-        return self.generator_step(speech, state.generator), state
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """The generator's output Linear by torch's dynamic int8 Linear kernel."""
+        with torch.no_grad():
+            return torch.ops.quantized.linear_dynamic(torch.from_numpy(x), self.int8_out, reduce_range=True).numpy()

@@ -216,16 +216,25 @@ class NumpyStepModel:
         hidden = _elu(self.convs[1].step(hidden, state.speech.conv_2))
         return product(hidden, self.speech_out[0]) + self.speech_out[1]
 
+    def cell(self, layer: int, x: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """The GRU update of generator layer `layer` for its input x (B, in) and hidden h (B, H)."""
+        weight_ih_t, weight_hh_t, bias_ih, bias_hh = self.cells[layer]
+        return gru_cell(product(x, weight_ih_t) + bias_ih, product(h, weight_hh_t) + bias_hh, h)
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """The generator's output Linear: the last layer's modulated hidden (B, H) -> y_t (B, D)."""
+        return product(x, self.pose_out[0]) + self.pose_out[1]
+
     def generator_step(self, speech: np.ndarray, state: GeneratorState) -> np.ndarray:
-        """GestureGenerator.step: speech embedding (B, S) -> y_t (B, D); new hiddens and y_t go into `state`."""
+        """GestureGenerator.step: speech embedding (B, S) -> y_t (B, D); new hiddens and y_t go into `state`. The
+        layers' updates and the output are `cell` and `output` (the int8 step's are torch's int8 kernels)."""
         gamma, beta, hidden = state.gamma, state.beta, state.hidden
         x = np.concatenate([speech, state.prev], axis=-1)
         new_hidden = np.empty_like(hidden)
-        for layer, (weight_ih_t, weight_hh_t, bias_ih, bias_hh) in enumerate(self.cells):
-            h = hidden[layer]
-            new_hidden[layer] = gru_cell(product(x, weight_ih_t) + bias_ih, product(h, weight_hh_t) + bias_hh, h)
+        for layer in range(len(hidden)):
+            new_hidden[layer] = self.cell(layer, x, hidden[layer])
             x = (1.0 + gamma[layer]) * new_hidden[layer] + beta[layer]
-        y = product(x, self.pose_out[0]) + self.pose_out[1]
+        y = self.output(x)
         state.hidden, state.prev = new_hidden, y
         return y
 

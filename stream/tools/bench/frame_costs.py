@@ -11,7 +11,6 @@ import torch
 
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, StreamingSpeechFeatures
 from gesturecast.model.inference.backends import StepBackend
-from gesturecast.model.inference.int8_step import Int8StepModel
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.inference.torch_step import TorchStepBackend
@@ -53,7 +52,7 @@ def component_costs(
                 now = _clock(timings, "speech_encoder", now)
                 y = backend.model.generator.step(embedded, state.generator)[0].numpy()
                 now = _clock(timings, "generator", now)
-        elif isinstance(backend, (NumpyStepModel, Int8StepModel)):
+        elif isinstance(backend, NumpyStepModel):  # the int8 step too
             embedded = backend.speech_step(feats, state)
             now = _clock(timings, "speech_encoder", now)
             y = backend.generator_step(embedded, state.generator)
