@@ -4,8 +4,8 @@ run by torch's dynamic int8 kernels, the only part of a frame that int8 makes ch
 Those products read most of a frame's bytes (a paper-size generator's weights, int8 a quarter of fp32:
 model/inference/int8.py). Everything else of the step (the speech encoder's convolutions, FiLM, the element-wise
 gate math) stays numpy's, which costs less per call than torch's per-op dispatch, and the state is the numpy
-step's (numpy arrays), so batching, holds and restarts work on it as on the fp32 default. The quantised modules are
-made from the numpy step's own weights: no torch GestureModel is built for a stream.
+step's (numpy arrays), so batching, holds and restarts work on it as on the fp32 default. The int8 weights are
+quantised and packed from the numpy step's own arrays: no torch GestureModel is built for a stream.
 """
 
 from __future__ import annotations
