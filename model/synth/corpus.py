@@ -208,7 +208,7 @@ def _prepare_target(out_dir: Path, overwrite: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise GesturecastError(f"{out_dir}: exists and is not a folder")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
-        raise GesturecastError(f"{out_dir}: folder is not empty (use --overwrite to replace it)")
+        raise GesturecastError(f"{out_dir}: folder is not empty (use --force to replace it)")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
 
 

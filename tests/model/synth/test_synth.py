@@ -285,9 +285,10 @@ def test_styles_stay_visibly_different(minute_speech):
     pauses = energy_pauses(minute_speech.audio, SR)
     stats, both = {}, {}
     for label in ("calm", "energetic", "orator", "tired"):
-        motion, events, _ = _minute_motion(minute_speech, label)
-        stats[label] = humanlike_statistics(motion, pauses)
-        both[label] = np.mean([e.hands == "both" for e in events])
+        takes = [_minute_motion(minute_speech, label, seed) for seed in range(3)]  # one seed's minute varies a lot
+        rows = [humanlike_statistics(motion, pauses) for motion, _, _ in takes]
+        stats[label] = {key: np.mean([row[key] for row in rows]) for key in rows[0]}
+        both[label] = np.mean([e.hands == "both" for _, events, _ in takes for e in events])
     assert stats["energetic"]["wrist_speed"] > 1.3 * stats["tired"]["wrist_speed"]
     assert stats["energetic"]["wrist_speed"] > stats["calm"]["wrist_speed"]
     assert stats["energetic"]["wrist_sideways_std"] > stats["calm"]["wrist_sideways_std"] + 3.0
