@@ -2,7 +2,8 @@
 
 Prominences (onset-strength peaks weighted by loudness) get gestures planned hand by hand
 (`gesturecast.model.synth.gesture_plan`); each hand's keyframed targets, in a chest-centred, hips-facing frame, are
-interpolated with minimum-jerk easing and turned into arm rotations by analytic two-bone IK. Trunk, head and legs
+interpolated with minimum-jerk easing, given an aperiodic drift that grows with the hand's own activity (a held hand
+keeps moving a little), and turned into arm rotations by analytic two-bone IK. Trunk, head and legs
 come from `gesturecast.model.synth.body`. The style vector shapes all of it (see `gesturecast.model.synth.style`).
 """
 
