@@ -4,8 +4,8 @@ Each prominence may get a gesture: two-handed (a share set by the symmetry axis)
 one-handed on the hand chosen by handedness (or the other hand when that one is busy), so one hand can beat while
 the other holds. Gestures come in families (beats, pointing, open-palm presenting, lateral sweeps, frames,
 shrugs, self-touch) placed in a wide space around the chest; their strokes last 0.2 to 0.9 s (longer for the large
-families, shorter for fast or frequent gesturers). Between its gestures a hand holds its last pose, sagging slowly; it retracts only when idle for long: to a "rest-ready" pose in front of the belly, or fully to
-rest in long pauses.
+families, shorter for fast or frequent gesturers). Between its gestures a hand holds its last pose, sagging slowly;
+it retracts only when idle for long: to a "rest-ready" pose in front of the belly, or fully to rest in long pauses.
 """
 
 from __future__ import annotations
