@@ -21,7 +21,7 @@ from gesturecast.model.core.threads import threads_for_torch
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 
 
-def _packed(weight: np.ndarray, bias: np.ndarray, observer: Any) -> torch.ScriptObject:
+def pack_int8(weight: np.ndarray, bias: np.ndarray, observer: Any) -> torch.ScriptObject:
     """A weight (out, in) and bias quantised as `quantize_model` quantises them (`observer`: torch's default dynamic
     weight observer, per tensor, symmetric, int8) and packed for torch's dynamic int8 kernels."""
     weight_t = torch.from_numpy(np.ascontiguousarray(weight))
@@ -50,14 +50,14 @@ class Int8StepModel(NumpyStepModel):
         observer = default_dynamic_qconfig.weight
         self.int8_cells = [
             (
-                _packed(w_ih_t.T, b_ih, observer()),
-                _packed(w_hh_t.T, b_hh, observer()),
+                pack_int8(w_ih_t.T, b_ih, observer()),
+                pack_int8(w_hh_t.T, b_hh, observer()),
                 torch.from_numpy(b_ih),
                 torch.from_numpy(b_hh),
             )
             for w_ih_t, w_hh_t, b_ih, b_hh in fp32.cells
         ]
-        self.int8_out = _packed(fp32.pose_out[0].T, fp32.pose_out[1], observer())
+        self.int8_out = pack_int8(fp32.pose_out[0].T, fp32.pose_out[1], observer())
 
     def cell(self, layer: int, x: np.ndarray, h: np.ndarray) -> np.ndarray:
         """The GRU update of generator layer `layer` by torch's dynamic int8 GRU cell kernel."""
