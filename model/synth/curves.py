@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 
 def lerp(a: float, b: float, t: float) -> float:
@@ -28,15 +27,6 @@ def smooth_noise(
     freq = rng.uniform(low, high, (terms, dims))
     phase = rng.uniform(0.0, 2.0 * np.pi, (terms, dims))
     return np.sin(2.0 * np.pi * freq[None] * t[:, None, None] + phase[None]).sum(axis=1) / np.sqrt(terms / 2.0)
-
-
-def wander(rng: np.random.Generator, frames: int, dims: int, fps: float, cutoff: float) -> np.ndarray:
-    """Aperiodic drift (frames, dims) of unit RMS: white noise low-passed by a Gaussian whose -3 dB point is `cutoff`
-    Hz. Unlike `smooth_noise` it never repeats, so a still-looking hold does not become a copy of another."""
-    sigma = fps * np.sqrt(np.log(2.0)) / (np.sqrt(2.0) * np.pi * cutoff)
-    noise = gaussian_filter1d(rng.normal(size=(frames + int(8 * sigma), dims)), sigma, axis=0, mode="wrap")
-    noise = noise[: max(frames, 1)]
-    return noise / max(float(np.sqrt(np.mean(noise**2))), 1e-12)
 
 
 def events_pulse(times: np.ndarray, t: np.ndarray, before: float, after: float) -> np.ndarray:

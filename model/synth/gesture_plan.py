@@ -3,9 +3,9 @@
 Each prominence may get a gesture: two-handed (a share set by the symmetry axis) when both hands are free, else
 one-handed on the hand chosen by handedness (or the other hand when that one is busy), so one hand can beat while
 the other holds. Gestures come in families (beats, pointing, open-palm presenting, lateral sweeps, frames,
-shrugs, self-touch) placed in a wide space around the chest; their strokes last 0.2 to 0.9 s (longer for the large
-families, shorter for fast or frequent gesturers). Between its gestures a hand holds its last pose, sagging slowly;
-it retracts only when idle for long: to a "rest-ready" pose in front of the belly, or fully to rest in long pauses.
+shrugs, self-touch) placed in a wide space around the chest. Between its gestures a hand holds its last pose,
+sagging slowly; it retracts only when idle for long: to a "rest-ready" pose in front of the belly, or fully to
+rest in long pauses.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ KINDS = ("beat", "point", "presentation", "sweep", "container", "shrug", "self_t
 ONE_HANDED = ("beat", "point", "presentation", "sweep", "self_touch")
 #: Stroke duration of each kind relative to the style's base (larger movements take longer).
 STROKE_SCALE = {
-    "beat": 0.85,
+    "beat": 0.7,
     "point": 1.3,
     "presentation": 1.2,
     "sweep": 1.5,
@@ -103,9 +103,9 @@ def plan_gestures(
     events: list[GestureEvent] = []
     busy = {h: 0.0 for h in HANDS}
     last_stroke = {h: -10.0 for h in HANDS}
-    stroke_base = lerp(0.5, 0.28, style.stroke_speed) * lerp(1.15, 0.8, style.rate)
-    min_gap = lerp(0.7, 0.2, style.rate)
-    chance = lerp(0.45, 1.0, style.rate)
+    stroke_base = lerp(0.36, 0.18, style.stroke_speed)
+    min_gap = lerp(0.45, 0.16, style.rate)
+    chance = lerp(0.6, 1.0, style.rate)
     both_share = lerp(0.02, 0.45, style.symmetry)
     pauses = _pauses(phrases, duration)
     long_pauses = [(a, b) for a, b in pauses if b - a >= LONG_PAUSE]
@@ -126,7 +126,7 @@ def plan_gestures(
             if carry and kind == "beat":
                 kind = "presentation"
             stroke = stroke_base * rng.uniform(0.85, 1.15) * STROKE_SCALE[kind]
-            prep = lerp(0.36, 0.22, style.stroke_speed) * lerp(1.15, 0.8, style.rate) * rng.uniform(0.8, 1.2)
+            prep = lerp(0.28, 0.16, style.stroke_speed) * rng.uniform(0.8, 1.2)
             involved = HANDS if hands == "both" else (hands,)
             if not all(up[h] for h in involved):
                 prep *= 1.7

@@ -2,8 +2,7 @@
 
 Prominences (onset-strength peaks weighted by loudness) get gestures planned hand by hand
 (`gesturecast.model.synth.gesture_plan`); each hand's keyframed targets, in a chest-centred, hips-facing frame, are
-interpolated with minimum-jerk easing, given an aperiodic drift that grows with the hand's own activity (a held hand
-keeps moving a little), and turned into arm rotations by analytic two-bone IK. Trunk, head and legs
+interpolated with minimum-jerk easing and turned into arm rotations by analytic two-bone IK. Trunk, head and legs
 come from `gesturecast.model.synth.body`. The style vector shapes all of it (see `gesturecast.model.synth.style`).
 """
 
@@ -23,7 +22,7 @@ from gesturecast.model.geometry.rotations import (
 )
 from gesturecast.model.geometry.skeleton import Motion, Skeleton, forward_kinematics
 from gesturecast.model.synth.body import body_pose, solve_legs
-from gesturecast.model.synth.curves import lerp, minimum_jerk, smooth_noise, wander, weighted_pulses
+from gesturecast.model.synth.curves import lerp, minimum_jerk, smooth_noise, weighted_pulses
 from gesturecast.model.synth.gesture_plan import KINDS, GestureEvent, hand_keys, plan_gestures
 from gesturecast.model.synth.ik import two_bone_ik
 from gesturecast.model.synth.style import Style
@@ -36,9 +35,6 @@ _HOP_S = 0.01
 _POLE = np.array([0.45, -0.65, -0.6])
 #: Share of the arm's reach past which a target is approached smoothly.
 _SOFT_REACH = 0.85
-#: Each hand drifts around its keyframed track (RMS cm at full activity for extent 0 and 1, and the drift's
-#: bandwidth): a held hand keeps moving a little, as a person's does, instead of stopping dead between strokes.
-_WANDER_CM, _WANDER_HZ = (1.5, 5.5), 0.7
 
 
 def detect_prominences(audio: np.ndarray, sr: int) -> np.ndarray:
@@ -112,12 +108,12 @@ def render_motion(
     world_rot, world_pos = forward_kinematics(rotations, positions, skeleton.parents)
     solve_legs(rotations, world_rot, world_pos, skeleton)
     amp = lerp(0.5, 1.5, style.extent)
+    times = prominences[:, 0] if len(prominences) else np.zeros(0)
+    activity = 0.2 + 0.8 * np.clip(weighted_pulses(times, np.ones(len(times)), t, 0.8, 1.0), 0.0, 1.0)
     for side in ("Left", "Right"):
-        strokes = np.array([e.stroke_end for e in events if e.involves(side.lower())])
-        activity = 0.15 + 0.85 * np.clip(weighted_pulses(strokes, np.ones(len(strokes)), t, 0.8, 1.0), 0.0, 1.0)
         keys, poses = hand_keys(events, side.lower(), style, rng, duration)
         track = minimum_jerk(keys, poses, t) * np.array([1.0 if side == "Left" else -1.0, 1, 1, 1, 1, 1])
-        track[:, :3] += wander(rng, len(t), 3, FPS, _WANDER_HZ) * (lerp(*_WANDER_CM, style.extent) * activity)[:, None]
+        track[:, :3] += smooth_noise(rng, t, 3, 0.15, 0.9) * (1.2 * amp * activity)[:, None]
         track[:, 1] += smooth_noise(rng, t, 1, 0.03, 0.12)[:, 0] * 3.0 * amp * activity  # each hand's home height
         _solve_arm(side, track, rotations, world_rot, world_pos, skeleton)
     return Motion(skeleton, quat_normalize(rotations), positions, FPS)
