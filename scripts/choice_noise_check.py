@@ -41,7 +41,7 @@ def generate_scaled(model: PretrainedModel, wav: Path, style: str, scale: float,
     latents = prior_latent(*model.numpy_model.choice_prior_of(embedding), noise)
     choices = choice_path(latents, feats.shape[0], g.choice_frames, g.choice_blend)[0]
     return features_to_full_motion(
-        model, features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg))
+        model, features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg), seed)
     )
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from gesturecast.model.core.atomic import check_writable
+from gesturecast.model.features.arm_drift import ArmDrift
 from gesturecast.model.features.audio_io import load_audio
 from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.features.pause_hold import PauseHold
@@ -21,12 +22,12 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 
 
 def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices drawn with `seed`, the hold
-    in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
+    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices and the arms' drift drawn with
+    `seed`, the hold in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
     cfg = SpeechFeatureConfig(fps=int(model.fps))
     feats = model.audio_features(speech_features(audio, cfg))
     choices = model.choice_latents(seed, feats.shape[0], embedding)
-    return features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg))
+    return features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg), seed)
 
 
 def features_with_choices(
@@ -35,10 +36,12 @@ def features_with_choices(
     embedding: np.ndarray,
     choices: np.ndarray | None,
     levels: np.ndarray,
+    seed: int,
 ) -> np.ndarray:
     """Raw pose features (T, D) for normalised audio features (T, 81), a style embedding, the choice latent of every
     frame (T, choice_dim; None for a model without one) and each frame's audio level (T,, dBFS: model/features/
-    silence.py), with the hold in pauses and the hands' follow-through applied (torch's sequence forward)."""
+    silence.py), with the hold in pauses, the arms' drift (drawn with `seed`) and the hands' follow-through applied
+    (torch's sequence forward)."""
     tensor = torch.from_numpy
     with torch.no_grad():
         pred = model.inference_model.generate(
@@ -49,9 +52,11 @@ def features_with_choices(
         )[0]
     features = model.motion_norm.invert(pred.double().numpy())
     hold = PauseHold(model.layout, model.skeleton, model.fps)
+    drift = ArmDrift(model.layout, model.skeleton, model.fps, seed)
     wrists = WristLag(model.layout, model.skeleton, model.fps)
     for row, level in zip(features, levels):  # frame by frame, as a stream applies them
         hold.apply(row, float(level))
+        drift.apply(row, float(level))
         wrists.apply(row)
     return features
 

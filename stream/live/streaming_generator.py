@@ -17,6 +17,7 @@ import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
+from gesturecast.model.features.arm_drift import ArmDrift
 from gesturecast.model.features.motion_decoding import RootIntegrator, pose_transforms
 from gesturecast.model.features.motion_features import axis_vector
 from gesturecast.model.features.pause_hold import PauseHold
@@ -87,6 +88,7 @@ def decode_streams(
             generator.apply_listening(features[row])
             generator.apply_energy(features[row])
             generator.apply_hold(features[row], levels[active[row]])
+            generator.apply_drift(features[row], levels[active[row]])
             generator.apply_wrists(features[row])
         root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
         for row, generator in enumerate(streams):
@@ -191,6 +193,7 @@ class StreamingGenerator:
         )
         self._listening = ListeningLayer(model.layout, model.skeleton.names, model.fps, seed) if listening else None
         self._hold = PauseHold(model.layout, model.skeleton, model.fps)
+        self._drift = ArmDrift(model.layout, model.skeleton, model.fps, seed)
         self._wrists = WristLag(model.layout, model.skeleton, model.fps)
         self.reset()
 
@@ -212,6 +215,7 @@ class StreamingGenerator:
         if self._listening is not None:
             self._listening.reset()
         self._hold.reset()
+        self._drift.reset()
         self._wrists.reset()
         self._tail = np.zeros(self._speech.cfg.n_fft)
         self._received = 0
@@ -298,6 +302,12 @@ class StreamingGenerator:
     def hold_weight(self) -> float:
         """How much the last frame held the arms, 0 (the model's motion) to 1 (held in a pause)."""
         return self._hold.weight
+
+    def apply_drift(self, features: np.ndarray, level: float) -> None:
+        """This frame's drift of the arms (model/features/arm_drift.py) on its raw pose features (D,), from its audio
+        level and times this frame's energy, in place, after the hold and before the wrists: what offline generation
+        applies too (at energy 1)."""
+        self._drift.apply(features, level, self._energy.value)
 
     def apply_wrists(self, features: np.ndarray) -> None:
         """This frame's follow-through of the hands (model/features/wrist_lag.py) on its raw pose features (D,), in
