@@ -21,7 +21,7 @@ import numpy as np
 
 from gesturecast.model.features.motion_features import FeatureLayout
 from gesturecast.model.features.silence import SilenceTracker
-from gesturecast.model.features.wrist_lag import arm_chains, rotation_of
+from gesturecast.model.features.wrist_lag import arm_chains, rotation_of, turn_sixd
 from gesturecast.model.geometry.skeleton import Skeleton
 
 #: RMS drift angle (degrees, per axis) of the upper arm about the shoulder and of the forearm about the elbow.
@@ -64,7 +64,7 @@ class ArmDrift:
         self._gain = _unit_rms_gain(self._alpha, POLES)
         self._gate_alpha = 1.0 - math.exp(-1.0 / (fps * GATE_S))
         self._seed = seed
-        self._tracker = SilenceTracker(fps, GATE_S)
+        self._tracker = SilenceTracker(fps, 0.0)  # only whether this frame is silent is read, not how long
         self.reset()
 
     def reset(self) -> None:
@@ -86,7 +86,4 @@ class ArmDrift:
         for pole in self._poles:
             pole += self._alpha * (previous - pole)
             previous = pole
-        turn = rotation_of(previous * (self._gain * self.gate * scale) * self._angles)
-        # a rotation commutes with the Gram-Schmidt that makes a matrix of the 6-D columns: turn the raw columns
-        columns = features[self._slots].reshape(-1, 2, 3)
-        features[self._slots] = (columns @ np.swapaxes(turn, -1, -2)).reshape(-1, 6)
+        turn_sixd(features, self._slots, rotation_of(previous * (self._gain * self.gate * scale) * self._angles))

@@ -56,6 +56,13 @@ def rotation_of(vector: np.ndarray) -> np.ndarray:
     return cos * np.eye(3) + sin * skew + (1.0 - cos) * (axis[..., :, None] * axis[..., None, :])
 
 
+def turn_sixd(features: np.ndarray, slots: np.ndarray, turns: np.ndarray) -> None:
+    """Pre-multiply the local rotations at `slots` (N, 6) of `features` (D,) by `turns` (N, 3, 3), in place. A rotation
+    commutes with the Gram-Schmidt that makes a matrix of the 6-D columns, so the raw columns are turned."""
+    columns = features[slots].reshape(-1, 2, 3)
+    features[slots] = (columns @ np.swapaxes(turns, -1, -2)).reshape(-1, 6)
+
+
 #: Where each axis component goes in its cross-product (skew) matrix, and with which sign.
 _ROWS, _COLS = np.array([0, 0, 1, 1, 2, 2]), np.array([1, 2, 0, 2, 0, 1])
 _AXES, _SIGNS = np.array([2, 1, 2, 0, 1, 0]), np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
@@ -95,9 +102,7 @@ class WristLag:
         lag = -LAG_S * self._velocity
         size = np.linalg.norm(lag, axis=-1, keepdims=True)
         lag *= np.minimum(1.0, self._max / np.maximum(size, 1e-12))
-        # a rotation commutes with the Gram-Schmidt that makes a matrix of the 6-D columns: turn the raw columns
-        columns = features[self._slots[:, 3]].reshape(-1, 2, 3)
-        features[self._slots[:, 3]] = (columns @ np.swapaxes(rotation_of(lag), -1, -2)).reshape(-1, 6)
+        turn_sixd(features, self._slots[:, 3], rotation_of(lag))
 
     @property
     def lag_degrees(self) -> np.ndarray:
