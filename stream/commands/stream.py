@@ -283,13 +283,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--backend",
         choices=BACKENDS,
-        help="what steps the networks: numpy (the default for fp32), torch (the default for int8), or "
-        "onnxruntime (needs gesturecast[onnx])",
+        help="what steps the networks: numpy (the default), torch, or onnxruntime (fp32 only; needs gesturecast[onnx])",
     )
     p.add_argument(
         "--precision",
         default="fp32",
         choices=PRECISIONS,
-        help="fp32, or int8 dynamic quantisation of the generator (torch backend)",
+        help="fp32, or int8 dynamic quantisation of the generator's GRU cells and output (numpy backend: onnxruntime's "
+        "int8 kernels; torch backend: torch's)",
     )
     p.set_defaults(handler=run)

@@ -43,10 +43,11 @@ from gesturecast.stream.wire.ws_protocol import MAX_NAME_LENGTH
 VIEWER_PACKAGE = "gesturecast.web"
 #: The most clips a --style-dir may offer (each is encoded at start and listed in every WebSocket hello).
 MAX_STYLE_CLIPS = 256
-#: Blocks of a WAV replayed with --fast: one 30 fps pose frame of audio. Paced replay keeps the microphone's 10 ms
-#: blocks; a file replayed as fast as it goes has no device to mimic, and each block costs a feature push (the
-#: poses, and a recording, are the same for any block size).
-FAST_WAV_BLOCK_MS = 1000.0 / 30.0
+#: Blocks of a WAV replayed with --fast: 16 pose frames of audio at 30 fps, whose features are computed together (one
+#: FFT, one filter call). Paced replay keeps the microphone's 10 ms blocks; a file replayed as fast as it goes has no
+#: device to mimic, and each block costs a feature push (the poses, and a recording, are the same for any block size;
+#: a frame's latency then counts the wait for the block's later frames).
+FAST_WAV_BLOCK_MS = 16 * 1000.0 / 30.0
 
 
 def packaged_viewer() -> Path | None:

@@ -1,5 +1,5 @@
-"""scripts/int8_cell_cache.py on a small GRU: the weights it packs step torch's int8 GRU cell (from a hidden in
-[-1, 1] a GRU's output stays in it, and moves), and a frame is timed with the cache warm and flushed."""
+"""scripts/int8_cell_cache.py on a small GRU: both kernels' frames run on its weights (torch's cell, given the same
+weights, steps a hidden in [-1, 1] to one in it that moved), and a frame is timed with the cache warm and flushed."""
 
 from __future__ import annotations
 
@@ -15,11 +15,21 @@ import int8_cell_cache  # noqa: E402
 
 
 def test_a_small_gru_is_timed_cached_and_flushed() -> None:
-    layers = int8_cell_cache.cell_weights(32, 24, np.random.default_rng(0))
-    noise = torch.Generator().manual_seed(0)
-    x, h = torch.randn(1, 24, generator=noise), torch.tanh(torch.randn(1, 32, generator=noise))  # a GRU's hidden
-    out = torch.ops.quantized.quantized_gru_cell_dynamic(x, h, *layers[0])
-    assert out.shape == (1, 32) and torch.all(out.abs() <= 1.0 + 1e-6) and not torch.allclose(out, h)
+    rng = np.random.default_rng(0)
+    weights = int8_cell_cache.cell_weights(32, 24, rng)
+    assert [w.shape for w in weights[0]] == [(24, 96), (32, 96), (96,)]
+    x, h = rng.standard_normal((1, 24)).astype(np.float32), np.tanh(rng.standard_normal((1, 32))).astype(np.float32)
+    packed = int8_cell_cache._torch_pack(weights[0][0], weights[0][2])
+    out = torch.ops.quantized.quantized_gru_cell_dynamic(
+        torch.from_numpy(x),
+        torch.from_numpy(h),
+        packed,
+        int8_cell_cache._torch_pack(weights[0][1], weights[0][2]),
+        torch.from_numpy(weights[0][2]),
+        torch.from_numpy(weights[0][2]),
+    )
+    assert out.shape == (1, 32) and torch.all(out.abs() <= 1.0 + 1e-6) and not torch.allclose(out, torch.from_numpy(h))
     flush = np.ones(1000)
-    assert int8_cell_cache.frame_ms(layers, x, h, None) > 0.0
-    assert int8_cell_cache.frame_ms(layers, x, h, flush) > 0.0
+    for frame in (int8_cell_cache.onnxruntime_frame(weights), int8_cell_cache.torch_frame(weights)):
+        assert int8_cell_cache.frame_ms(frame, x, h, None) > 0.0
+        assert int8_cell_cache.frame_ms(frame, x, h, flush) > 0.0

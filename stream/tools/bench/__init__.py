@@ -1,6 +1,6 @@
 """The benchmark behind `gesturecast bench`: what one streaming frame costs, part by part, on one thread.
 
-Per frame (numpy fp32, torch fp32 and int8, onnxruntime fp32 step backends): audio features, speech-encoder
+Per frame (numpy fp32 and int8, torch fp32, onnxruntime fp32 step backends): audio features, speech-encoder
 step, generator step, decoding (features -> joints, FK), retargeting and publishing (raw OSC + VMC encoded and
 sent to a local UDP socket), each p50/p99, plus the whole frame through the real StreamingGenerator/Engine
 path (frame_costs.py); batched model steps for B streams and whole frames of B avatars in one process, the path

@@ -32,8 +32,9 @@ from gesturecast.stream.tools.bench.offline import offline_throughput
 from gesturecast.stream.tools.bench.settings import BenchSettings
 from gesturecast.stream.tools.bench.targets import target_checks
 
-#: The step variants measured: name -> (backend, precision). "numpy" is the default fp32 path, "fp32" torch's.
-VARIANTS = {"numpy": ("numpy", "fp32"), "fp32": ("torch", "fp32"), "int8": ("torch", "int8"), "onnx": ("onnx", "fp32")}
+#: The step variants measured: name -> (backend, precision). "numpy" is the default fp32 path, "fp32" torch's, "int8"
+#: the default int8 one (the numpy step with onnxruntime's int8 products).
+VARIANTS = {"numpy": ("numpy", "fp32"), "fp32": ("torch", "fp32"), "int8": ("numpy", "int8"), "onnx": ("onnx", "fp32")}
 #: The step backends `gesturecast stream --avatars` can batch (BatchedGenerator): the onnx figures are the
 #: batched step alone, for comparison, and do not count towards the streams targets.
 AVATAR_BACKENDS = ("numpy", "fp32", "int8")

@@ -1,7 +1,7 @@
 """What a stream's launch imports: the whole `gesturecast stream` command on the numpy backend (OSC, VMC, WebSocket,
-face and fingers on, a named style or a BVH style clip) never loads torch, scipy or librosa's and pyloudnorm's
-modules, each of which cost a large part of the launch before the live path was written without them; the torch
-backend does load torch (so the check sees it when it is there)."""
+face and fingers on, a named style or a BVH style clip, fp32 or int8) never loads torch, scipy or librosa's and
+pyloudnorm's modules, each of which cost a large part of the launch before the live path was written without them; the
+torch backend does load torch (so the check sees it when it is there)."""
 
 from __future__ import annotations
 
@@ -39,6 +39,10 @@ def test_a_numpy_stream_launches_without_torch_or_the_offline_modules() -> None:
 
 def test_a_style_clip_is_encoded_without_torch_too() -> None:
     assert _loaded("--style", str(DATA / "bvh" / "test_freebvh.bvh")) == []
+
+
+def test_an_int8_stream_launches_without_torch_too() -> None:
+    assert _loaded("--precision", "int8") == []
 
 
 def test_the_torch_backend_loads_torch() -> None:

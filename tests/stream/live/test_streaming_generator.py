@@ -92,13 +92,13 @@ def test_streaming_equals_offline(tiny_model: PretrainedModel, speech: np.ndarra
 
 
 def test_the_block_size_leaves_every_pose_bit_identical(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
-    """A microphone's 10 ms blocks and the one-frame blocks of a --fast WAV replay (session.FAST_WAV_BLOCK_MS) give
+    """A microphone's 10 ms blocks and the 16-frame blocks of a --fast WAV replay (session.FAST_WAV_BLOCK_MS) give
     the same poses to the last bit, so the replay's block size changes its speed, not its output."""
     style = _style(tiny_model)
     blocks = {ms: round(SR * ms / 1000) for ms in (10.0, FAST_WAV_BLOCK_MS)}
     poses = {ms: _stream(StreamingGenerator(tiny_model, style), speech, size) for ms, size in blocks.items()}
     small, large = poses.values()
-    assert len(small) == len(large) > 60 and blocks[FAST_WAV_BLOCK_MS] == 533
+    assert len(small) == len(large) > 60 and blocks[FAST_WAV_BLOCK_MS] == 8533
     np.testing.assert_array_equal(_features(small), _features(large))
     np.testing.assert_array_equal(
         np.stack([p.world_positions for p in small]), np.stack([p.world_positions for p in large])
