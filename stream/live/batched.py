@@ -3,7 +3,8 @@
 
 Each stream keeps its own StreamingGenerator as a *lane*: audio features, style crossfade and root modes
 stay per stream (`listen`, `advance_style`); the network step is shared, on one state of batch B whose
-row r belongs to lane r, and so is pose decoding (`decode_streams`: one batch of FK for all lanes).
+row r belongs to lane r, and so is pose decoding (`decode_streams`: one batch of FK for all lanes; `step_ready`
+steps every frame all lanes have audio for and decodes them all in one batch, `decode_frames`).
 
 Joining: a joiner's row is a fresh batch-1 state concatenated onto the batch. The speech encoder's ring
 buffers share one write position across the batch (networks.ConvState.pos); a fresh ring holds only
@@ -31,7 +32,16 @@ from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.inference.backends import StepBackend, make_step_backend
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.states import ConvState, StreamState, is_leaf
-from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, decode_streams, listen_many
+from gesturecast.stream.live.streaming_generator import (
+    Pose,
+    StreamingGenerator,
+    decode_frames,
+    decode_streams,
+    listen_many,
+)
+
+#: The most frames `BatchedGenerator.step_ready` steps before decoding (a --fast replay's block is 16).
+BLOCK_MAX = 32
 
 
 def _zip_leaves(fn: Callable[..., Any], dims: Any, *states: Any) -> Any:
@@ -232,6 +242,38 @@ class BatchedGenerator:
         poses = {names[row]: pose for row, pose in zip(rows, decoded)}
         self.step_seconds.append(time.perf_counter() - started)
         return poses
+
+    def step_ready(self, most: int = BLOCK_MAX) -> list[dict[str, Pose]]:
+        """Every frame that all streams have audio for (at most `most`), stepped one by one and decoded together
+        (`decode_frames`): the Poses of each frame in order, as that many calls of `step` give them. A non-finite
+        pose's restart (`restart`) then comes after the block, whose later frames of that stream are held too."""
+        lanes = list(self._lanes.values())
+        count = min([len(lane.pending) for lane in lanes] + [most])
+        if count == 0:
+            return []
+        started = time.perf_counter()
+        outputs, frames = [], []
+        for _ in range(count):
+            restyle = False
+            for row, lane in enumerate(lanes):
+                embedding = lane.generator.advance_style()
+                if embedding is not None:
+                    self._embeddings[row] = embedding
+                    restyle = True
+            if restyle:
+                self.backend.restyle(self._state, self._embeddings)
+            frame = [lane.pending.popleft() for lane in lanes]
+            outputs.append(self.backend.step(np.stack([feats for _, feats, _ in frame]), self._state)[0])
+            frames.append(frame)
+        decoded = decode_frames(
+            [lane.generator for lane in lanes],
+            [[index for index, _, _ in frame] for frame in frames],
+            np.stack(outputs),
+            [[level for _, _, level in frame] for frame in frames],
+        )
+        names = list(self._lanes)
+        self.step_seconds.extend([(time.perf_counter() - started) / count] * count)
+        return [dict(zip(names, poses)) for poses in decoded]
 
     def _batch_dims(self) -> Any:
         """The batch dimension of every state tensor (found once, when a second stream joins)."""

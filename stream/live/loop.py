@@ -135,22 +135,27 @@ class FrameLoop:
         return bool(heard)
 
     def _step_batches(self) -> bool:
-        """Step every batch that is ready, or whose oldest queued frame waited a frame period (holding the
-        avatars without audio); publish the poses. True if anything was stepped."""
+        """Step every batch that is ready (every frame all its avatars have audio for, decoded together), or whose
+        oldest queued frame waited a frame period (holding the avatars without audio); publish the poses in frame
+        order. True if anything was stepped."""
         stepped = False
         for batch in self._batches.values():
             while batch.names:
-                if not batch.ready():
+                if batch.ready():
+                    for poses in batch.step_ready():
+                        self._publish(poses)
+                else:
                     queued = [self._members[n].arrivals[0] for n in batch.names if self._members[n].arrivals]
                     if not queued or time.monotonic() - min(queued) < 1.0 / batch.model.fps:
                         break
-                self._publish(batch.step(hold_missing=True))
+                    self._publish(batch.step(hold_missing=True))
                 stepped = True
         return stepped
 
     def _publish(self, poses: dict[str, Pose]) -> None:
         """Fill one step's poses into their frames (shared retargeters in one call) and publish them in the
         order their paced slots come; an avatar that reached `duration` leaves at once."""
+        poses = {name: pose for name, pose in poses.items() if name in self._members}  # left within a block
         members = [self._members[name] for name in poses]
         frames = fill_many([member.engine for member in members], list(poses.values()))
         slots = sorted(zip(poses, members, poses.values(), frames), key=lambda item: item[1].engine.slot(item[2].index))

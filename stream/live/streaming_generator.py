@@ -72,40 +72,63 @@ def decode_streams(
 ) -> list[Pose]:
     """The Poses of one frame of several streams of one model from their normalised outputs (B, D),
     decoded in one batch (`StreamingGenerator.decode` for each, in one go); paused streams hold."""
-    poses: list[Pose | None] = [None] * len(generators)
-    active = []
-    for k, generator in enumerate(generators):
-        generator.track_listening(levels[k])
-        if generator.paused:
-            poses[k] = generator.held_pose(indices[k], levels[k])
-        else:
-            active.append(k)
-    if active:
-        model = generators[active[0]].model
-        features = model.motion_norm.invert(np.asarray(outputs, dtype=np.float64)[active])
-        streams = [generators[k] for k in active]
-        for row, generator in enumerate(streams):
-            generator.apply_listening(features[row])
-            generator.apply_energy(features[row])
-            generator.apply_hold(features[row], levels[active[row]])
-            generator.apply_drift(features[row], levels[active[row]])
-            generator.apply_wrists(features[row])
-        root_rotations, root_positions = RootIntegrator.step_streams([g._root for g in streams], features)
-        for row, generator in enumerate(streams):
-            root_rotations[row], root_positions[row] = generator.apply_root_mode(
-                root_rotations[row], root_positions[row]
+    return decode_frames(generators, [indices], np.asarray(outputs)[None], [levels])[0]
+
+
+def decode_frames(
+    generators: Sequence[StreamingGenerator],
+    indices: Sequence[Sequence[int]],
+    outputs: np.ndarray,
+    levels: Sequence[Sequence[float]],
+) -> list[list[Pose]]:
+    """`decode_streams` of T consecutive frames (outputs (T, B, D), indices and levels T × B): each frame's layers
+    and root step in frame order, then the joint transforms of all of them in one batch (a block of frames stepped
+    together pays for them once, not T times); the same Poses, bit for bit, as T calls of `decode_streams`."""
+    model = generators[0].model
+    features = model.motion_norm.invert(np.asarray(outputs, dtype=np.float64))
+    rows: dict[tuple[int, int], int] = {}  # (frame, stream) -> row of the joint transforms' batch
+    roots: list[tuple[np.ndarray, np.ndarray]] = []
+    for t in range(features.shape[0]):
+        active = []
+        for k, generator in enumerate(generators):
+            generator.track_listening(levels[t][k])
+            if not generator.paused:
+                active.append(k)
+        for k in active:
+            row, level = features[t, k], levels[t][k]  # a view: the layers work in place
+            generators[k].apply_listening(row)
+            generators[k].apply_energy(row)
+            generators[k].apply_hold(row, level)
+            generators[k].apply_drift(row, level)
+            generators[k].apply_wrists(row)
+        if active:
+            streams = [generators[k] for k in active]
+            rotations, positions = RootIntegrator.step_streams([g._root for g in streams], features[t, active])
+            for row, generator in enumerate(streams):
+                rotations[row], positions[row] = generator.apply_root_mode(rotations[row], positions[row])
+            roots.append((rotations, positions))
+            rows |= {(t, k): len(rows) + n for n, k in enumerate(active)}
+    if rows:
+        frames, streams = zip(*rows)
+        decoded = features[list(frames), list(streams)]
+        root_rotations, root_positions = (np.concatenate(parts) for parts in zip(*roots))
+        transforms = pose_transforms(decoded, model.layout, model.skeleton, root_rotations, root_positions)
+        _read_only(decoded, root_rotations, root_positions, *transforms)  # and so every row view handed out
+    poses: list[list[Pose]] = []
+    for t in range(features.shape[0]):  # in frame order, so a held pose is the last one decoded before it
+        frame = []
+        for k, generator in enumerate(generators):
+            row = rows.get((t, k))
+            if row is None:
+                frame.append(generator.held_pose(indices[t][k], levels[t][k]))
+                continue
+            parts = (part[row] for part in transforms)
+            frame.append(
+                generator.finish_pose(
+                    indices[t][k], decoded[row], root_rotations[row], root_positions[row], *parts, levels[t][k]
+                )
             )
-        transforms = pose_transforms(features, model.layout, model.skeleton, root_rotations, root_positions)
-        _read_only(features, root_rotations, root_positions, *transforms)  # and so every row view handed out
-        for row, k in enumerate(active):
-            poses[k] = generators[k].finish_pose(
-                indices[k],
-                features[row],
-                root_rotations[row],
-                root_positions[row],
-                *(t[row] for t in transforms),
-                levels[k],
-            )
+        poses.append(frame)
     return poses
 
 
@@ -335,16 +358,19 @@ class StreamingGenerator:
             self._listening.apply(features)
 
     def push(self, samples: np.ndarray) -> list[Pose]:
-        """Feed 16 kHz mono float samples (any length); returns the poses that became complete."""
+        """Feed 16 kHz mono float samples (any length); returns the poses that became complete (stepped one by one,
+        decoded together: `decode_frames`)."""
         first, feats, levels = self.listen(samples)
-        poses = []
+        outputs = []
         for offset in range(feats.shape[0]):
             embedding = self.advance_style()
             if embedding is not None:
                 self.backend.restyle(self._state, embedding)
-            y, _ = self.backend.step(feats[offset : offset + 1], self._state)
-            poses.append(self.decode(first + offset, y[0], float(levels[offset])))
-        return poses
+            outputs.append(self.backend.step(feats[offset : offset + 1], self._state)[0])
+        if not outputs:
+            return []
+        indices = [[first + offset] for offset in range(len(outputs))]
+        return [frame[0] for frame in decode_frames([self], indices, np.stack(outputs), levels[:, None].tolist())]
 
     def listen(self, samples: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
         """The audio half of `push` (no network step): samples -> (index of the first new frame, its

@@ -112,6 +112,34 @@ def test_batched_equals_individual(model, clips, backend):
     assert len(batch.step_seconds) > 80
 
 
+def test_step_ready_gives_what_step_gives_frame_by_frame(model, clips):
+    """`step_ready` (every frame the lanes have audio for, stepped one by one and decoded together) gives the Poses
+    `step` gives one frame at a time, bit for bit, in order, and at most `most` frames a call."""
+    batches = [BatchedGenerator(model, make_step_backend(model)) for _ in range(2)]
+    for batch in batches:
+        for k in range(2):
+            batch.add(f"avatar{k}", _lane(model, k))
+    by_step: list[dict[str, Pose]] = []
+    by_block: list[dict[str, Pose]] = []
+    block = 8533  # 16 frames of audio, a --fast replay's block
+    for start in range(0, len(clips[0]), block):
+        for batch in batches:
+            batch.push_many({f"avatar{k}": clips[k][start : start + block] for k in range(2)})
+        while batches[0].ready():
+            by_step.append(batches[0].step())
+        while batches[1].ready():
+            frames = batches[1].step_ready(most=10)
+            assert 0 < len(frames) <= 10
+            by_block += frames
+    assert len(by_step) == len(by_block) > 80
+    for one, other in zip(by_step, by_block):
+        assert one.keys() == other.keys()
+        for name, pose in one.items():
+            assert pose.index == other[name].index
+            for field in ("features", "world_positions", "local_rotations", "root_rotation", "root_position"):
+                np.testing.assert_array_equal(getattr(pose, field), getattr(other[name], field))
+
+
 def test_fill_many_retargets_shared_maps_in_one_call_as_fill_does(model, clips):
     """Four avatars, three sharing one retargeter (batched) and one with its own: every frame equals Engine.fill."""
     shared = pick_skeleton_map(model, None)

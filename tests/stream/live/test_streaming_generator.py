@@ -20,7 +20,13 @@ from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.training.train import train, with_overrides
 from gesturecast.stream.live.session import FAST_WAV_BLOCK_MS
-from gesturecast.stream.live.streaming_generator import Pose, StreamingGenerator, anchor_step
+from gesturecast.stream.live.streaming_generator import (
+    Pose,
+    StreamingGenerator,
+    anchor_step,
+    decode_frames,
+    decode_streams,
+)
 from helpers.corpus import TAKE
 
 SR = 16000
@@ -103,6 +109,37 @@ def test_the_block_size_leaves_every_pose_bit_identical(tiny_model: PretrainedMo
     np.testing.assert_array_equal(
         np.stack([p.world_positions for p in small]), np.stack([p.world_positions for p in large])
     )
+
+
+def test_frames_decoded_together_equal_frames_decoded_one_by_one(tiny_model: PretrainedModel) -> None:
+    """`decode_frames` of two blocks of frames of two streams, the second stream paused in the second block, gives
+    the Poses of `decode_streams` called frame by frame, bit for bit, the held ones (the last pose before the pause)
+    included."""
+    rng = np.random.default_rng(4)
+    frames, streams = 12, 2
+    outputs = (0.5 * rng.standard_normal((frames, streams, tiny_model.layout.dim))).astype(np.float32)
+    levels = rng.uniform(-60.0, -10.0, (frames, streams)).tolist()
+    indices = [[t] * streams for t in range(frames)]
+
+    def pair() -> list[StreamingGenerator]:
+        return [StreamingGenerator(tiny_model, _style(tiny_model), seed=seed) for seed in (1, 2)]
+
+    together, alone = pair(), pair()
+    blocks, singles = [], []
+    for part in (slice(0, 5), slice(5, frames)):
+        if part.start:
+            together[1].set_paused(True)
+            alone[1].set_paused(True)
+        blocks += decode_frames(together, indices[part], outputs[part], levels[part])
+        singles += [decode_streams(alone, indices[t], outputs[t], levels[t]) for t in range(part.start, part.stop)]
+    assert len(blocks) == len(singles) == frames
+    for block, single in zip(blocks, singles):
+        for ours, theirs in zip(block, single):
+            assert (ours.index, ours.audio_level) == (theirs.index, theirs.audio_level)
+            for field in ("features", "world_positions", "local_rotations", "root_rotation", "base_position"):
+                np.testing.assert_array_equal(getattr(ours, field), getattr(theirs, field))
+    np.testing.assert_array_equal(blocks[-1][1].world_positions, blocks[4][1].world_positions)  # held since frame 4
+    assert not np.array_equal(blocks[-1][0].world_positions, blocks[4][0].world_positions)
 
 
 def test_a_pause_is_held_alike_live_and_offline(tiny_model: PretrainedModel, speech: np.ndarray) -> None:
