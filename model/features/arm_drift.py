@@ -16,6 +16,7 @@ the live stream run the same steps in the same order with the same seed (`ArmDri
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -77,13 +78,27 @@ class ArmDrift:
     def apply(self, features: np.ndarray, level: float, scale: float = 1.0) -> None:
         """One frame: the upper arms and forearms in `features` (D,) turned by this frame's drift times `scale` (a
         stream's energy: none at 0, where its joints rest), in place."""
-        if not len(self._slots):
+        ArmDrift.apply_many([self], features[None], [level], [scale])
+
+    @staticmethod
+    def apply_many(
+        drifts: Sequence[ArmDrift], features: np.ndarray, levels: Sequence[float], scales: Sequence[float]
+    ) -> None:
+        """`apply` of several streams' drift (of one layout) at once, row r of `features` (B, D) for drift r with
+        level r and scale r: each stream draws its own noise, the filters and turns run as one batch."""
+        first = drifts[0]
+        if not len(first._slots):
             return
-        self._tracker.step(level)
-        target = SILENT_SHARE if self._tracker.silent_frames else 1.0
-        self.gate += self._gate_alpha * (target - self.gate)
-        previous = self._rng.standard_normal(self._poles.shape[1:])
-        for pole in self._poles:
-            pole += self._alpha * (previous - pole)
-            previous = pole
-        turn_sixd(features, self._slots, rotation_of(previous * (self._gain * self.gate * scale) * self._angles))
+        for drift, level in zip(drifts, levels):
+            drift._tracker.step(level)
+            target = SILENT_SHARE if drift._tracker.silent_frames else 1.0
+            drift.gate += drift._gate_alpha * (target - drift.gate)
+        previous = np.stack([drift._rng.standard_normal(first._poles.shape[1:]) for drift in drifts])
+        poles = np.stack([drift._poles for drift in drifts])  # (B, POLES, N, 3)
+        for pole in range(POLES):
+            poles[:, pole] += first._alpha * (previous - poles[:, pole])
+            previous = poles[:, pole]
+        for k, drift in enumerate(drifts):
+            drift._poles = poles[k]
+        size = np.array([first._gain * drift.gate * scale for drift, scale in zip(drifts, scales)])[:, None, None]
+        turn_sixd(features, first._slots, rotation_of(previous * size * first._angles))

@@ -14,6 +14,7 @@ run the same steps in the same order (`WristLag.apply`), so they stay equal.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def arm_chains(skeleton: Skeleton) -> list[tuple[int, int, int, int]]:
 
 def rotation_of(vector: np.ndarray) -> np.ndarray:
     """The rotation matrices (..., 3, 3) of rotation vectors (..., 3) (axis times angle in radians), by Rodrigues."""
-    angle = np.sqrt(np.einsum("...i,...i->...", vector, vector))[..., None]
+    angle = np.sqrt(np.add.reduce(vector * vector, axis=-1))[..., None]
     axis = vector / np.maximum(angle, 1e-12)
     skew = np.zeros((*vector.shape[:-1], 3, 3))
     skew[..., _ROWS, _COLS] = axis[..., _AXES] * _SIGNS
@@ -57,10 +58,11 @@ def rotation_of(vector: np.ndarray) -> np.ndarray:
 
 
 def turn_sixd(features: np.ndarray, slots: np.ndarray, turns: np.ndarray) -> None:
-    """Pre-multiply the local rotations at `slots` (N, 6) of `features` (D,) by `turns` (N, 3, 3), in place. A rotation
-    commutes with the Gram-Schmidt that makes a matrix of the 6-D columns, so the raw columns are turned."""
-    columns = features[slots].reshape(-1, 2, 3)
-    features[slots] = (columns @ np.swapaxes(turns, -1, -2)).reshape(-1, 6)
+    """Pre-multiply the local rotations at `slots` (N, 6) of `features` (..., D) by `turns` (..., N, 3, 3), in place. A
+    rotation commutes with the Gram-Schmidt that makes a matrix of the 6-D columns, so the raw columns are turned."""
+    lead = features.shape[:-1]
+    columns = features[..., slots].reshape(*lead, -1, 2, 3)
+    features[..., slots] = (columns @ np.swapaxes(turns, -1, -2)).reshape(*lead, -1, 6)
 
 
 #: Where each axis component goes in its cross-product (skew) matrix, and with which sign.
@@ -89,20 +91,32 @@ class WristLag:
 
     def apply(self, features: np.ndarray) -> None:
         """One frame: the hands' local rotations in `features` (D,) trail their arms' motion (in place)."""
-        if not len(self._slots):
+        WristLag.apply_many([self], features[None])
+
+    @staticmethod
+    def apply_many(lags: Sequence[WristLag], features: np.ndarray) -> None:
+        """`apply` of several streams' follow-through (of one layout) at once, row r of `features` (B, D) for lag r:
+        one batch of array operations for all of them, each row as `apply` alone computes it."""
+        first = lags[0]
+        if not len(first._slots):
             return
-        matrices = sixd_to_matrix(features[self._slots[:, :3]])  # (sides, 3, 3, 3): shoulder, upper arm, forearm
-        arm = matrices[:, 0] @ matrices[:, 1] @ matrices[:, 2]
-        if self._previous is not None:
-            turn = np.swapaxes(self._previous, -1, -2) @ arm  # this frame's turn, in the forearm's frame
-            spin = 0.5 * (turn[:, _I, _J] - turn[:, _J, _I])
-            spin -= np.einsum("si,si->s", spin, self._twist)[:, None] * self._twist
-            self._velocity += self._alpha * (spin * self._fps - self._velocity)
-        self._previous = arm
-        lag = -LAG_S * self._velocity
-        size = np.linalg.norm(lag, axis=-1, keepdims=True)
-        lag *= np.minimum(1.0, self._max / np.maximum(size, 1e-12))
-        turn_sixd(features, self._slots[:, 3], rotation_of(lag))
+        matrices = sixd_to_matrix(features[:, first._slots[:, :3]])  # (B, sides, 3, 3, 3): shoulder, upper, forearm
+        arm = matrices[:, :, 0] @ matrices[:, :, 1] @ matrices[:, :, 2]
+        velocity = np.stack([lag._velocity for lag in lags])
+        seen = [lag._previous is not None for lag in lags]
+        if any(seen):
+            previous = np.stack([lag._previous if s else a for lag, s, a in zip(lags, seen, arm)])
+            turn = np.swapaxes(previous, -1, -2) @ arm  # this frame's turn, in the forearm's frame
+            spin = 0.5 * (turn[..., _I, _J] - turn[..., _J, _I])
+            spin -= np.add.reduce(spin * first._twist, axis=-1)[..., None] * first._twist
+            moved = velocity + first._alpha * (spin * first._fps - velocity)
+            velocity = np.where(np.array(seen)[:, None, None], moved, velocity)
+        lag = -LAG_S * velocity
+        size = np.sqrt(np.add.reduce(lag * lag, axis=-1))[..., None]
+        lag *= np.minimum(1.0, first._max / np.maximum(size, 1e-12))
+        turn_sixd(features, first._slots[:, 3], rotation_of(lag))
+        for k, one in enumerate(lags):
+            one._previous, one._velocity = arm[k], velocity[k]
 
     @property
     def lag_degrees(self) -> np.ndarray:

@@ -86,7 +86,7 @@ def decode_frames(
     together pays for them once, not T times); the same Poses, bit for bit, as T calls of `decode_streams`."""
     model = generators[0].model
     features = model.motion_norm.invert(np.asarray(outputs, dtype=np.float64))
-    rows: dict[tuple[int, int], int] = {}  # (frame, stream) -> row of the joint transforms' batch
+    decoded_rows: dict[tuple[int, int], int] = {}  # (frame, stream) -> row of the joint transforms' batch
     roots: list[tuple[np.ndarray, np.ndarray]] = []
     for t in range(features.shape[0]):
         active = []
@@ -94,23 +94,28 @@ def decode_frames(
             generator.track_listening(levels[t][k])
             if not generator.paused:
                 active.append(k)
-        for k in active:
-            row, level = features[t, k], levels[t][k]  # a view: the layers work in place
-            generators[k].apply_listening(row)
-            generators[k].apply_energy(row)
-            generators[k].apply_hold(row, level)
-            generators[k].apply_drift(row, level)
-            generators[k].apply_wrists(row)
-        if active:
-            streams = [generators[k] for k in active]
-            rotations, positions = RootIntegrator.step_streams([g._root for g in streams], features[t, active])
-            for row, generator in enumerate(streams):
-                rotations[row], positions[row] = generator.apply_root_mode(rotations[row], positions[row])
-            roots.append((rotations, positions))
-            rows |= {(t, k): len(rows) + n for n, k in enumerate(active)}
-    if rows:
-        frames, streams = zip(*rows)
-        decoded = features[list(frames), list(streams)]
+        if not active:
+            continue
+        streams = [generators[k] for k in active]
+        rows = features[t] if len(active) == len(generators) else features[t, active]  # a view, or a copy put back
+        for row, generator, k in zip(rows, streams, active):
+            generator.apply_listening(row)
+            generator.apply_energy(row)
+            generator.apply_hold(row, levels[t][k])
+        # the drift (times each stream's energy) and the wrists' follow-through, all streams in one batch each
+        scales = [g._energy.value for g in streams]
+        ArmDrift.apply_many([g._drift for g in streams], rows, [levels[t][k] for k in active], scales)
+        WristLag.apply_many([g._wrists for g in streams], rows)
+        if len(active) != len(generators):
+            features[t, active] = rows
+        rotations, positions = RootIntegrator.step_streams([g._root for g in streams], rows)
+        for row, generator in enumerate(streams):
+            rotations[row], positions[row] = generator.apply_root_mode(rotations[row], positions[row])
+        roots.append((rotations, positions))
+        decoded_rows |= {(t, k): len(decoded_rows) + n for n, k in enumerate(active)}
+    if decoded_rows:
+        frame_of, stream_of = zip(*decoded_rows)
+        decoded = features[list(frame_of), list(stream_of)]
         root_rotations, root_positions = (np.concatenate(parts) for parts in zip(*roots))
         transforms = pose_transforms(decoded, model.layout, model.skeleton, root_rotations, root_positions)
         _read_only(decoded, root_rotations, root_positions, *transforms)  # and so every row view handed out
@@ -118,7 +123,7 @@ def decode_frames(
     for t in range(features.shape[0]):  # in frame order, so a held pose is the last one decoded before it
         frame = []
         for k, generator in enumerate(generators):
-            row = rows.get((t, k))
+            row = decoded_rows.get((t, k))
             if row is None:
                 frame.append(generator.held_pose(indices[t][k], levels[t][k]))
                 continue
@@ -325,17 +330,6 @@ class StreamingGenerator:
     def hold_weight(self) -> float:
         """How much the last frame held the arms, 0 (the model's motion) to 1 (held in a pause)."""
         return self._hold.weight
-
-    def apply_drift(self, features: np.ndarray, level: float) -> None:
-        """This frame's drift of the arms (model/features/arm_drift.py) on its raw pose features (D,), from its audio
-        level and times this frame's energy, in place, after the hold and before the wrists: what offline generation
-        applies too (at energy 1)."""
-        self._drift.apply(features, level, self._energy.value)
-
-    def apply_wrists(self, features: np.ndarray) -> None:
-        """This frame's follow-through of the hands (model/features/wrist_lag.py) on its raw pose features (D,), in
-        place, after energy: what offline generation applies too."""
-        self._wrists.apply(features)
 
     @property
     def listening(self) -> bool:

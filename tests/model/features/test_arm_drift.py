@@ -91,3 +91,24 @@ def test_a_seed_and_its_reset_repeat_the_drift_and_another_seed_differs(model: P
     for row, level in zip(again, levels):
         drift.apply(row, level)
     np.testing.assert_array_equal(again, first)
+
+
+def test_several_streams_drift_at_once_as_each_alone(model: PretrainedModel) -> None:
+    """`apply_many` of three streams (their own seeds, levels and energies, one of them 0) turns each row as that
+    stream's `apply` alone does, bit for bit, frame after frame."""
+    rng = np.random.default_rng(5)
+    frames = 120
+    base = _rest_rows(model, frames) + rng.normal(0.0, 0.05, (frames, model.layout.dim))
+    levels = rng.choice([SPEECH, QUIET], (frames, 3))
+    scales = [1.0, 0.5, 0.0]
+    together = [ArmDrift(model.layout, model.skeleton, FPS, seed) for seed in (1, 2, 3)]
+    alone = [ArmDrift(model.layout, model.skeleton, FPS, seed) for seed in (1, 2, 3)]
+    for t in range(frames):
+        rows = np.repeat(base[t][None], 3, axis=0)
+        ArmDrift.apply_many(together, rows, levels[t].tolist(), scales)
+        for k, drift in enumerate(alone):
+            row = base[t].copy()
+            drift.apply(row, float(levels[t, k]), scales[k])
+            np.testing.assert_array_equal(rows[k], row)
+    np.testing.assert_array_equal(rows[2], base[-1])  # energy 0 turns nothing
+    assert not np.array_equal(rows[0], rows[1])

@@ -90,3 +90,23 @@ def test_a_swing_makes_the_hand_trail_and_only_the_hands_change(model: Pretraine
 def test_a_twist_of_the_forearm_makes_no_lag(model: PretrainedModel) -> None:
     rows, lagged = _swing(model, _along(model), 3.0, 30)
     assert _hand_turn_deg(model, rows, lagged).max() < 0.01
+
+
+def test_several_streams_trail_at_once_as_each_alone(model: PretrainedModel) -> None:
+    """`apply_many` of three streams, one of which joins late (its first frame only records its arms), gives each
+    row what that stream's `apply` alone gives, bit for bit."""
+    rng = np.random.default_rng(6)
+    _, swung = _swing(model, _across(model), 3.0, 60)
+    together = [WristLag(model.layout, model.skeleton, FPS) for _ in range(3)]
+    alone = [WristLag(model.layout, model.skeleton, FPS) for _ in range(3)]
+    for t in range(60):
+        rows = np.stack([swung[t], swung[t] + rng.normal(0.0, 0.02, swung.shape[1]), swung[max(t - 7, 0)]])
+        expected = rows.copy()
+        if t == 30:
+            together[2].reset()
+            alone[2].reset()
+        WristLag.apply_many(together, rows)
+        for k, wrists in enumerate(alone):
+            wrists.apply(expected[k])
+        np.testing.assert_array_equal(rows, expected)
+    assert together[0].lag_degrees.max() > 1.0
