@@ -215,16 +215,8 @@ class BatchedGenerator:
         if missing and not hold_missing:
             raise GesturecastError("step needs every stream's next frame: check ready() or pass hold_missing")
         started = time.perf_counter()
-        restyle = False
-        for row, lane in enumerate(lanes):
-            if lane.pending:
-                embedding = lane.generator.advance_style()
-                if embedding is not None:
-                    self._embeddings[row] = embedding
-                    restyle = True
+        self._advance_styles([row for row, lane in enumerate(lanes) if lane.pending])
         feats = np.stack([lane.pending[0][1] if lane.pending else self._silence() for lane in lanes])
-        if restyle:
-            self.backend.restyle(self._state, self._embeddings)
         before = self._state.clone() if missing else None
         y, _ = self.backend.step(feats, self._state)
         if missing:
@@ -254,14 +246,7 @@ class BatchedGenerator:
         started = time.perf_counter()
         outputs, frames = [], []
         for _ in range(count):
-            restyle = False
-            for row, lane in enumerate(lanes):
-                embedding = lane.generator.advance_style()
-                if embedding is not None:
-                    self._embeddings[row] = embedding
-                    restyle = True
-            if restyle:
-                self.backend.restyle(self._state, self._embeddings)
+            self._advance_styles(range(len(lanes)))
             frame = [lane.pending.popleft() for lane in lanes]
             outputs.append(self.backend.step(np.stack([feats for _, feats, _ in frame]), self._state)[0])
             frames.append(frame)
@@ -274,6 +259,19 @@ class BatchedGenerator:
         names = list(self._lanes)
         self.step_seconds.extend([(time.perf_counter() - started) / count] * count)
         return [dict(zip(names, poses)) for poses in decoded]
+
+    def _advance_styles(self, rows: Sequence[int]) -> None:
+        """One frame of style crossfade and choice latent for the lanes at `rows` (those about to step), and the
+        network's FiLM recomputed for the batch when any of their conditions changed."""
+        lanes = list(self._lanes.values())
+        restyle = False
+        for row in rows:
+            embedding = lanes[row].generator.advance_style()
+            if embedding is not None:
+                self._embeddings[row] = embedding
+                restyle = True
+        if restyle:
+            self.backend.restyle(self._state, self._embeddings)
 
     def _batch_dims(self) -> Any:
         """The batch dimension of every state tensor (found once, when a second stream joins)."""
