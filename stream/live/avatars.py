@@ -19,6 +19,7 @@ import socket
 import sys
 import threading
 import time
+import zlib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, TextIO
@@ -106,6 +107,12 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "gaze": (list,),
 }
 _TOP_KEYS = ("model", "avatar")
+
+
+def name_seed(name: str) -> int:
+    """The seed of an avatar whose table gives none: a stable hash of its name (CRC-32), so the avatars of a file make
+    different gesture choices, blinks and drift, and a file makes the same motion every run."""
+    return zlib.crc32(name.encode("utf-8")) & 0x7FFFFFFF
 
 
 def _line_of(text: str, name: str) -> int | None:
@@ -198,6 +205,7 @@ def _spec(
     values = dict(
         {key: value for key, value in entry.items() if key not in settings},
         live=live,
+        seed=entry.get("seed", name_seed(entry["name"])),
         device=str(entry["device"]) if "device" in entry else None,
         temperature=float(entry.get("temperature", 0.0)),
         wav=_resolve(entry.get("wav"), folder),

@@ -16,7 +16,7 @@ from pythonosc.osc_packet import OscPacket
 
 from gesturecast.model.core.errors import InputFileError
 from gesturecast.stream.cli import main
-from gesturecast.stream.live.avatars import AvatarRunner, LiveSettings, parse_avatars
+from gesturecast.stream.live.avatars import AvatarRunner, LiveSettings, name_seed, parse_avatars
 from gesturecast.stream.wire.frame import FINGER_BONES
 from gesturecast.stream.wire.osc_publisher import FACE_ADDRESS, FINGERS_ADDRESS, POSITIONS_ADDRESS
 from helpers.data import ARCTIC
@@ -26,7 +26,7 @@ DURATION_S = "3"
 
 
 def _avatar(name: str, osc: int, vmc: int | None = None, extra: str = "", wav: Path = ARCTIC[0]) -> str:
-    """One [[avatar]] replaying `wav` (seed 0, root locked) to raw OSC port `osc` (and VMC port `vmc`)."""
+    """One [[avatar]] replaying `wav` (root locked) to raw OSC port `osc` (and VMC port `vmc`)."""
     text = f'[[avatar]]\nname = "{name}"\nwav = "{wav}"\nroot = "locked"\nosc = "127.0.0.1:{osc}"\n'
     return text + (f'vmc = "127.0.0.1:{vmc}"\n' if vmc is not None else "") + extra
 
@@ -128,15 +128,15 @@ def test_command_line_mouth_gain_and_gaze_are_the_defaults_of_avatars_without_th
 
 def test_listening_off_keeps_the_model_output_through_a_long_silence(tmp_path: Path) -> None:
     """Two avatars on 8 s of silence, alike but for listening (one sets listening = true, the other takes
-    --no-listening): the same poses until the listening state begins (5 s), then the listener's nods and weight
-    shift make them differ."""
+    --no-listening; both seed 0): the same poses until the listening state begins (5 s), then the listener's nods
+    and weight shift make them differ."""
     silence = tmp_path / "silence.wav"
     sf.write(silence, np.zeros(8 * 16000, dtype=np.float32), 16000)
     listener, deaf = UdpCollector(), UdpCollector()
     path = tmp_path / "avatars.toml"
     path.write_text(
-        _avatar("listener", listener.port, extra="listening = true\n", wav=silence)
-        + _avatar("deaf", deaf.port, wav=silence)
+        _avatar("listener", listener.port, extra="listening = true\nseed = 0\n", wav=silence)
+        + _avatar("deaf", deaf.port, extra="seed = 0\n", wav=silence)
     )
     assert main(["stream", "--model", "default", "--avatars", str(path), "--fast", "--no-face", "--no-listening"]) == 0
     nodding, still = _positions(listener), _positions(deaf)
@@ -172,6 +172,16 @@ def test_keys_and_defaults_are_parsed_into_each_avatar(tmp_path: Path) -> None:
     )
     # no face: no default mouth gain or gaze
     assert (c.live.face, c.live.mouth_gain, c.live.gaze) == (False, 1.0, (0.0, 0.0))
+    # no seed: a stable hash of the name, so avatars differ (and the same file repeats); a given seed is kept
+    assert (
+        (a.seed, b.seed, c.seed)
+        == (name_seed("a"), name_seed("b"), name_seed("c"))
+        == (1756872259, 1908338681, 112844655)
+    )
+    assert len({a.seed, b.seed, c.seed}) == 3
+    seeded = tmp_path / "seeded.toml"
+    seeded.write_text(_avatar("a", 9001, extra="seed = 0\n"))
+    assert parse_avatars(seeded)[0].seed == 0
     plain = parse_avatars(path)[1]
     assert astuple(plain.live) == (
         True,
