@@ -78,8 +78,10 @@ class NumpyNamespace:
 
     @staticmethod
     def clip(x: np.ndarray, lo: float | None = None, hi: float | None = None) -> np.ndarray:
-        """Limit values to [lo, hi] (either bound may be None)."""
-        return np.clip(x, lo, hi)
+        """Limit values to [lo, hi] (either bound may be None), by the ufuncs maximum and minimum (np.clip's own
+        argument handling costs more than the arithmetic on the small arrays of one frame)."""
+        out = x if lo is None else np.maximum(x, lo)
+        return out if hi is None else np.minimum(out, hi)
 
     @staticmethod
     def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

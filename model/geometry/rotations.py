@@ -48,10 +48,8 @@ def _dot(xp: type, a: Array, b: Array, keepdims: bool = False) -> Array:
 
 
 def _safe_normalize(xp: type, v: Array, eps: float = 1e-8) -> Array:
-    """v / |v| over the last axis; zero-length vectors stay zero with finite gradients."""
-    n2 = _dot(xp, v, v, keepdims=True)
-    long = n2 > eps * eps
-    return xp.where(long, v / xp.sqrt(xp.where(long, n2, 1.0)), v / eps)
+    """v / |v| over the last axis, v / eps below length eps: zero-length vectors stay zero with finite gradients."""
+    return v / xp.sqrt(xp.clip(_dot(xp, v, v, keepdims=True), eps * eps))
 
 
 def _from_parts(xp: type, w: Array, v: Array) -> Array:
