@@ -105,11 +105,6 @@ class NumpyNamespace:
         return np.argmax(x, axis=axis)
 
     @staticmethod
-    def take_along(x: np.ndarray, idx: np.ndarray, axis: int) -> np.ndarray:
-        """Pick entries of `x` at integer `idx` along `axis` (idx broadcasts over the other axes)."""
-        return np.take_along_axis(x, idx, axis=axis)
-
-    @staticmethod
     def zeros(shape: tuple[int, ...], like: Any = None) -> np.ndarray:
         """Zeros of `like`'s floating dtype (float64 when `like` is None or not floating)."""
         dtype = getattr(like, "dtype", None)
@@ -192,13 +187,6 @@ def _torch_namespace() -> type:
         def argmax(x: torch.Tensor, axis: int = -1) -> torch.Tensor:
             """Index of the largest value along one axis."""
             return torch.argmax(x, dim=axis)
-
-        @staticmethod
-        def take_along(x: torch.Tensor, idx: torch.Tensor, axis: int) -> torch.Tensor:
-            """Pick entries of `x` at integer `idx` along `axis` (idx broadcasts over the other axes)."""
-            shape = list(x.shape)
-            shape[axis] = idx.shape[axis]
-            return torch.gather(x, axis, idx.expand(shape))
 
         @staticmethod
         def zeros(shape: tuple[int, ...], like: Any = None) -> torch.Tensor:

@@ -9,6 +9,7 @@ and for the training losses. Its streaming twins, RootIntegrator and pose_transf
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -46,8 +47,11 @@ def features_to_local(features: Any, layout: FeatureLayout, skeleton: Skeleton) 
     return quat_from_matrix(matrices), positions
 
 
-def features_to_local_matrices(features: Any, layout: FeatureLayout, skeleton: Skeleton) -> tuple[Any, Any]:
-    """features_to_local with the rotations as matrices (..., J, 3, 3), for matrix forward kinematics."""
+def features_to_local_matrices(
+    features: Any, layout: FeatureLayout, skeleton: Skeleton, rotations: Any = None
+) -> tuple[Any, Any]:
+    """features_to_local with the rotations as matrices (..., J, 3, 3), for matrix forward kinematics; `rotations`:
+    those matrices when the caller has them already (a copy is returned)."""
     if features.shape[-1] != layout.dim or skeleton.num_joints != layout.num_joints:
         raise GesturecastError(
             f"features have {features.shape[-1]} values for {skeleton.num_joints} joints; layout expects {layout.dim}"
@@ -55,7 +59,14 @@ def features_to_local_matrices(features: Any, layout: FeatureLayout, skeleton: S
     offsets, animated = _like(features, skeleton.offsets, skeleton.position_mask)
     positions = layout.joints(features, layout.positions)
     positions = animated * positions + (1.0 - animated) * offsets
-    return sixd_to_matrix(layout.joints(features, layout.rotations)), positions
+    if rotations is None:
+        return local_rotation_matrices(features, layout), positions
+    return rotations.copy(), positions
+
+
+def local_rotation_matrices(features: Any, layout: FeatureLayout) -> Any:
+    """The local rotation matrices (..., J, 3, 3) of features (..., D), by Gram-Schmidt of their 6-D columns."""
+    return sixd_to_matrix(layout.joints(features, layout.rotations))
 
 
 def integrate_root(
@@ -85,10 +96,14 @@ def integrate_root(
 
 class RootIntegrator:
     """Incremental twin of `integrate_root`: frame 0 at identity/origin; frame t turns by its yaw rate / fps,
-    then moves by its velocity / fps in its own frame (running sums in the offline cumsum's order)."""
+    then moves by its velocity / fps in its own frame (running sums in the offline cumsum's order). The turn is
+    about the fixed up axis, so its quaternion and the rotated velocity are written out in closed form."""
 
     def __init__(self, layout: FeatureLayout, fps: float) -> None:
-        self._up = axis_vector(layout.up_axis)
+        up = axis_vector(layout.up_axis)
+        self._up = up
+        self._along = np.outer(up, up)  # v @ it: v's part along up
+        self._across = -np.cross(np.eye(3), up)  # v @ it: up x v
         self._velocity, self._rate = layout.root_velocity, layout.root_angular_velocity
         self._fps = fps
         self.reset()
@@ -110,11 +125,16 @@ class RootIntegrator:
         rotations (B, 4) and positions (B, 3), in one batch of array operations."""
         first = integrators[0]
         started = np.array([r._frames > 0 for r in integrators])
-        turn = np.sum(features[:, first._rate] * first._up, axis=-1) / first._fps
+        turn = features[:, first._rate] @ first._up / first._fps
         yaw = np.array([r._yaw for r in integrators]) + np.where(started, turn, 0.0)
-        rotations = quat_from_axis_angle(first._up, yaw)
-        moved = quat_apply(rotations, features[:, first._velocity]) / first._fps
-        positions = np.stack([r._position for r in integrators]) + np.where(started[:, None], moved, 0.0)
+        rotations = np.empty((len(integrators), 4))
+        rotations[:, 0] = np.cos(0.5 * yaw)
+        rotations[:, 1:] = np.sin(0.5 * yaw)[:, None] * first._up
+        velocity = features[:, first._velocity]
+        along = velocity @ first._along
+        cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        moved = (along + cos * (velocity - along) + sin * (velocity @ first._across)) / first._fps
+        positions = np.array([r._position for r in integrators]) + np.where(started[:, None], moved, 0.0)
         for r, y, p in zip(integrators, yaw, positions):
             r._yaw, r._position, r._frames = float(y), p.copy(), r._frames + 1
         return rotations, positions
@@ -165,19 +185,28 @@ def features_to_motion(
     return Motion(skeleton, rotations, positions, fps)
 
 
+@lru_cache(maxsize=64)
+def _roots(parents: tuple[int, ...]) -> slice | list[int]:
+    """The root joints of a hierarchy: a slice when they come first (they do in a BVH), which indexes a view."""
+    roots = [j for j, p in enumerate(parents) if p < 0]
+    return slice(0, len(roots)) if roots == list(range(len(roots))) else roots
+
+
 def pose_transforms(
     features: np.ndarray,
     layout: FeatureLayout,
     skeleton: Skeleton,
     root_rotations: np.ndarray,
     root_positions: np.ndarray,
+    local: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """Streaming twin of `features_to_motion` + FK for B frames: raw features (B, D) and their roots (B, 4), (B, 3)
     -> local rotations (B, J, 4) and positions (B, J, 3), BVH-style (the skeleton's roots placed in the world),
     world rotation matrices (B, J, 3, 3) and positions (B, J, 3), and joint 0 in the root frame (B, 4), (B, 3),
-    by matrix FK: one batch of array operations for any B."""
-    roots = list(skeleton.children(-1))
-    matrices, positions = features_to_local_matrices(features, layout, skeleton)
+    by matrix FK: one batch of array operations for any B. `local`: the features' local rotation matrices (B, J,
+    3, 3) when the caller has them (`local_rotation_matrices`)."""
+    roots = _roots(skeleton.parents)
+    matrices, positions = features_to_local_matrices(features, layout, skeleton, local)
     base_matrix, base_position = matrices[:, 0].copy(), positions[:, 0].copy()
     root_matrices = quat_to_matrix(root_rotations)[:, None]
     matrices[:, roots] = root_matrices @ matrices[:, roots]

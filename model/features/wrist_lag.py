@@ -77,6 +77,7 @@ class WristLag:
 
     def __init__(self, layout: FeatureLayout, skeleton: Skeleton, fps: float) -> None:
         chains = arm_chains(skeleton)
+        self._joints = np.array(chains, dtype=np.intp).reshape(-1, 4)
         self._slots = np.array([[layout.rotations.start + 6 * j + np.arange(6) for j in c] for c in chains], int)
         self._twist = np.array([_unit(skeleton.offsets[hand]) for *_, hand in chains]).reshape(-1, 3)
         self._fps = fps
@@ -94,13 +95,18 @@ class WristLag:
         WristLag.apply_many([self], features[None])
 
     @staticmethod
-    def apply_many(lags: Sequence[WristLag], features: np.ndarray) -> None:
+    def apply_many(lags: Sequence[WristLag], features: np.ndarray, local: np.ndarray | None = None) -> None:
         """`apply` of several streams' follow-through (of one layout) at once, row r of `features` (B, D) for lag r:
-        one batch of array operations for all of them, each row as `apply` alone computes it."""
+        one batch of array operations for all of them, each row as `apply` alone computes it. `local`: the rows'
+        local rotation matrices (B, J, 3, 3), when the caller has them (the live decode): the arms are read from
+        them and the hands turned in them too, which equals decoding the turned features to rounding."""
         first = lags[0]
         if not len(first._slots):
             return
-        matrices = sixd_to_matrix(features[:, first._slots[:, :3]])  # (B, sides, 3, 3, 3): shoulder, upper, forearm
+        if local is None:
+            matrices = sixd_to_matrix(features[:, first._slots[:, :3]])  # (B, sides, 3, 3, 3): shoulder, upper, fore
+        else:
+            matrices = local[:, first._joints[:, :3]]
         arm = matrices[:, :, 0] @ matrices[:, :, 1] @ matrices[:, :, 2]
         velocity = np.stack([lag._velocity for lag in lags])
         seen = [lag._previous is not None for lag in lags]
@@ -114,7 +120,11 @@ class WristLag:
         lag = -LAG_S * velocity
         size = np.sqrt(np.add.reduce(lag * lag, axis=-1))[..., None]
         lag *= np.minimum(1.0, first._max / np.maximum(size, 1e-12))
-        turn_sixd(features, first._slots[:, 3], rotation_of(lag))
+        turns = rotation_of(lag)
+        turn_sixd(features, first._slots[:, 3], turns)
+        if local is not None:
+            hands = first._joints[:, 3]
+            local[:, hands] = turns @ local[:, hands]
         for k, one in enumerate(lags):
             one._previous, one._velocity = arm[k], velocity[k]
 

@@ -169,6 +169,7 @@ def _shepperd_map() -> tuple[np.ndarray, np.ndarray]:
 
 
 _SHEPPERD = _shepperd_map()
+_FOUR = np.arange(4.0)  # the row numbers, floating so that `asarrays` moves them with the matrices
 
 
 def quat_from_matrix(m: Array) -> Array:
@@ -176,45 +177,64 @@ def quat_from_matrix(m: Array) -> Array:
     xp = namespace(m)
     (m,) = xp.asarrays(m)
     _check_matrix(m)
-    coefficients, offsets = xp.asarrays(m, *_SHEPPERD)[1:]
+    coefficients, offsets, four = xp.asarrays(m, *_SHEPPERD, _FOUR)[1:]
     if xp.name == "numpy":
         coefficients, offsets = coefficients.astype(m.dtype, copy=False), offsets.astype(m.dtype, copy=False)
     lead = tuple(m.shape[:-2])
     # Row r of this 4x4 is 4 q_r q, with 4 q_r^2 on the diagonal: the row with the largest one divides safely.
     rows = m.reshape(lead + (9,)) @ coefficients + offsets
     diag = rows[..., ::5]
-    best = xp.argmax(diag, -1)[..., None]
-    row = xp.take_along(rows.reshape(lead + (4, 4)), best[..., None], -2)[..., 0, :]
-    q = row / (2.0 * xp.sqrt(xp.clip(xp.take_along(diag, best, -1), 1e-12)))
+    # the best row picked by a mask and a sum (a few array operations, where a gather along an axis costs more than
+    # the rest of this function on the few matrices of one frame)
+    pick = xp.argmax(diag, -1)[..., None] == four
+    row = xp.sum(xp.where(pick[..., :, None], rows.reshape(lead + (4, 4)), 0.0), axis=-2)
+    q = row / (2.0 * xp.sqrt(xp.clip(xp.sum(xp.where(pick, diag, 0.0), axis=-1, keepdims=True), 1e-12)))
     q = xp.where(q[..., :1] < 0, -q, q)
     return _safe_normalize(xp, q)
 
 
+def _rotation_map() -> np.ndarray:
+    """The 9 entries of q's rotation matrix times |q|^2 / 2, less the identity's share, as a linear map of the outer
+    product q q^T flattened (16,); a 10th column is |q|^2 (the trace of q q^T)."""
+    # m = I + (2 / |q|^2) * (terms below), each a signed sum of products q_a q_b (w, x, y, z = 0, 1, 2, 3)
+    entries = [
+        "-22-33",
+        "+12-03",
+        "+13+02",
+        "+12+03",
+        "-11-33",
+        "+23-01",
+        "+13-02",
+        "+23+01",
+        "-11-22",
+        "+00+11+22+33",
+    ]
+    table = np.zeros((16, 10))
+    for column, terms in enumerate(entries):
+        for sign, a, b in zip(terms[::3], terms[1::3], terms[2::3]):
+            table[4 * int(a) + int(b), column] = 1.0 if sign == "+" else -1.0
+    table.setflags(write=False)
+    return table
+
+
+_ROTATION_MAP = _rotation_map()
+_EYE_FLAT = np.eye(3).reshape(9)
+_EYE_FLAT.setflags(write=False)
+
+
 def quat_to_matrix(q: Array) -> Array:
-    """Rotation matrices (..., 3, 3) of quaternions (normalised on the way)."""
+    """Rotation matrices (..., 3, 3) of quaternions (normalised on the way): one product of the outer product q q^T
+    with a constant map, so a few array operations whatever the batch."""
     xp = namespace(q)
     (q,) = xp.asarrays(q)
     _check_last(q, 4, "quaternions")
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    s = 2.0 / _dot(xp, q, q)
-    xx, yy, zz = s * x * x, s * y * y, s * z * z
-    xy, xz, yz = s * x * y, s * x * z, s * y * z
-    wx, wy, wz = s * w * x, s * w * y, s * w * z
-    m = xp.stack(
-        [
-            1.0 - yy - zz,
-            xy - wz,
-            xz + wy,
-            xy + wz,
-            1.0 - xx - zz,
-            yz - wx,
-            xz - wy,
-            yz + wx,
-            1.0 - xx - yy,
-        ],
-        -1,
-    )
-    return m.reshape(tuple(m.shape[:-1]) + (3, 3))
+    table, eye = xp.asarrays(q, _ROTATION_MAP, _EYE_FLAT)[1:]
+    if xp.name == "numpy":
+        table, eye = table.astype(q.dtype, copy=False), eye.astype(q.dtype, copy=False)
+    lead = tuple(q.shape[:-1])
+    terms = (q[..., :, None] * q[..., None, :]).reshape(lead + (16,)) @ table
+    m = eye + (2.0 / terms[..., 9:]) * terms[..., :9]
+    return m.reshape(lead + (3, 3))
 
 
 def quat_from_axis_angle(axis: Array, angle: Array | float) -> Array:

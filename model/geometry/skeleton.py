@@ -220,23 +220,34 @@ def forward_kinematics(rotations: Any, positions: Any, parents: Sequence[int]) -
     return _take(xp.concat(world_rot, axis=-2), inverse), _take(xp.concat(world_pos, axis=-2), inverse)
 
 
+@lru_cache(maxsize=64)
+def _fk_blocks(parents: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, tuple[tuple[int, int, np.ndarray], ...]]:
+    """The joints in depth order, the inverse of that order, and per level after the first its (start, stop) in
+    that order and its parents' places in the previous level: each level is then a slice, not a gather."""
+    levels = _fk_levels(parents)
+    order = np.concatenate([joints for joints, _ in levels])
+    blocks, start = [], len(levels[0][0])
+    for joints, where in levels[1:]:
+        blocks.append((start, start + len(joints), where))
+        start += len(joints)
+    return order, np.argsort(order), tuple(blocks)
+
+
 def forward_kinematics_matrices(rotations: Any, positions: Any, parents: Sequence[int]) -> tuple[Any, Any]:
     """forward_kinematics on rotation matrices (..., J, 3, 3): world matrices and positions (..., J, 3).
 
-    Each joint's local transform as one homogeneous 4x4 matrix, so a level of the hierarchy costs one gather
-    and one matrix product (half the time of composing rotations and positions apart, on the few joints per
-    array operation of one live frame).
+    Each joint's local transform as one homogeneous 4x4 matrix, put in depth order once, so a level of the
+    hierarchy costs one gather of its parents and one matrix product (the few joints per array operation of one
+    live frame make each operation's overhead the cost).
     """
     xp = namespace(rotations, positions)
+    order, inverse, blocks = _fk_blocks(tuple(parents))
     bottom = xp.zeros(tuple(rotations.shape[:-2]) + (1, 4), rotations)
     bottom[..., 0, 3] = 1.0
-    local = xp.concat([xp.concat([rotations, positions[..., None]], axis=-1), bottom], axis=-2)
-    levels = _fk_levels(tuple(int(p) for p in parents))
-    joints, _ = levels[0]
-    world = [local[..., joints, :, :]]
-    for joints, where in levels[1:]:
-        world.append(world[-1][..., where, :, :] @ local[..., joints, :, :])
-    inverse = np.argsort(np.concatenate([j for j, _ in levels]))
+    local = xp.concat([xp.concat([rotations, positions[..., None]], axis=-1), bottom], axis=-2)[..., order, :, :]
+    world = [local[..., : blocks[0][0] if blocks else len(order), :, :]]
+    for start, stop, where in blocks:
+        world.append(world[-1][..., where, :, :] @ local[..., start:stop, :, :])
     transforms = xp.concat(world, axis=-3)[..., inverse, :, :]
     return transforms[..., :3, :3], transforms[..., :3, 3]
 

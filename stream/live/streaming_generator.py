@@ -18,7 +18,7 @@ import numpy as np
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import set_threads
 from gesturecast.model.features.arm_drift import ArmDrift
-from gesturecast.model.features.motion_decoding import RootIntegrator, pose_transforms
+from gesturecast.model.features.motion_decoding import RootIntegrator, local_rotation_matrices, pose_transforms
 from gesturecast.model.features.motion_features import axis_vector
 from gesturecast.model.features.pause_hold import PauseHold
 from gesturecast.model.features.silence import SILENCE_DBFS, audio_levels
@@ -88,6 +88,7 @@ def decode_frames(
     features = model.motion_norm.invert(np.asarray(outputs, dtype=np.float64))
     decoded_rows: dict[tuple[int, int], int] = {}  # (frame, stream) -> row of the joint transforms' batch
     roots: list[tuple[np.ndarray, np.ndarray]] = []
+    locals_: list[np.ndarray] = []
     for t in range(features.shape[0]):
         active = []
         for k, generator in enumerate(generators):
@@ -102,10 +103,13 @@ def decode_frames(
             generator.apply_listening(row)
             generator.apply_energy(row)
             generator.apply_hold(row, levels[t][k])
-        # the drift (times each stream's energy) and the wrists' follow-through, all streams in one batch each
+        # the drift (times each stream's energy) and the wrists' follow-through, all streams in one batch each; the
+        # local rotation matrices, made once here, serve the wrists and the joint transforms below
         scales = [g._energy.value for g in streams]
         ArmDrift.apply_many([g._drift for g in streams], rows, [levels[t][k] for k in active], scales)
-        WristLag.apply_many([g._wrists for g in streams], rows)
+        local = local_rotation_matrices(rows, model.layout)
+        WristLag.apply_many([g._wrists for g in streams], rows, local)
+        locals_.append(local)
         if len(active) != len(generators):
             features[t, active] = rows
         rotations, positions = RootIntegrator.step_streams([g._root for g in streams], rows)
@@ -117,7 +121,8 @@ def decode_frames(
         frame_of, stream_of = zip(*decoded_rows)
         decoded = features[list(frame_of), list(stream_of)]
         root_rotations, root_positions = (np.concatenate(parts) for parts in zip(*roots))
-        transforms = pose_transforms(decoded, model.layout, model.skeleton, root_rotations, root_positions)
+        local = locals_[0] if len(locals_) == 1 else np.concatenate(locals_)
+        transforms = pose_transforms(decoded, model.layout, model.skeleton, root_rotations, root_positions, local)
         _read_only(decoded, root_rotations, root_positions, *transforms)  # and so every row view handed out
     poses: list[list[Pose]] = []
     for t in range(features.shape[0]):  # in frame order, so a held pose is the last one decoded before it

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gesturecast.model.features.motion_decoding import local_rotation_matrices
 from gesturecast.model.features.wrist_lag import LAG_S, MAX_DEG, WristLag, arm_chains, rotation_of
 from gesturecast.model.geometry.rotations import matrix_to_sixd, sixd_to_matrix
 from gesturecast.model.inference.pretrained import PretrainedModel
@@ -110,3 +111,18 @@ def test_several_streams_trail_at_once_as_each_alone(model: PretrainedModel) -> 
             wrists.apply(expected[k])
         np.testing.assert_array_equal(rows, expected)
     assert together[0].lag_degrees.max() > 1.0
+
+
+def test_the_live_decode_s_local_matrices_give_the_features_path(model: PretrainedModel) -> None:
+    """Given the rows' local rotation matrices (as the live decode does), `apply_many` turns the same features, bit
+    for bit, and turns the hands in those matrices as decoding the turned features would, to rounding."""
+    _, swung = _swing(model, _across(model), 3.0, 40)
+    plain, shared = WristLag(model.layout, model.skeleton, FPS), WristLag(model.layout, model.skeleton, FPS)
+    for t in range(40):
+        rows, expected = swung[t : t + 1].copy(), swung[t : t + 1].copy()
+        local = local_rotation_matrices(rows, model.layout)
+        WristLag.apply_many([shared], rows, local)
+        WristLag.apply_many([plain], expected)
+        np.testing.assert_array_equal(rows, expected)
+        np.testing.assert_allclose(local, local_rotation_matrices(expected, model.layout), atol=1e-12)
+    assert plain.lag_degrees.max() > 1.0  # the hands really turned

@@ -55,8 +55,8 @@ def _angles(model: PretrainedModel, features: np.ndarray, reference: np.ndarray,
     """Degrees between `joint`'s local rotation in each frame of `features` and of `reference` (frames, D)."""
     layout, index = model.layout, model.skeleton.names.index(joint)
     ours, theirs = (sixd_to_quat(layout.joints(x, layout.rotations)[:, index]) for x in (features, reference))
-    w = np.abs(quat_mul(quat_inv(theirs), ours)[:, 0])
-    return np.degrees(2.0 * np.arccos(np.clip(w, 0.0, 1.0)))
+    turn = quat_mul(quat_inv(theirs), ours)  # its angle by atan2, exact near zero where arccos(w) is not
+    return np.degrees(2.0 * np.arctan2(np.linalg.norm(turn[:, 1:], axis=-1), np.abs(turn[:, 0])))
 
 
 def _scaler(model: PretrainedModel, rest: np.ndarray, seed: int = 0, skeleton: Skeleton | None = None) -> EnergyScaler:
