@@ -22,7 +22,7 @@ import numpy as np
 
 from gesturecast.model.features.motion_features import FeatureLayout
 from gesturecast.model.features.silence import SilenceTracker
-from gesturecast.model.features.wrist_lag import arm_chains, rotation_of, turn_sixd
+from gesturecast.model.features.wrist_lag import arm_chains, rotation_of, stack_rows, turn_sixd
 from gesturecast.model.geometry.skeleton import Skeleton
 
 #: RMS drift angle (degrees, per axis) of the upper arm about the shoulder and of the forearm about the elbow.
@@ -93,8 +93,8 @@ class ArmDrift:
             drift._tracker.step(level)
             target = SILENT_SHARE if drift._tracker.silent_frames else 1.0
             drift.gate += drift._gate_alpha * (target - drift.gate)
-        previous = np.stack([drift._rng.standard_normal(first._poles.shape[1:]) for drift in drifts])
-        poles = np.stack([drift._poles for drift in drifts])  # (B, POLES, N, 3)
+        previous = stack_rows([drift._rng.standard_normal(first._poles.shape[1:]) for drift in drifts])
+        poles = stack_rows([drift._poles for drift in drifts])  # (B, POLES, N, 3)
         for pole in range(POLES):
             poles[:, pole] += first._alpha * (previous - poles[:, pole])
             previous = poles[:, pole]

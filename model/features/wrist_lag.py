@@ -51,10 +51,15 @@ def rotation_of(vector: np.ndarray) -> np.ndarray:
     """The rotation matrices (..., 3, 3) of rotation vectors (..., 3) (axis times angle in radians), by Rodrigues."""
     angle = np.sqrt(np.add.reduce(vector * vector, axis=-1))[..., None]
     axis = vector / np.maximum(angle, 1e-12)
-    skew = np.zeros((*vector.shape[:-1], 3, 3))
-    skew[..., _ROWS, _COLS] = axis[..., _AXES] * _SIGNS
+    skew = (axis @ _SKEW).reshape(*vector.shape[:-1], 3, 3)
     sin, cos = np.sin(angle)[..., None], np.cos(angle)[..., None]
-    return cos * np.eye(3) + sin * skew + (1.0 - cos) * (axis[..., :, None] * axis[..., None, :])
+    return cos * _EYE + sin * skew + (1.0 - cos) * (axis[..., :, None] * axis[..., None, :])
+
+
+def stack_rows(arrays: Sequence[np.ndarray]) -> np.ndarray:
+    """np.stack of per-stream arrays, a view for the one stream of a live frame (stacking one costs more than the
+    arithmetic on it)."""
+    return arrays[0][None] if len(arrays) == 1 else np.stack(arrays)
 
 
 def turn_sixd(features: np.ndarray, slots: np.ndarray, turns: np.ndarray) -> None:
@@ -65,9 +70,12 @@ def turn_sixd(features: np.ndarray, slots: np.ndarray, turns: np.ndarray) -> Non
     features[..., slots] = (columns @ np.swapaxes(turns, -1, -2)).reshape(*lead, -1, 6)
 
 
-#: Where each axis component goes in its cross-product (skew) matrix, and with which sign.
-_ROWS, _COLS = np.array([0, 0, 1, 1, 2, 2]), np.array([1, 2, 0, 2, 0, 1])
-_AXES, _SIGNS = np.array([2, 1, 2, 0, 1, 0]), np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+#: The cross-product (skew) matrix of a vector, flattened, as a linear map of the vector: v @ _SKEW.
+_SKEW = np.zeros((3, 9))
+_SKEW[[2, 1, 2, 0, 1, 0], [1, 2, 3, 5, 6, 7]] = [-1.0, 1.0, 1.0, -1.0, -1.0, 1.0]
+_SKEW.setflags(write=False)
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
 #: The skew part of a rotation matrix, (R[I, J] - R[J, I]) / 2, is sin(angle) times its axis.
 _I, _J = np.array([2, 0, 1]), np.array([1, 2, 0])
 
@@ -108,10 +116,10 @@ class WristLag:
         else:
             matrices = local[:, first._joints[:, :3]]
         arm = matrices[:, :, 0] @ matrices[:, :, 1] @ matrices[:, :, 2]
-        velocity = np.stack([lag._velocity for lag in lags])
+        velocity = stack_rows([lag._velocity for lag in lags])
         seen = [lag._previous is not None for lag in lags]
         if any(seen):
-            previous = np.stack([lag._previous if s else a for lag, s, a in zip(lags, seen, arm)])
+            previous = stack_rows([lag._previous if s else a for lag, s, a in zip(lags, seen, arm)])
             turn = np.swapaxes(previous, -1, -2) @ arm  # this frame's turn, in the forearm's frame
             spin = 0.5 * (turn[..., _I, _J] - turn[..., _J, _I])
             spin -= np.add.reduce(spin * first._twist, axis=-1)[..., None] * first._twist

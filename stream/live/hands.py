@@ -97,6 +97,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[_NEXT] * b[_AFTER] - a[_AFTER] * b[_NEXT]
 
 
+def _lengths(vectors: np.ndarray) -> np.ndarray:
+    """The lengths of the rows of (n, 3) (np.linalg.norm's argument handling costs more than this on two rows)."""
+    return np.sqrt(np.add.reduce(vectors * vectors, axis=1))
+
+
 def shape_rotations(angles: np.ndarray) -> np.ndarray:
     """The (30, 4) local rotations (w, x, y, z) of FINGER_BONES for hand angles (2, 5, 4) in degrees (left, right;
     per finger the three flexions and the spread, as REST); the spread turns the proximal bone after its flexion."""
@@ -166,11 +171,11 @@ class LiveHands:
         lateral -= (lateral @ up) * up
         lateral /= max(math.sqrt(lateral @ lateral), 1e-9)
         forward = _cross(lateral, up)
-        speeds = np.zeros(2) if self._first else np.linalg.norm(wrists - self._wrists, axis=1) / self._dt
+        speeds = np.zeros(2) if self._first else _lengths(wrists - self._wrists) / self._dt
         self._first = False
         self._wrists[:] = wrists
-        arms = np.linalg.norm(elbows - shoulders, axis=1) + np.linalg.norm(wrists - elbows, axis=1)
-        reaches = np.linalg.norm(wrists - shoulders, axis=1) / np.maximum(arms, 1e-9)
+        arms = _lengths(elbows - shoulders) + _lengths(wrists - elbows)
+        reaches = _lengths(wrists - shoulders) / np.maximum(arms, 1e-9)
         lifted = (wrists - 0.5 * (middle + hips)) @ up
         raised = _ramp(lifted, RAISE_M)
         away = np.maximum(
