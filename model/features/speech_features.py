@@ -228,7 +228,13 @@ def push_many(streams: list[StreamingSpeechFeatures], chunks: list[np.ndarray]) 
     if cfg.causal_gain:
         xs = process_many([stream._gain for stream in streams], xs)
     windows = [stream._windows(x) for stream, x in zip(streams, xs)]
-    spectrum = np.fft.rfft(np.concatenate(windows), axis=-1)
+    spectrum = np.fft.rfft(windows[0] if len(windows) == 1 else np.concatenate(windows), axis=-1)
     mel = log_features(spectrum.real**2 + spectrum.imag**2, streams[0]._matrix)
-    bounds = np.cumsum([w.shape[0] for w in windows])[:-1].tolist()
-    return [stream._emit(new) for stream, new in zip(streams, np.split(mel, bounds))]
+    return [stream._emit(new) for stream, new in zip(streams, split_rows(mel, [w.shape[0] for w in windows]))]
+
+
+def split_rows(rows: np.ndarray, counts: list[int]) -> list[np.ndarray]:
+    """`rows` cut into consecutive pieces of `counts` rows (np.split's own work costs more than one stream's frame)."""
+    if len(counts) == 1:
+        return [rows]
+    return np.split(rows, np.cumsum(counts)[:-1].tolist())

@@ -27,6 +27,7 @@ from gesturecast.model.features.speech_features import (
     StreamingSpeechFeatures,
     pose_frame_index_scalar,
     push_many,
+    split_rows,
 )
 from gesturecast.model.features.wrist_lag import WristLag
 from gesturecast.model.geometry.rotations import quat_from_matrix, quat_identity
@@ -161,7 +162,8 @@ def listen_many(
     frames = push_many([g._speech for g in generators], mono)
     counts = [f.shape[0] for f in frames]
     levels = [g._levels(chunk, first, n) for g, chunk, first, n in zip(generators, mono, firsts, counts)]
-    feats = np.split(generators[0].model.audio_features(np.concatenate(frames)), np.cumsum(counts)[:-1])
+    joined = frames[0] if len(frames) == 1 else np.concatenate(frames)
+    feats = split_rows(generators[0].model.audio_features(joined), counts)
     return list(zip(firsts, feats, levels))
 
 
