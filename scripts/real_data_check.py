@@ -37,7 +37,8 @@ def main() -> None:
     model = PretrainedModel.load(args.model)
     take = PreparedData.load(args.prepared).takes[0]
     embedding = model.style_embedding(args.bvh)
-    generated = generate_features(model, normalize_loudness(load_audio(args.wav), 16000), embedding)
+    speech = normalize_loudness(load_audio(args.wav), 16000)
+    generated = generate_features(model, speech, embedding, prior=model.choice_prior(args.bvh, embedding))
     frames = min(len(generated), len(take.motion))
     truth = take.motion[:frames].astype(np.float64)
     gen_pos = root_space_positions(generated[:frames], model.layout, model.skeleton, model.fps)

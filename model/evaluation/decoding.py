@@ -17,29 +17,44 @@ from gesturecast.model.synth.style import measure_style
 HANDS = ("LeftHand", "RightHand")
 
 
+#: Each stream's choice prior (mean, scale), or None for every stream: the learned prior of its embedding.
+Priors = Sequence[tuple[np.ndarray, np.ndarray]] | None
+
+
 def batch_choices(
     model: PretrainedModel,
     seeds: Sequence[int],
     frames: int,
     embeddings: np.ndarray,
     repeat_every: int | None = None,
+    priors: Priors = None,
 ) -> np.ndarray | None:
     """The choice latents (B, frames, choice_dim) of streams seeded with `seeds` under the style embeddings
-    (B, latent), or None (no choice latent); `repeat_every` as in `PretrainedModel.choice_latents`."""
-    paths = [model.choice_latents(seed, frames, embedding, repeat_every) for seed, embedding in zip(seeds, embeddings)]
+    (B, latent) and choice priors, or None (no choice latent); `repeat_every` as in `PretrainedModel.choice_latents`."""
+    each = [None] * len(embeddings) if priors is None else list(priors)
+    paths = [
+        model.choice_latents(seed, frames, embedding, repeat_every, prior)
+        for seed, embedding, prior in zip(seeds, embeddings, each)
+    ]
     return None if not paths or paths[0] is None else np.stack(paths)
 
 
 def generate_batch(
-    model: PretrainedModel, audio: Sequence[np.ndarray], embeddings: np.ndarray, seeds: Sequence[int] | None = None
+    model: PretrainedModel,
+    audio: Sequence[np.ndarray],
+    embeddings: np.ndarray,
+    seeds: Sequence[int] | None = None,
+    priors: Priors = None,
 ) -> list[np.ndarray]:
     """Raw pose features for each (speech features (T_i, 81), embedding) pair, batched (zero-padded at the end,
-    which a causal model never sees); row i draws its choices with seeds[i] (default i), as a stream would."""
+    which a causal model never sees); row i draws its choices with seeds[i] (default i) from priors[i], as a stream
+    would."""
     lengths = [len(a) for a in audio]
     feats = np.zeros((len(audio), max(lengths), model.audio_norm.mean.shape[0]), np.float32)
     for i, a in enumerate(audio):
         feats[i, : len(a)] = model.audio_features(a)
-    choices = batch_choices(model, range(len(audio)) if seeds is None else seeds, max(lengths), embeddings)
+    seeds = range(len(audio)) if seeds is None else seeds
+    choices = batch_choices(model, seeds, max(lengths), embeddings, None, priors)
     tensor = torch.from_numpy
     with torch.no_grad():
         choice_tensor = None if choices is None else tensor(choices)

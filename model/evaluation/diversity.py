@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from gesturecast.model.evaluation.decoding import generate_batch, root_positions
+from gesturecast.model.evaluation.decoding import Priors, generate_batch, root_positions
 from gesturecast.model.evaluation.metrics import pairwise_spread
 from gesturecast.model.evaluation.split import EvalTake
 from gesturecast.model.inference.pretrained import PretrainedModel, sample_style
@@ -20,14 +20,16 @@ def diversity(
     distributions: Sequence[tuple[np.ndarray, np.ndarray]],
     variations: int,
     seed: int = 0,
+    priors: Priors = None,
 ) -> dict[str, Any]:
     """Spread between `variations` style samples (temperature 1, seeds seed..seed+V-1) of each take's own exemplar
-    on its speech: mean pairwise joint distance (cm) per take, averaged."""
+    (with its choice prior, priors[i]) on its speech: mean pairwise joint distance (cm) per take, averaged."""
     embeddings = np.stack(
         [sample_style(mu, logvar, seed + v, 1.0) for mu, logvar in distributions for v in range(variations)]
     )
     audio = [t.audio for t in takes for _ in range(variations)]
-    features = generate_batch(model, audio, embeddings)
+    repeated = None if priors is None else [p for p in priors for _ in range(variations)]
+    features = generate_batch(model, audio, embeddings, priors=repeated)
     spreads = [
         pairwise_spread(np.stack([root_positions(model, f) for f in features[i * variations : (i + 1) * variations]]))
         for i in range(len(takes))

@@ -15,7 +15,13 @@ import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.progress import Progress
-from gesturecast.model.evaluation.decoding import generate_batch, hand_indices, root_positions, style_statistics
+from gesturecast.model.evaluation.decoding import (
+    Priors,
+    generate_batch,
+    hand_indices,
+    root_positions,
+    style_statistics,
+)
 from gesturecast.model.evaluation.diversity import diversity
 from gesturecast.model.evaluation.humanlike_split import humanlike_split
 from gesturecast.model.evaluation.metrics import position_error
@@ -23,7 +29,7 @@ from gesturecast.model.evaluation.plots import write_plots
 from gesturecast.model.evaluation.real_speech import real_speech_check
 from gesturecast.model.evaluation.region import DEFAULT_REGION, parse_region
 from gesturecast.model.evaluation.split import EvalTake, check_compatible, choose_exemplars, load_split
-from gesturecast.model.evaluation.stability import stability, stability_embeddings
+from gesturecast.model.evaluation.stability import stability, stability_takes
 from gesturecast.model.evaluation.style_fidelity import style_fidelity
 from gesturecast.model.evaluation.style_projection import style_projection
 from gesturecast.model.evaluation.targets import targets
@@ -41,10 +47,31 @@ class EvalOptions:
     variations: int = 4
     diversity_takes: int | None = None
     stability_streams: int = 6
+    draws: int = 4
     real_speech: Path | None = None
     plots: Path | None = None
     seed: int = 0
     show_progress: bool = False
+
+
+def mean_of_draws(
+    model: PretrainedModel,
+    takes: Sequence[EvalTake],
+    styled: tuple[np.ndarray, Priors],
+    first: list[dict[str, float]],
+    draws: int,
+) -> list[dict[str, float]]:
+    """Each take's style statistics averaged over `draws` draws of the choices (the first draw's, `first`, then
+    seeds d * len(takes) + i): what the exemplar sets in a stochastic model is the expected style, and one 120 s draw
+    scatters around it (a deterministic model's draws are all alike)."""
+    if draws < 1:
+        raise GesturecastError(f"draws must be >= 1, got {draws}")
+    rows = [first]
+    for d in range(1, draws if model.choice_schedule(0) is not None else 1):
+        seeds = [d * len(takes) + i for i in range(len(takes))]
+        made = generate_batch(model, [t.audio for t in takes], styled[0], seeds, styled[1])
+        rows.append([style_statistics(model, f) for f in made])
+    return [{key: float(np.mean([row[i][key] for row in rows])) for key in first[i]} for i in range(len(takes))]
 
 
 def evaluate(
@@ -65,11 +92,21 @@ def evaluate(
         takes += load_split(data_dir, corpus_dir, region, group, prefix)
     exemplars = choose_exemplars(takes)
     distributions = [model.style_distribution(str(t.bvh)) for t in takes]
-    generated = generate_batch(model, [t.audio for t in takes], np.stack([distributions[e][0] for e in exemplars]))
+    priors = [model.choice_prior(str(t.bvh), mu) for t, (mu, _) in zip(takes, distributions)]  # each clip's own
+    styled = np.stack([distributions[e][0] for e in exemplars]), [priors[e] for e in exemplars]
+    generated = generate_batch(model, [t.audio for t in takes], styled[0], priors=styled[1])
     truth = [t.truth.astype(np.float64) for t in takes]
-    fidelity = style_fidelity(
-        takes, exemplars, [style_statistics(model, f) for f in truth], [style_statistics(model, f) for f in generated]
-    )
+    truth_statistics = [style_statistics(model, f) for f in truth]
+    drawn = [style_statistics(model, f) for f in generated]
+    fidelity = style_fidelity(takes, exemplars, truth_statistics, drawn)
+    mean_drawn = mean_of_draws(model, takes, styled, drawn, options.draws)
+    fidelity["draws"] = {
+        "draws": options.draws,
+        "r_all": {
+            a: s["r_all"]
+            for a, s in style_fidelity(takes, exemplars, truth_statistics, mean_drawn)["statistics"].items()
+        },
+    }
     hands = hand_indices(model)
     motions = [
         TakeMotion(root_positions(model, tr), root_positions(model, g), audio_onsets(load_audio(t.wav)))
@@ -79,6 +116,7 @@ def evaluate(
     inside = [m for m, t in zip(motions, takes) if t.in_region]
     errors = [position_error(m.generated, m.truth) for m in motions]
     chosen = list(range(len(takes)))[: options.diversity_takes or len(takes)]
+    steady = stability_takes(takes, options.stability_streams)
     report: dict[str, Any] = {
         "model": str(model.path),
         "data": [str(d) for d in data_dirs],
@@ -91,16 +129,22 @@ def evaluate(
         },
         "diversity": {
             **diversity(
-                model, [takes[i] for i in chosen], [distributions[i] for i in chosen], options.variations, options.seed
+                model,
+                [takes[i] for i in chosen],
+                [distributions[i] for i in chosen],
+                options.variations,
+                options.seed,
+                [priors[i] for i in chosen],
             ),
             "position_error_vs_truth_cm": float(np.mean(errors)),
         },
         "stability": stability(
             model,
             [t.audio for t in takes],
-            stability_embeddings(takes, distributions, options.stability_streams),
+            np.stack([distributions[i][0] for i in steady]),
             options.stability_minutes,
             Progress(math.ceil(options.stability_minutes), "stability (minutes)") if options.show_progress else None,
+            [priors[i] for i in steady],
         ),
         "style_projection": style_projection(takes, distributions),
         "humanlike": humanlike_split(model, truth, generated),

@@ -29,18 +29,19 @@ def fmt(value: float | None, digits: int = 2) -> str:
 def format_table(report: dict[str, Any]) -> str:
     """The human-readable summary printed by `gesturecast evaluate`."""
     fid = report["style_fidelity"]
+    mean_column = f"r all, mean of {fid['draws']['draws']} draws"
     lines = [
         f"style fidelity: Pearson r across {fid['takes']} takes ({fid['held_out_takes']} in the held-out region "
         f"{report['region']}), generated vs ground truth; exemplar = nearest other take "
         f"(mean style distance {fid['exemplar_style_distance_mean']:.2f})",
         f"  {'statistic':<14}{'r all':>8}{'r held-out':>12}{'r outside':>11}{'r vs exemplar':>15}"
-        f"{'ceiling':>9}{'truth mean':>12}{'gen mean':>10}",
+        f"{'ceiling':>9}{'truth mean':>12}{'gen mean':>10}{mean_column:>24}",
     ]
     for axis, s in fid["statistics"].items():
         lines.append(
             f"  {axis:<14}{fmt(s['r_all']):>8}{fmt(s['r_held_out']):>12}{fmt(s['r_outside']):>11}"
             f"{fmt(s['r_vs_exemplar']):>15}{fmt(s['r_exemplar_truth']):>9}{fmt(s['mean_truth']):>12}"
-            f"{fmt(s['mean_generated']):>10}"
+            f"{fmt(s['mean_generated']):>10}{fmt(fid['draws']['r_all'][axis]):>24}"
         )
     lines.append(f"timing (hands; BC sigma {BC_SIGMA} s)      {'all':>22}{'held-out':>22}")
     rows = [

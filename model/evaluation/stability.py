@@ -11,17 +11,16 @@ import numpy as np
 import torch
 
 from gesturecast.model.core.progress import Progress
-from gesturecast.model.evaluation.decoding import batch_choices, generate_batch, hand_indices, root_positions
+from gesturecast.model.evaluation.decoding import Priors, batch_choices, generate_batch, hand_indices, root_positions
 from gesturecast.model.evaluation.metrics import SPEED_EDGES, hellinger, joint_speed, speed_histogram
 from gesturecast.model.evaluation.split import EvalTake
 from gesturecast.model.evaluation.targets import TARGET_STABILITY
 from gesturecast.model.inference.pretrained import PretrainedModel
 
 
-def stability_embeddings(
-    takes: Sequence[EvalTake], distributions: Sequence[tuple[np.ndarray, np.ndarray]], streams: int
-) -> np.ndarray:
-    """One exemplar embedding per label (first take of each), then further takes, up to `streams`."""
+def stability_takes(takes: Sequence[EvalTake], streams: int) -> list[int]:
+    """The takes whose exemplars the stability run streams: the first take of each label, then further takes, up to
+    `streams`."""
     order = list(
         dict.fromkeys(
             [
@@ -31,7 +30,7 @@ def stability_embeddings(
             + list(range(len(takes)))
         )
     )
-    return np.stack([distributions[i][0] for i in order[:streams]])
+    return order[:streams]
 
 
 def loop_periods(audio: Sequence[np.ndarray], frames: int, period: int) -> int:
@@ -66,7 +65,7 @@ def _histograms(model: PretrainedModel, features: Sequence[np.ndarray]) -> list[
 
 
 def seed_floor(
-    model: PretrainedModel, first_minute: np.ndarray, embeddings: np.ndarray, histograms: np.ndarray
+    model: PretrainedModel, first_minute: np.ndarray, embeddings: np.ndarray, histograms: np.ndarray, priors: Priors
 ) -> float | None:
     """The largest Hellinger distance between each stream's first-minute hand-speed histogram (`histograms`, seeds
     0 .. B-1) and that of the same minute drawn with other seeds (B .. 2B-1): what two draws of the choices differ
@@ -75,7 +74,7 @@ def seed_floor(
     streams = embeddings.shape[0]
     if model.choice_schedule(0) is None:
         return None
-    other = generate_batch(model, [first_minute] * streams, embeddings, seeds=range(streams, 2 * streams))
+    other = generate_batch(model, [first_minute] * streams, embeddings, range(streams, 2 * streams), priors)
     raw = [np.nan_to_num(f, nan=0.0, posinf=0.0, neginf=0.0) for f in other]
     return max(hellinger(a, b) for a, b in zip(histograms, _histograms(model, raw)))
 
@@ -86,13 +85,14 @@ def stability(
     embeddings: np.ndarray,
     minutes: float,
     progress: Progress | None = None,
+    priors: Priors = None,
 ) -> dict[str, Any]:
     """Closed-loop stepping of the generator for `minutes` on the test speech, looped after a whole number of minutes
-    (at most half the run) with the choice latent's draws looping with it, for each style (one stream per
-    embedding, batched): no NaN, per-minute mean hand speed, and the Hellinger distance between the first minute's
-    hand-speed histogram and that of the last minute which hears the same audio and draws the same choices (drift,
-    not the difference between two stretches of speech or two draws), and the last minute's. `progress` advances
-    once per minute stepped."""
+    (at most half the run) with the choice latent's draws looping with it, for each style (one stream per embedding
+    and choice prior, batched): no NaN, per-minute mean hand speed, and the Hellinger distance between the first
+    minute's hand-speed histogram and that of the last minute which hears the same audio and draws the same choices
+    (drift, not the difference between two stretches of speech or two draws), and the last minute's. `progress`
+    advances once per minute stepped."""
     fps, hands = model.fps, hand_indices(model)
     minute = int(round(60 * fps))
     frames = max(minute, int(round(minutes * minute)))
@@ -109,7 +109,7 @@ def stability(
         # the choices loop with the audio: a minute that hears the first minute's audio again also draws its
         # choices, so what differs between the two is drift alone, not two draws of a stochastic model
         repeat = loop * minute if loop and (loop * minute) % model.config.generator.choice_frames == 0 else None
-        choices = batch_choices(model, range(streams), frames, embeddings, repeat)
+        choices = batch_choices(model, range(streams), frames, embeddings, repeat, priors)
         choices = None if choices is None else torch.from_numpy(choices)
         styles = torch.from_numpy(embeddings)
         state = generator.init_state(streams, styles, torch.from_numpy(model.initial_pose()))
@@ -131,7 +131,7 @@ def stability(
                     progress.update()
     if progress:
         progress.close()
-    floor = seed_floor(model, looped[:minute], embeddings, histograms[0])
+    floor = seed_floor(model, looped[:minute], embeddings, histograms[0], priors)
     matching = matching_minute(frames // minute, loop)
     same = len(histograms) - 1 if matching is None else matching
     distances = [hellinger(a, b) for a, b in zip(histograms[0], histograms[same])]

@@ -21,12 +21,19 @@ from gesturecast.model.geometry.skeleton import Motion, restore_joints
 from gesturecast.model.inference.pretrained import PretrainedModel
 
 
-def generate_features(model: PretrainedModel, audio: np.ndarray, embedding: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Raw pose features (T, D) for 16 kHz mono audio and a style embedding, the choices and the arms' drift drawn with
-    `seed`, the hold in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
+def generate_features(
+    model: PretrainedModel,
+    audio: np.ndarray,
+    embedding: np.ndarray,
+    seed: int = 0,
+    prior: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Raw pose features (T, D) for 16 kHz mono audio, a style embedding and its choice prior (`PretrainedModel.
+    choice_prior`; default the embedding's learned one), the choices and the arms' drift drawn with `seed`, the hold
+    in pauses and the hands' follow-through applied (the same math as a stream with that seed)."""
     cfg = SpeechFeatureConfig(fps=int(model.fps))
     feats = model.audio_features(speech_features(audio, cfg))
-    choices = model.choice_latents(seed, feats.shape[0], embedding)
+    choices = model.choice_latents(seed, feats.shape[0], embedding, prior=prior)
     return features_with_choices(model, feats, embedding, choices, frame_levels(audio, feats.shape[0], cfg), seed)
 
 
@@ -96,7 +103,10 @@ def generate_files(
         else [model.style_embedding(style, blend, seed=seed + i, temperature=temperature) for i in range(variations)]
     )
     motions = [
-        features_to_full_motion(model, generate_features(model, audio, e, seed + i)) for i, e in enumerate(embeddings)
+        features_to_full_motion(
+            model, generate_features(model, audio, e, seed + i, model.choice_prior(style, e, blend))
+        )
+        for i, e in enumerate(embeddings)
     ]
     for path, motion in zip(paths, motions):
         write_bvh(path, motion)

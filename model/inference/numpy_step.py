@@ -39,7 +39,7 @@ def product(x: np.ndarray, weight_t: np.ndarray) -> np.ndarray:
     return out
 
 
-def _elu(x: np.ndarray) -> np.ndarray:
+def elu(x: np.ndarray) -> np.ndarray:
     """F.elu with alpha 1."""
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
 
@@ -185,7 +185,7 @@ class NumpyStepModel:
             zeros = np.zeros((*style.shape[:-1], self.choice_dim), np.float32)
             return zeros, zeros + 1.0
         hidden_t, hidden_b, head_t, head_b = self.prior
-        out = _elu(style @ hidden_t + hidden_b) @ head_t + head_b
+        out = elu(style @ hidden_t + hidden_b) @ head_t + head_b
         return out[..., : self.choice_dim], np.exp(0.5 * out[..., self.choice_dim :])
 
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
@@ -212,8 +212,8 @@ class NumpyStepModel:
 
     def speech_step(self, frame: np.ndarray, state: GestureState) -> np.ndarray:
         """SpeechEncoder.step: audio features (B, in_dim) -> speech embedding (B, out_dim)."""
-        hidden = _elu(self.convs[0].step(frame, state.speech.conv_1))
-        hidden = _elu(self.convs[1].step(hidden, state.speech.conv_2))
+        hidden = elu(self.convs[0].step(frame, state.speech.conv_1))
+        hidden = elu(self.convs[1].step(hidden, state.speech.conv_2))
         return product(hidden, self.speech_out[0]) + self.speech_out[1]
 
     def cell(self, layer: int, x: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -20,6 +20,15 @@ from gesturecast.model.nets.config import ModelConfig
 LAYER_NORM_EPS = 1e-5
 
 
+def same_conv(x: np.ndarray, weight_t: np.ndarray, bias: np.ndarray, kernel: int) -> np.ndarray:
+    """nn.Conv1d with an odd `kernel` and same padding over a clip (M, C_in) -> (M, C_out), for weights taken
+    transposed ((C_in * kernel, C_out))."""
+    pad = kernel // 2
+    padded = np.pad(x, ((pad, pad), (0, 0)))
+    windows = np.lib.stride_tricks.sliding_window_view(padded, kernel, axis=0)  # (M, C_in, k)
+    return windows.reshape(x.shape[0], -1) @ weight_t + bias
+
+
 class NumpyStyleEncoder:
     """StyleEncoder's eval forward on a checkpoint's weights (numpy arrays, shapes checked against the config)."""
 
@@ -55,10 +64,7 @@ class NumpyStyleEncoder:
         self, x: np.ndarray, weight_t: np.ndarray, bias: np.ndarray, scale: np.ndarray, shift: np.ndarray
     ) -> np.ndarray:
         """(M, C_in) -> (M, C_out): Conv1d with same padding -> ReLU -> LayerNorm over channels."""
-        pad = self.kernel // 2
-        padded = np.pad(x, ((pad, pad), (0, 0)))
-        windows = np.lib.stride_tricks.sliding_window_view(padded, self.kernel, axis=0)  # (M, C_in, k)
-        out = np.maximum(windows.reshape(x.shape[0], -1) @ weight_t + bias, 0.0)
+        out = np.maximum(same_conv(x, weight_t, bias, self.kernel), 0.0)
         mean = out.mean(axis=-1, keepdims=True)
         var = ((out - mean) ** 2).mean(axis=-1, keepdims=True)
         return (out - mean) / np.sqrt(var + LAYER_NORM_EPS) * scale + shift

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
@@ -17,6 +18,7 @@ from gesturecast.model.features.motion_features import FeatureLayout, Normalizer
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
+from gesturecast.model.inference.numpy_choice import NumpyChoiceEncoder, clip_choice_prior
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.numpy_style import NumpyStyleEncoder
 from gesturecast.model.nets.checkpoint import load_checkpoint
@@ -86,6 +88,7 @@ class PretrainedModel:
     rest_pose: np.ndarray  # (D,) float32, normalised; zeros (the mean pose) for checkpoints made before it was stored
     numpy_model: NumpyStepModel  # the live networks in numpy (numpy_step.py): what streams step by default
     clips: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # encoded style clips, by name
+    clip_priors: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # their choice priors
     networks: GestureModel | None = field(default=None, repr=False)  # the torch networks, once `model` built them
 
     @classmethod
@@ -178,17 +181,45 @@ class PretrainedModel:
         except GesturecastError as exc:
             raise InputFileError(self.path, f"inconsistent checkpoint: {exc}") from None
 
+    @functools.cached_property
+    def choice_encoder(self) -> NumpyChoiceEncoder | None:
+        """The choice posterior in numpy (model/inference/numpy_choice.py), None for a model without a choice latent;
+        an error names the checkpoint when its weights do not fit its config."""
+        if self.config.generator.choice_dim < 1:
+            return None
+        try:
+            return NumpyChoiceEncoder(self.weights, self.config, self.pose_dim)
+        except GesturecastError as exc:
+            raise InputFileError(self.path, f"inconsistent checkpoint: {exc}") from None
+
     def add_style_clip(self, name: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
-        """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file); a clip whose
-        values or embedding are not sane is an InputFileError naming it."""
+        """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file), with the
+        choice prior fitted to its own choices; a clip whose values or embedding are not sane is an InputFileError
+        naming it."""
         if name in self.styles:
             raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
-        mu, logvar = self.style_encoder.encode(self.style_clip_features(path))
+        features = self.style_clip_features(path)
+        mu, logvar = self.style_encoder.encode(features)
         problem = style_vector_problem(mu, logvar)
         if problem is not None:
             raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")
+        if self.choice_encoder is not None:
+            learned = self.numpy_model.choice_prior_of(mu)
+            self.clip_priors[name] = clip_choice_prior(*self.choice_encoder.encode(features), learned)
         self.clips[name] = mu, logvar
         return self.clips[name]
+
+    def choice_prior(
+        self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]] = ()
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The choice latent's prior (mean, scale) for a stream styled `style` that steps with `embedding` (its mu or a
+        sample of it): a BVH exemplar's own, fitted to its choices, else (a named style, or a blend of styles) the
+        learned prior of the embedding."""
+        if not blend:
+            self.style_distribution(style)
+            if style in self.clip_priors:
+                return self.clip_priors[style]
+        return self.numpy_model.choice_prior_of(embedding)
 
     def style_clip_features(self, path: Path, max_frames: int = 512) -> np.ndarray:
         """Normalised pose features (M, D) float32 of a BVH exemplar (at most `max_frames`): a clip with every joint of
@@ -239,10 +270,16 @@ class PretrainedModel:
         return ChoiceSchedule(g.choice_dim, g.choice_frames, g.choice_blend, seed) if g.choice_dim > 0 else None
 
     def choice_latents(
-        self, seed: int, frames: int, embedding: np.ndarray, repeat_every: int | None = None
+        self,
+        seed: int,
+        frames: int,
+        embedding: np.ndarray,
+        repeat_every: int | None = None,
+        prior: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray | None:
         """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
-        with under the style `embedding` (latent,), or None when the model has none: offline generation equals
+        with under the style `embedding` (latent,) and the choice `prior` (mean, scale; default the embedding's
+        learned prior: `choice_prior` gives a style's), or None when the model has none: offline generation equals
         streaming. With `repeat_every` (a whole number of segments), the draws of its first that many frames come
         round again and again, crossfaded in like any new draw (evaluation's stability run, whose audio loops)."""
         schedule = self.choice_schedule(seed)
@@ -257,7 +294,7 @@ class PretrainedModel:
                 )
             segments = np.resize(segments[: repeat_every // g.choice_frames], segments.shape)
         noise = choice_path(segments[None], frames, g.choice_frames, g.choice_blend)[0]
-        return prior_latent(*self.numpy_model.choice_prior_of(embedding), noise)
+        return prior_latent(*(self.numpy_model.choice_prior_of(embedding) if prior is None else prior), noise)
 
     def audio_features(self, features: np.ndarray) -> np.ndarray:
         """Normalised speech features (T, 81), float32."""

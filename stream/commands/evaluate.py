@@ -12,12 +12,14 @@ from gesturecast.stream.commands._options import check_seed, check_threads
 QUICK_STABILITY_MINUTES = 2.0
 QUICK_DIVERSITY_TAKES = 4
 QUICK_VARIATIONS = 3
+QUICK_DRAWS = 2
 #: Options of each mode, as (attribute, flag).
 SPLIT_ONLY = (
     ("corpus", "--corpus"),
     ("quick", "--quick"),
     ("stability_minutes", "--stability-minutes"),
     ("variations", "--variations"),
+    ("draws", "--draws"),
     ("region", "--region"),
     ("real_speech", "--real-speech"),
 )
@@ -78,11 +80,14 @@ def run(args: argparse.Namespace) -> int:
     )
     if not minutes > 0 or args.variations is not None and args.variations < 2:
         raise GesturecastError("--stability-minutes must be > 0 and --variations >= 2")
+    if args.draws is not None and args.draws < 1:
+        raise GesturecastError(f"--draws must be >= 1, got {args.draws}")
     options = EvalOptions(
         region=args.region or DEFAULT_REGION,
         stability_minutes=minutes,
         variations=args.variations or (QUICK_VARIATIONS if args.quick else 4),
         diversity_takes=QUICK_DIVERSITY_TAKES if args.quick else None,
+        draws=args.draws or (QUICK_DRAWS if args.quick else 4),
         real_speech=Path(args.real_speech) if args.real_speech else None,
         plots=Path(args.plots) if args.plots else None,
         seed=args.seed,
@@ -179,10 +184,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--quick",
         action="store_true",
         help=f"short checks: {QUICK_STABILITY_MINUTES:g} min stability, diversity on "
-        f"{QUICK_DIVERSITY_TAKES} takes x {QUICK_VARIATIONS} samples",
+        f"{QUICK_DIVERSITY_TAKES} takes x {QUICK_VARIATIONS} samples, {QUICK_DRAWS} draws",
     )
     p.add_argument("--stability-minutes", type=float, help="closed-loop stepping length (default 60; --quick 2)")
     p.add_argument("--variations", type=int, help="style samples per take for diversity (default 4; --quick 3)")
+    p.add_argument(
+        "--draws",
+        type=int,
+        help="draws of the choices per take whose style statistics are averaged for the style fidelity of the "
+        f"mean draw (default 4; --quick {QUICK_DRAWS})",
+    )
     p.add_argument(
         "--region", help="the style region held out of training, reported separately (default height>0.7,extent<0.4)"
     )

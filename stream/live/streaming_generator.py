@@ -219,8 +219,7 @@ class StreamingGenerator:
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self._choices = model.choice_schedule(seed)
-        self._prior_style: np.ndarray | None = None  # the embedding whose choice prior `_prior` holds
-        self._prior: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+        self._initial_prior = self._prior_of(style, self._initial_embedding, ())
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
         self._energy_scaler = EnergyScaler(
@@ -238,6 +237,7 @@ class StreamingGenerator:
         self._root.reset()
         if self._choices is not None:
             self._choices.reset()
+        self._prior = self._prior_from = self._prior_to = self._initial_prior
         self._state = self.backend.init_state(1, self._condition(self._initial_embedding), self.model.initial_pose())
         self._embedding = self._initial_embedding.copy()
         self._fade_from = self._fade_to = self._embedding
@@ -267,6 +267,7 @@ class StreamingGenerator:
         if not (np.isfinite(self._embedding).all() and np.isfinite(self._fade_to).all()):
             self._embedding = self._initial_embedding.copy()
             self._fade_from = self._fade_to = self._embedding
+            self._prior = self._prior_from = self._prior_to = self._initial_prior
             self._fade_pos = self._fade_len = 0
             self._style, self._blend, self._label = self._initial_style, (), self._initial_style
         self._state = self.backend.init_state(1, self.current_condition, self.model.initial_pose())
@@ -288,10 +289,16 @@ class StreamingGenerator:
         model/nets/choices.py), or a copy of it alone."""
         if self._choices is None:
             return embedding.copy()
-        if self._prior_style is not embedding:  # the prior's MLP once per style embedding, not per new choice
-            self._prior = self.model.numpy_model.choice_prior_of(embedding)
-            self._prior_style = embedding
         return np.concatenate([embedding, prior_latent(*self._prior, self._choices.noise)])
+
+    def _prior_of(
+        self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The choice prior (mean, scale) of a style (`PretrainedModel.choice_prior`: a BVH exemplar's own), or empty
+        arrays for a model without a choice latent."""
+        if self._choices is None:
+            return np.zeros(0, np.float32), np.zeros(0, np.float32)
+        return self.model.choice_prior(style, embedding, blend)
 
     @property
     def paused(self) -> bool:
@@ -302,12 +309,14 @@ class StreamingGenerator:
         """Crossfade to a named style or a BVH exemplar (its mu), optionally blended with other styles,
         linearly over `frames` frames (default `crossfade_frames`; 0 switches at the next frame)."""
         target = self.model.style_embedding(name_or_bvh, list(blend))
+        prior = self._prior_of(name_or_bvh, target, blend)
         self._style, self._blend, self._label = name_or_bvh, tuple(blend), name_or_bvh
-        self._fade(target, frames)
+        self._fade(target, prior, frames)
 
     def vary(self, seed: int, temperature: float = 1.0) -> None:
         """Crossfade to a new sample of the current style (mu + temperature * sigma * eps, seeded)."""
-        self._fade(self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature), None)
+        target = self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature)
+        self._fade(target, self._prior_of(self._style, target, self._blend), None)
 
     def set_paused(self, paused: bool) -> None:
         """Hold the pose (audio is still consumed and the model still steps, so time runs on and the
@@ -396,12 +405,13 @@ class StreamingGenerator:
             self._tail[-chunk.shape[0] :] = chunk
         self._received += chunk.shape[0]
 
-    def _fade(self, target: np.ndarray, frames: int | None) -> None:
-        """Start a linear crossfade from the current embedding to `target`."""
+    def _fade(self, target: np.ndarray, prior: tuple[np.ndarray, np.ndarray], frames: int | None) -> None:
+        """Start a linear crossfade from the current embedding and choice prior to `target` and `prior`."""
         frames = self.crossfade_frames if frames is None else frames
         if frames < 0:
             raise GesturecastError(f"crossfade frames must be >= 0, got {frames}")
         self._fade_from, self._fade_to = self._embedding, target
+        self._prior_from, self._prior_to = self._prior, prior
         self._fade_pos, self._fade_len = 0, max(frames, 1)
 
     def advance_style(self) -> np.ndarray | None:
@@ -413,10 +423,12 @@ class StreamingGenerator:
             return self.current_condition if chose else None
         self._fade_pos += 1
         if self._fade_pos == self._fade_len:
-            self._embedding = self._fade_to
+            self._embedding, self._prior = self._fade_to, self._prior_to
         else:
             weight = self._fade_pos / self._fade_len
             self._embedding = (1.0 - weight) * self._fade_from + weight * self._fade_to  # stays float32
+            (mean_from, scale_from), (mean_to, scale_to) = self._prior_from, self._prior_to
+            self._prior = (1.0 - weight) * mean_from + weight * mean_to, (1.0 - weight) * scale_from + weight * scale_to
         return self.current_condition
 
     def apply_root_mode(self, rotation: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

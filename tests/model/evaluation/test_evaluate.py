@@ -125,6 +125,10 @@ def test_evaluate_quick_end_to_end(tiny_split, capsys):
     assert fidelity["takes"] == 6 and fidelity["held_out_takes"] == 6
     assert set(fidelity["statistics"]) == set(AXES)
     assert all(set(s) == STAT_KEYS for s in fidelity["statistics"].values())
+    draws = fidelity["draws"]  # --quick: the statistics of two draws of the choices averaged per take
+    assert draws["draws"] == 2 and set(draws["r_all"]) == set(AXES) and "r all, mean of 2 draws" in printed
+    single = {a: s["r_all"] for a, s in fidelity["statistics"].items()}
+    assert any(abs(draws["r_all"][a] - single[a]) > 1e-6 for a in AXES)  # the second draw chose otherwise
     assert all(p["exemplar_style_distance"] == pytest.approx(0.0, abs=1e-3) for p in fidelity["per_take"])
     assert all(p["exemplar"] != p["name"] for p in fidelity["per_take"])
     assert set(report["timing"]["all"]) == TIMING_KEYS and set(report["timing"]["held_out"]) == TIMING_KEYS

@@ -350,3 +350,23 @@ def test_the_choice_prior_follows_a_style_switch() -> None:
     generator.advance_style()
     np.testing.assert_allclose(generator.current_condition[latent_dim:], expected("tired"), rtol=1e-5, atol=1e-6)
     assert not np.allclose(expected("tired"), expected("neutral"))
+
+
+def test_a_bvh_exemplar_streams_with_its_own_choice_prior(
+    tiny_model: PretrainedModel, speech: np.ndarray, synth_take: Path
+) -> None:
+    """A stream styled by a clip, from the start or switched to it before the first frame, steps with the prior fitted
+    to the clip's choices, as `generate` does; with the embedding's learned prior it would move otherwise."""
+    style = str(synth_take / f"{TAKE}.bvh")
+    embedding = tiny_model.style_embedding(style)
+    prior = tiny_model.choice_prior(style, embedding)
+    assert np.abs(prior[0] - tiny_model.numpy_model.choice_prior_of(embedding)[0]).max() > 1e-3
+    clip = speech[: SR * 3]
+    offline = generate_features(tiny_model, clip, embedding, seed=2, prior=prior)
+    live = _features(_stream(StreamingGenerator(tiny_model, style, seed=2), clip, 700))
+    torch.testing.assert_close(torch.from_numpy(live), torch.from_numpy(offline), atol=1e-4, rtol=1e-5)
+    switched = StreamingGenerator(tiny_model, _style(tiny_model), seed=2)
+    switched.set_style(style, frames=0)
+    np.testing.assert_allclose(_features(_stream(switched, clip, 700)), live, atol=1e-5)
+    learned = generate_features(tiny_model, clip, embedding, seed=2)
+    assert np.abs(learned - offline).max() > 1e-3

@@ -1,0 +1,85 @@
+"""An exemplar's own choices, in numpy: the choice posterior read over a BVH exemplar clip, and the choice prior
+fitted to it, so that a stream styled by a clip draws the kinds of choices that clip makes (which hand, how high,
+how wide) instead of those the style embedding alone predicts.
+
+`NumpyChoiceEncoder` is `ChoiceEncoder.forward` (model/nets/choices.py) on a checkpoint's weights: two same-padded
+convolutions with ELU, a mean per segment of `choice_frames`, a Linear to (mu, logvar); tests/model/inference/
+test_numpy_choice.py holds it to torch's. `clip_choice_prior` fits one diagonal Gaussian to the clip's segments (the
+moments of their mixture), mixed with the learned prior while the clip is too short to say much.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.inference.numpy_step import CheckedWeights, elu
+from gesturecast.model.inference.numpy_style import same_conv
+from gesturecast.model.nets.config import ModelConfig
+
+#: ChoiceEncoder's convolution kernel.
+KERNEL = 5
+#: Segments a clip needs for its own prior alone; a shorter clip's fit is mixed with the learned prior in proportion.
+FULL_PRIOR_SEGMENTS = 4
+
+
+class NumpyChoiceEncoder:
+    """The choice posterior q(z_k | motion of segment k) of a checkpoint with a choice latent, in numpy."""
+
+    def __init__(self, weights: Mapping[str, np.ndarray], config: ModelConfig, pose_dim: int) -> None:
+        g = config.generator
+        if g.choice_dim < 1:
+            raise GesturecastError(f"config '{config.name}' has no choice latent")
+        take = CheckedWeights(weights, config.name).take
+        self.pose_dim, self.segment, self.dim = pose_dim, g.choice_frames, g.choice_dim
+        channels = g.choice_channels
+        self.convs = [
+            (
+                take(f"choice_encoder.conv_{i}.weight", channels, channels_in, KERNEL, transpose=True),
+                take(f"choice_encoder.conv_{i}.bias", channels),
+            )
+            for i, channels_in in ((1, pose_dim), (2, channels))
+        ]
+        self.head = (
+            take("choice_encoder.head.weight", 2 * g.choice_dim, channels, transpose=True),
+            take("choice_encoder.head.bias", 2 * g.choice_dim),
+        )
+
+    def encode(self, clip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised motion features (M, pose_dim) -> (mu, logvar), each (ceil(M / segment), dim) float32."""
+        clip = np.asarray(clip, dtype=np.float32)
+        if clip.ndim != 2 or clip.shape[1] != self.pose_dim or clip.shape[0] < 1:
+            raise GesturecastError(
+                f"choice clip features must have shape (frames>=1, {self.pose_dim}), got {tuple(clip.shape)}"
+            )
+        hidden = clip
+        for weight_t, bias in self.convs:
+            hidden = elu(same_conv(hidden, weight_t, bias, KERNEL))
+        frames = hidden.shape[0]
+        count = -(-frames // self.segment)
+        padded = np.zeros((count * self.segment, hidden.shape[1]), np.float32)
+        padded[:frames] = hidden
+        sizes = np.full(count, float(self.segment), np.float32)
+        sizes[-1] = frames - (count - 1) * self.segment
+        pooled = padded.reshape(count, self.segment, -1).sum(axis=1) / sizes[:, None]
+        out = pooled @ self.head[0] + self.head[1]
+        return out[:, : self.dim].copy(), out[:, self.dim :].copy()
+
+
+def clip_choice_prior(
+    mu: np.ndarray, logvar: np.ndarray, learned: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The choice prior (mean, scale), each (dim,) float32, of a clip whose segments' posteriors are (mu, logvar)
+    (S, dim): the mean and standard deviation of their mixture, mixed with the `learned` prior's (mean, scale) by
+    weight 1 - S / FULL_PRIOR_SEGMENTS while S is smaller."""
+    mu, var = np.asarray(mu, np.float64), np.exp(np.asarray(logvar, np.float64))
+    mean = mu.mean(axis=0)
+    scale = np.sqrt(np.maximum((var + mu**2).mean(axis=0) - mean**2, 0.0))
+    weight = min(1.0, mu.shape[0] / FULL_PRIOR_SEGMENTS)
+    learned_mean, learned_scale = (np.asarray(v, np.float64) for v in learned)
+    return (
+        (weight * mean + (1.0 - weight) * learned_mean).astype(np.float32),
+        (weight * scale + (1.0 - weight) * learned_scale).astype(np.float32),
+    )

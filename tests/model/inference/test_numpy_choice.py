@@ -1,0 +1,101 @@
+"""The numpy choice posterior against torch's ChoiceEncoder, the prior fitted to a clip's choices, and a BVH exemplar
+styling generation with its own prior."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.motion_decoding import features_to_motion
+from gesturecast.model.geometry.bvh import read_bvh, write_bvh
+from gesturecast.model.geometry.skeleton import restore_joints
+from gesturecast.model.inference.generate import features_to_full_motion, generate_features, generate_files
+from gesturecast.model.inference.numpy_choice import FULL_PRIOR_SEGMENTS, NumpyChoiceEncoder, clip_choice_prior
+from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.config import load_config
+from gesturecast.model.nets.networks import GestureModel
+
+POSE_DIM = 40
+
+
+def _model(seed: int) -> GestureModel:
+    torch.manual_seed(seed)
+    return GestureModel(load_config("default"), POSE_DIM).eval()
+
+
+def _weights(model: GestureModel) -> dict[str, np.ndarray]:
+    return {name: value.detach().numpy().copy() for name, value in model.state_dict().items()}
+
+
+@pytest.mark.parametrize("frames", [1, 29, 30, 75, 512])
+def test_numpy_choice_encoder_is_torchs(frames: int) -> None:
+    model = _model(frames)
+    clip = np.random.default_rng(frames).standard_normal((frames, POSE_DIM)).astype(np.float32)
+    with torch.no_grad():
+        mu, logvar = model.choice_encoder(torch.from_numpy(clip)[None])
+    got_mu, got_logvar = NumpyChoiceEncoder(_weights(model), model.cfg, POSE_DIM).encode(clip)
+    segments = -(-frames // model.cfg.generator.choice_frames)
+    assert got_mu.dtype == np.float32 and got_mu.shape == (segments, model.cfg.generator.choice_dim)
+    np.testing.assert_allclose(got_mu, mu[0].numpy(), rtol=1e-4, atol=2e-5)
+    np.testing.assert_allclose(got_logvar, logvar[0].numpy(), rtol=1e-4, atol=2e-5)
+
+
+def test_a_clip_of_the_wrong_width_is_a_clear_error() -> None:
+    model = _model(0)
+    encoder = NumpyChoiceEncoder(_weights(model), model.cfg, POSE_DIM)
+    with pytest.raises(GesturecastError, match=rf"choice clip features must have shape \(frames>=1, {POSE_DIM}\)"):
+        encoder.encode(np.zeros((10, POSE_DIM + 1), np.float32))
+
+
+def test_the_clip_prior_holds_the_moments_of_its_segments() -> None:
+    rng = np.random.default_rng(3)
+    mu = rng.normal(0.5, 1.0, (12, 8))
+    logvar = rng.normal(-1.0, 0.3, (12, 8))
+    learned = (np.zeros(8, np.float32), np.ones(8, np.float32))
+    mean, scale = clip_choice_prior(mu, logvar, learned)
+    draws = np.concatenate([rng.normal(m, np.exp(0.5 * lv), (20000, 8)) for m, lv in zip(mu, logvar)])
+    np.testing.assert_allclose(mean, draws.mean(axis=0), atol=0.02)  # the mixture's mean and spread
+    np.testing.assert_allclose(scale, draws.std(axis=0), rtol=0.02)
+    assert mean.dtype == np.float32 and np.abs(mean - mu.mean(axis=0)).max() < 1e-6
+    short_mean, short_scale = clip_choice_prior(mu[:1], logvar[:1], learned)
+    weight = 1 / FULL_PRIOR_SEGMENTS  # one segment says little: mostly the learned prior
+    np.testing.assert_allclose(short_mean, weight * mu[0], rtol=1e-6)
+    np.testing.assert_allclose(short_scale, weight * np.exp(0.5 * logvar[0]) + (1 - weight), rtol=1e-6)
+
+
+def test_a_bvh_exemplar_brings_its_own_choice_prior(tmp_path: Path, data_dir: Path) -> None:
+    """The shipped model styled by a clip of its rest pose with the arms swinging: the prior is the one fitted to the
+    clip's own choices, not the embedding's learned prior; a blend falls back to the learned one; `generate` draws
+    the clip's choices from it."""
+    model = PretrainedModel.load("default")
+    rest = model.motion_norm.invert(model.initial_pose().astype(np.float64))
+    swing = np.sin(np.linspace(0, 20, 240))[:, None] * np.random.default_rng(0).standard_normal(model.pose_dim)
+    clip = rest[None] + 0.4 * swing * model.motion_norm.std
+    path = tmp_path / "exemplar.bvh"
+    motion = features_to_motion(clip, model.layout, model.skeleton, model.fps)
+    write_bvh(path, restore_joints(motion, model.full_skeleton))
+
+    embedding = model.style_embedding(str(path))
+    learned = model.numpy_model.choice_prior_of(embedding)
+    expected = clip_choice_prior(*model.choice_encoder.encode(model.style_clip_features(path)), learned)
+    mean, scale = model.choice_prior(str(path), embedding)
+    np.testing.assert_array_equal(mean, expected[0])
+    np.testing.assert_array_equal(scale, expected[1])
+    assert np.abs(mean - learned[0]).max() > 0.05  # the clip's choices are not what its embedding predicts
+    for blended, alone in zip(model.choice_prior(str(path), embedding, blend=[("neutral", 0.5)]), learned):
+        np.testing.assert_array_equal(blended, alone)
+
+    wav = data_dir / "speech" / "arctic_a0007.wav"
+    speech = load_audio(wav)
+    (written,) = generate_files(model, wav, str(path), tmp_path / "out.bvh", seed=3)
+    made = read_bvh(written)
+    assert made.num_frames == generate_features(model, speech, embedding, 3, (mean, scale)).shape[0]
+    own = features_to_full_motion(model, generate_features(model, speech, embedding, 3, (mean, scale)))
+    other = features_to_full_motion(model, generate_features(model, speech, embedding, 3))
+    np.testing.assert_allclose(made.positions, own.positions, atol=1e-3)
+    assert np.abs(made.positions - other.positions).max() > 0.1
