@@ -222,6 +222,10 @@ def rest_pose(frames: np.ndarray, layout: FeatureLayout, quantile: float = 0.1) 
     return pose
 
 
+#: Normalizer.from_data's floor on a dimension's std (data units): a dimension at it did not vary in the data.
+STD_FLOOR = 1e-3
+
+
 @dataclass
 class Normalizer:
     """Per-dimension standardisation (x - mean) / std with a floor on std, for numpy and torch."""
@@ -238,7 +242,7 @@ class Normalizer:
             raise GesturecastError("normalizer statistics must be finite with positive std")
 
     @classmethod
-    def from_data(cls, x: Any, floor: float = 1e-3) -> Normalizer:
+    def from_data(cls, x: Any, floor: float = STD_FLOOR) -> Normalizer:
         """Statistics over all leading dims of x (..., D); std below `floor` (data units) becomes `floor`,
         so constant dimensions (fixed bone offsets, the root's vertical speed) are not blown up."""
         data = np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x, dtype=np.float64)
@@ -246,6 +250,10 @@ class Normalizer:
         if data.shape[0] == 0:
             raise GesturecastError("cannot compute normalisation statistics from no frames")
         return cls(data.mean(axis=0), np.maximum(data.std(axis=0), floor))
+
+    def constant(self, floor: float = STD_FLOOR) -> np.ndarray:
+        """(D,) bool: the dimensions whose std is at the floor, which held one value throughout the data."""
+        return self.std <= floor * (1.0 + 1e-9)
 
     def _stats(self, x: Any) -> tuple[Any, Any, Any]:
         xp = namespace(x)

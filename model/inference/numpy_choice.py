@@ -5,7 +5,8 @@ how wide) instead of those the style embedding alone predicts.
 `NumpyChoiceEncoder` is `ChoiceEncoder.forward` (model/nets/choices.py) on a checkpoint's weights: two same-padded
 convolutions with ELU, a mean per segment of `choice_frames`, a Linear to (mu, logvar); tests/model/inference/
 test_numpy_choice.py holds it to torch's. `clip_choice_prior` fits one diagonal Gaussian to the clip's segments (the
-moments of their mixture), mixed with the learned prior while the clip is too short to say much.
+moments of their mixture), mixed with the learned prior while the clip is too short to say much; a clip whose motion
+lies outside the training motion's keeps the learned prior (`share_outside`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ from gesturecast.model.nets.config import ModelConfig
 KERNEL = 5
 #: Segments a clip needs for its own prior alone; a shorter clip's fit is mixed with the learned prior in proportion.
 FULL_PRIOR_SEGMENTS = 4
+#: What the posterior reads of a clip is clamped to this many of the training motion's standard deviations.
+CLIP_Z = 4.0
+#: A clip with more of its values than this beyond CLIP_Z (in the dimensions that varied in training) moves where the
+#: training motion never did (a real take retargeted onto a model trained on the procedural corpus: a third of its
+#: values): the posterior's reading of it is not to be trusted, and its choices are drawn from the learned prior.
+MAX_OUTSIDE = 0.02
 
 
 class NumpyChoiceEncoder:
@@ -66,6 +73,20 @@ class NumpyChoiceEncoder:
         pooled = padded.reshape(count, self.segment, -1).sum(axis=1) / sizes[:, None]
         out = pooled @ self.head[0] + self.head[1]
         return out[:, : self.dim].copy(), out[:, self.dim :].copy()
+
+
+def share_outside(clip: np.ndarray, constant: np.ndarray) -> float:
+    """The share of a normalised clip's (M, D) values beyond +-CLIP_Z in the dimensions that were not `constant` (D,)
+    bool in the training motion."""
+    varied = np.abs(np.asarray(clip)[:, ~constant])
+    return float((varied > CLIP_Z).mean()) if varied.size else 0.0
+
+
+def posterior_input(clip: np.ndarray, constant: np.ndarray) -> np.ndarray:
+    """A normalised clip (M, D) as the choice posterior reads it: the dimensions that were `constant` (D,) bool in
+    the training motion (their std at the normaliser's floor: the posterior saw only their mean) at 0, the rest
+    clamped to +-CLIP_Z."""
+    return np.where(constant, np.float32(0.0), np.clip(clip, -CLIP_Z, CLIP_Z)).astype(np.float32)
 
 
 def clip_choice_prior(

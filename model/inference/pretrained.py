@@ -18,7 +18,13 @@ from gesturecast.model.features.motion_features import FeatureLayout, Normalizer
 from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
-from gesturecast.model.inference.numpy_choice import NumpyChoiceEncoder, clip_choice_prior
+from gesturecast.model.inference.numpy_choice import (
+    MAX_OUTSIDE,
+    NumpyChoiceEncoder,
+    clip_choice_prior,
+    posterior_input,
+    share_outside,
+)
 from gesturecast.model.inference.numpy_step import NumpyStepModel
 from gesturecast.model.inference.numpy_style import NumpyStyleEncoder
 from gesturecast.model.nets.checkpoint import load_checkpoint
@@ -194,7 +200,8 @@ class PretrainedModel:
 
     def add_style_clip(self, name: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
         """Read and encode a BVH exemplar, kept as style `name` (so switching to it later reads no file), with the
-        choice prior fitted to its own choices; a clip whose values or embedding are not sane is an InputFileError
+        choice prior fitted to its own choices when its motion lies within the training motion's
+        (model/inference/numpy_choice.py); a clip whose values or embedding are not sane is an InputFileError
         naming it."""
         if name in self.styles:
             raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
@@ -203,9 +210,10 @@ class PretrainedModel:
         problem = style_vector_problem(mu, logvar)
         if problem is not None:
             raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")
-        if self.choice_encoder is not None:
-            learned = self.numpy_model.choice_prior_of(mu)
-            self.clip_priors[name] = clip_choice_prior(*self.choice_encoder.encode(features), learned)
+        constant = self.motion_norm.constant()
+        if self.choice_encoder is not None and share_outside(features, constant) <= MAX_OUTSIDE:
+            posterior = self.choice_encoder.encode(posterior_input(features, constant))
+            self.clip_priors[name] = clip_choice_prior(*posterior, self.numpy_model.choice_prior_of(mu))
         self.clips[name] = mu, logvar
         return self.clips[name]
 
@@ -213,8 +221,8 @@ class PretrainedModel:
         self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]] = ()
     ) -> tuple[np.ndarray, np.ndarray]:
         """The choice latent's prior (mean, scale) for a stream styled `style` that steps with `embedding` (its mu or a
-        sample of it): a BVH exemplar's own, fitted to its choices, else (a named style, or a blend of styles) the
-        learned prior of the embedding."""
+        sample of it): a BVH exemplar's own, fitted to its choices, else (a named style, a blend of styles, a clip
+        whose motion lies outside the training motion's) the learned prior of the embedding."""
         if not blend:
             self.style_distribution(style)
             if style in self.clip_priors:

@@ -15,7 +15,15 @@ from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.geometry.skeleton import restore_joints
 from gesturecast.model.inference.generate import features_to_full_motion, generate_features, generate_files
-from gesturecast.model.inference.numpy_choice import FULL_PRIOR_SEGMENTS, NumpyChoiceEncoder, clip_choice_prior
+from gesturecast.model.inference.numpy_choice import (
+    CLIP_Z,
+    FULL_PRIOR_SEGMENTS,
+    MAX_OUTSIDE,
+    NumpyChoiceEncoder,
+    clip_choice_prior,
+    posterior_input,
+    share_outside,
+)
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
@@ -82,7 +90,10 @@ def test_a_bvh_exemplar_brings_its_own_choice_prior(tmp_path: Path, data_dir: Pa
 
     embedding = model.style_embedding(str(path))
     learned = model.numpy_model.choice_prior_of(embedding)
-    expected = clip_choice_prior(*model.choice_encoder.encode(model.style_clip_features(path)), learned)
+    features = model.style_clip_features(path)
+    assert share_outside(features, model.motion_norm.constant()) <= MAX_OUTSIDE
+    read = posterior_input(features, model.motion_norm.constant())
+    expected = clip_choice_prior(*model.choice_encoder.encode(read), learned)
     mean, scale = model.choice_prior(str(path), embedding)
     np.testing.assert_array_equal(mean, expected[0])
     np.testing.assert_array_equal(scale, expected[1])
@@ -99,3 +110,21 @@ def test_a_bvh_exemplar_brings_its_own_choice_prior(tmp_path: Path, data_dir: Pa
     other = features_to_full_motion(model, generate_features(model, speech, embedding, 3))
     np.testing.assert_allclose(made.positions, own.positions, atol=1e-3)
     assert np.abs(made.positions - other.positions).max() > 0.1
+
+
+def test_a_clip_moving_where_the_training_motion_never_did_keeps_the_learned_prior(data_dir: Path) -> None:
+    """A real take on another skeleton, retargeted onto the shipped model trained on the procedural corpus: a third of
+    its values lie beyond CLIP_Z, where the posterior was never trained, so its choices come from the learned prior."""
+    model = PretrainedModel.load("default")
+    path = data_dir / "bvh" / "test_freebvh.bvh"
+    assert share_outside(model.style_clip_features(path), model.motion_norm.constant()) > 10 * MAX_OUTSIDE
+    embedding = model.style_embedding(str(path))
+    for used, learned in zip(model.choice_prior(str(path), embedding), model.numpy_model.choice_prior_of(embedding)):
+        np.testing.assert_array_equal(used, learned)
+
+
+def test_the_posterior_reads_constant_dimensions_as_their_mean_and_the_rest_clamped() -> None:
+    clip = np.array([[9.0, -9.0, 1.5], [0.5, 2.0, -30.0]], np.float32)
+    constant = np.array([False, False, True])
+    np.testing.assert_array_equal(posterior_input(clip, constant), [[CLIP_Z, -CLIP_Z, 0.0], [0.5, 2.0, 0.0]])
+    assert share_outside(clip, constant) == 0.5
