@@ -4,9 +4,10 @@ how wide) instead of those the style embedding alone predicts.
 
 `NumpyChoiceEncoder` is `ChoiceEncoder.forward` (model/nets/choices.py) on a checkpoint's weights: two same-padded
 convolutions with ELU, a mean per segment of `choice_frames`, a Linear to (mu, logvar); tests/model/inference/
-test_numpy_choice.py holds it to torch's. `clip_choice_prior` fits one diagonal Gaussian to the clip's segments (the
-moments of their mixture), mixed with the learned prior while the clip is too short to say much; a clip whose motion
-lies outside the training motion's keeps the learned prior (`share_outside`).
+test_numpy_choice.py holds it to torch's. `clip_choice_prior` fits one Gaussian with a full covariance to the clip's
+segments (the moments of their mixture: which choices go together, such as both hands up in a mirrored gesture, is
+kept), mixed with the learned prior while the clip is too short to say much; a clip whose motion lies outside the
+training motion's keeps the learned prior (`share_outside`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ from gesturecast.model.nets.config import ModelConfig
 KERNEL = 5
 #: Segments a clip needs for its own prior alone; a shorter clip's fit is mixed with the learned prior in proportion.
 FULL_PRIOR_SEGMENTS = 4
+#: Frames of a clip the posterior reads (two minutes at 30 fps): the more of the exemplar, the better its choices'
+#: spread is known; the bound keeps a long clip's encoding at launch short.
+MAX_CLIP_FRAMES = 3600
+#: Added to the fitted covariance's diagonal before its Cholesky factor (a clip whose segments all agree).
+JITTER = 1e-6
 #: What the posterior reads of a clip is clamped to this many of the training motion's standard deviations.
 CLIP_Z = 4.0
 #: A clip with more of its values than this beyond CLIP_Z (in the dimensions that varied in training) moves where the
@@ -92,15 +98,18 @@ def posterior_input(clip: np.ndarray, constant: np.ndarray) -> np.ndarray:
 def clip_choice_prior(
     mu: np.ndarray, logvar: np.ndarray, learned: tuple[np.ndarray, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The choice prior (mean, scale), each (dim,) float32, of a clip whose segments' posteriors are (mu, logvar)
-    (S, dim): the mean and standard deviation of their mixture, mixed with the `learned` prior's (mean, scale) by
-    weight 1 - S / FULL_PRIOR_SEGMENTS while S is smaller."""
+    """The choice prior (mean (dim,), factor (dim, dim), lower-triangular) float32 of a clip whose segments' posteriors
+    are (mu, logvar) (S, dim): the mean of their mixture and the Cholesky factor of its covariance (the spread of each
+    segment plus that between segments), mixed with the `learned` diagonal prior's (mean, scale) by weight
+    1 - S / FULL_PRIOR_SEGMENTS while S is smaller."""
     mu, var = np.asarray(mu, np.float64), np.exp(np.asarray(logvar, np.float64))
     mean = mu.mean(axis=0)
-    scale = np.sqrt(np.maximum((var + mu**2).mean(axis=0) - mean**2, 0.0))
+    centred = mu - mean
+    covariance = np.diag(var.mean(axis=0)) + centred.T @ centred / mu.shape[0]
+    factor = np.linalg.cholesky(covariance + JITTER * np.eye(mean.shape[0]))
     weight = min(1.0, mu.shape[0] / FULL_PRIOR_SEGMENTS)
     learned_mean, learned_scale = (np.asarray(v, np.float64) for v in learned)
     return (
         (weight * mean + (1.0 - weight) * learned_mean).astype(np.float32),
-        (weight * scale + (1.0 - weight) * learned_scale).astype(np.float32),
+        (weight * factor + (1.0 - weight) * np.diag(learned_scale)).astype(np.float32),
     )

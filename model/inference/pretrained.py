@@ -19,6 +19,7 @@ from gesturecast.model.geometry.bvh import read_bvh
 from gesturecast.model.geometry.clip_retarget import retarget_clip
 from gesturecast.model.geometry.skeleton import Skeleton, resample, select_joints
 from gesturecast.model.inference.numpy_choice import (
+    MAX_CLIP_FRAMES,
     MAX_OUTSIDE,
     NumpyChoiceEncoder,
     clip_choice_prior,
@@ -41,6 +42,8 @@ MAX_TEMPERATURE = 10.0
 MAX_STYLE_MU, LOGVAR_RANGE = 100.0, (-40.0, 10.0)
 #: A style clip's normalised features beyond this many standard deviations are absurd (positions of 1e300 cm...).
 MAX_STYLE_Z = 1e6
+#: Frames of an exemplar the style encoder reads.
+STYLE_CLIP_FRAMES = 512
 
 
 def asset_path(name: str) -> Path:
@@ -205,8 +208,8 @@ class PretrainedModel:
         naming it."""
         if name in self.styles:
             raise InputFileError(path, f"style clip name {name!r} is already one of the model's styles")
-        features = self.style_clip_features(path)
-        mu, logvar = self.style_encoder.encode(features)
+        features = self.style_clip_features(path, MAX_CLIP_FRAMES)
+        mu, logvar = self.style_encoder.encode(features[:STYLE_CLIP_FRAMES])
         problem = style_vector_problem(mu, logvar)
         if problem is not None:
             raise InputFileError(path, f"style clip encodes to an unusable style: {problem}")
@@ -220,16 +223,18 @@ class PretrainedModel:
     def choice_prior(
         self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]] = ()
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The choice latent's prior (mean, scale) for a stream styled `style` that steps with `embedding` (its mu or a
-        sample of it): a BVH exemplar's own, fitted to its choices, else (a named style, a blend of styles, a clip
-        whose motion lies outside the training motion's) the learned prior of the embedding."""
+        """The choice latent's prior (mean (dim,), factor (dim, dim) of its covariance) for a stream styled `style` that
+        steps with `embedding` (its mu or a sample of it): a BVH exemplar's own, fitted to its choices, else (a named
+        style, a blend of styles, a clip whose motion lies outside the training motion's) the learned prior of the
+        embedding, whose factor is diagonal."""
         if not blend:
             self.style_distribution(style)
             if style in self.clip_priors:
                 return self.clip_priors[style]
-        return self.numpy_model.choice_prior_of(embedding)
+        mean, scale = self.numpy_model.choice_prior_of(embedding)
+        return mean, np.diag(scale)
 
-    def style_clip_features(self, path: Path, max_frames: int = 512) -> np.ndarray:
+    def style_clip_features(self, path: Path, max_frames: int = STYLE_CLIP_FRAMES) -> np.ndarray:
         """Normalised pose features (M, D) float32 of a BVH exemplar (at most `max_frames`): a clip with every joint of
         the model's skeleton is read as it is, any other is retargeted onto it by the shipped skeleton maps."""
         motion = resample(read_bvh(path), self.fps)
@@ -286,10 +291,11 @@ class PretrainedModel:
         prior: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray | None:
         """The choice latent of each of `frames` frames (frames, choice_dim) that a stream seeded with `seed` steps
-        with under the style `embedding` (latent,) and the choice `prior` (mean, scale; default the embedding's
-        learned prior: `choice_prior` gives a style's), or None when the model has none: offline generation equals
-        streaming. With `repeat_every` (a whole number of segments), the draws of its first that many frames come
-        round again and again, crossfaded in like any new draw (evaluation's stability run, whose audio loops)."""
+        with under the style `embedding` (latent,) and the choice `prior` (mean and scale or factor: `prior_latent`;
+        default the embedding's learned prior; `choice_prior` gives a style's), or None when the model has none:
+        offline generation equals streaming. With `repeat_every` (a whole number of segments), the draws of its first
+        that many frames come round again and again, crossfaded in like any new draw (evaluation's stability run,
+        whose audio loops)."""
         schedule = self.choice_schedule(seed)
         if schedule is None or frames < 1:
             return None

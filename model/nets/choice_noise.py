@@ -77,6 +77,10 @@ class ChoiceSchedule:
 
 
 def prior_latent(mean: Array, scale: Array, noise: Array) -> Array:
-    """The choice latent mean + scale * noise for standard-normal `noise` (..., dim), broadcast against a style's prior
-    (a per-frame noise path keeps its crossfades: the map is affine)."""
+    """The choice latent for standard-normal `noise` (..., dim) under a style's prior, broadcast: mean + scale * noise
+    for a diagonal prior (scale (..., dim)), mean + factor @ noise for a full one (scale a factor (dim, dim) of its
+    covariance: an exemplar's, model/inference/numpy_choice.py). A per-frame noise path keeps its crossfades: the
+    map is affine."""
+    if scale.ndim > mean.ndim:
+        return mean + noise @ scale.T
     return mean + scale * noise

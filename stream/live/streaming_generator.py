@@ -294,7 +294,7 @@ class StreamingGenerator:
     def _prior_of(
         self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The choice prior (mean, scale) of a style (`PretrainedModel.choice_prior`: a BVH exemplar's own), or empty
+        """The choice prior (mean, factor) of a style (`PretrainedModel.choice_prior`: a BVH exemplar's own), or empty
         arrays for a model without a choice latent."""
         if self._choices is None:
             return np.zeros(0, np.float32), np.zeros(0, np.float32)

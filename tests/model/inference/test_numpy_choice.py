@@ -18,6 +18,7 @@ from gesturecast.model.inference.generate import features_to_full_motion, genera
 from gesturecast.model.inference.numpy_choice import (
     CLIP_Z,
     FULL_PRIOR_SEGMENTS,
+    MAX_CLIP_FRAMES,
     MAX_OUTSIDE,
     NumpyChoiceEncoder,
     clip_choice_prior,
@@ -25,6 +26,7 @@ from gesturecast.model.inference.numpy_choice import (
     share_outside,
 )
 from gesturecast.model.inference.pretrained import PretrainedModel
+from gesturecast.model.nets.choice_noise import prior_latent
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
 
@@ -62,18 +64,22 @@ def test_a_clip_of_the_wrong_width_is_a_clear_error() -> None:
 
 def test_the_clip_prior_holds_the_moments_of_its_segments() -> None:
     rng = np.random.default_rng(3)
-    mu = rng.normal(0.5, 1.0, (12, 8))
+    base = rng.normal(0.0, 1.0, (12, 1))
+    mu = np.concatenate([base + rng.normal(0.5, 0.3, (12, 4)), rng.normal(0.0, 1.0, (12, 4))], axis=1)  # 4 correlated
     logvar = rng.normal(-1.0, 0.3, (12, 8))
     learned = (np.zeros(8, np.float32), np.ones(8, np.float32))
-    mean, scale = clip_choice_prior(mu, logvar, learned)
+    mean, factor = clip_choice_prior(mu, logvar, learned)
     draws = np.concatenate([rng.normal(m, np.exp(0.5 * lv), (20000, 8)) for m, lv in zip(mu, logvar)])
-    np.testing.assert_allclose(mean, draws.mean(axis=0), atol=0.02)  # the mixture's mean and spread
-    np.testing.assert_allclose(scale, draws.std(axis=0), rtol=0.02)
-    assert mean.dtype == np.float32 and np.abs(mean - mu.mean(axis=0)).max() < 1e-6
-    short_mean, short_scale = clip_choice_prior(mu[:1], logvar[:1], learned)
+    np.testing.assert_allclose(mean, draws.mean(axis=0), atol=0.02)  # the mixture's mean and covariance
+    np.testing.assert_allclose(factor @ factor.T, np.cov(draws.T), atol=0.03)
+    assert mean.dtype == factor.dtype == np.float32 and np.abs(mean - mu.mean(axis=0)).max() < 1e-6
+    assert np.array_equal(factor, np.tril(factor)) and (factor @ factor.T)[0, 1] > 0.5  # correlations kept
+    latents = prior_latent(mean, factor, rng.standard_normal((50000, 8)).astype(np.float32))
+    np.testing.assert_allclose(np.cov(latents.T), np.cov(draws.T), atol=0.06)
+    short_mean, short_factor = clip_choice_prior(mu[:1], logvar[:1], learned)
     weight = 1 / FULL_PRIOR_SEGMENTS  # one segment says little: mostly the learned prior
     np.testing.assert_allclose(short_mean, weight * mu[0], rtol=1e-6)
-    np.testing.assert_allclose(short_scale, weight * np.exp(0.5 * logvar[0]) + (1 - weight), rtol=1e-6)
+    np.testing.assert_allclose(np.diag(short_factor), weight * np.exp(0.5 * logvar[0]) + (1 - weight), rtol=1e-5)
 
 
 def test_a_bvh_exemplar_brings_its_own_choice_prior(tmp_path: Path, data_dir: Path) -> None:
@@ -90,23 +96,24 @@ def test_a_bvh_exemplar_brings_its_own_choice_prior(tmp_path: Path, data_dir: Pa
 
     embedding = model.style_embedding(str(path))
     learned = model.numpy_model.choice_prior_of(embedding)
-    features = model.style_clip_features(path)
+    features = model.style_clip_features(path, MAX_CLIP_FRAMES)
     assert share_outside(features, model.motion_norm.constant()) <= MAX_OUTSIDE
     read = posterior_input(features, model.motion_norm.constant())
     expected = clip_choice_prior(*model.choice_encoder.encode(read), learned)
-    mean, scale = model.choice_prior(str(path), embedding)
+    mean, factor = model.choice_prior(str(path), embedding)
     np.testing.assert_array_equal(mean, expected[0])
-    np.testing.assert_array_equal(scale, expected[1])
+    np.testing.assert_array_equal(factor, expected[1])
     assert np.abs(mean - learned[0]).max() > 0.05  # the clip's choices are not what its embedding predicts
-    for blended, alone in zip(model.choice_prior(str(path), embedding, blend=[("neutral", 0.5)]), learned):
-        np.testing.assert_array_equal(blended, alone)
+    blended = model.choice_prior(str(path), embedding, blend=[("neutral", 0.5)])
+    np.testing.assert_array_equal(blended[0], learned[0])
+    np.testing.assert_array_equal(blended[1], np.diag(learned[1]))
 
     wav = data_dir / "speech" / "arctic_a0007.wav"
     speech = load_audio(wav)
     (written,) = generate_files(model, wav, str(path), tmp_path / "out.bvh", seed=3)
     made = read_bvh(written)
-    assert made.num_frames == generate_features(model, speech, embedding, 3, (mean, scale)).shape[0]
-    own = features_to_full_motion(model, generate_features(model, speech, embedding, 3, (mean, scale)))
+    assert made.num_frames == generate_features(model, speech, embedding, 3, (mean, factor)).shape[0]
+    own = features_to_full_motion(model, generate_features(model, speech, embedding, 3, (mean, factor)))
     other = features_to_full_motion(model, generate_features(model, speech, embedding, 3))
     np.testing.assert_allclose(made.positions, own.positions, atol=1e-3)
     assert np.abs(made.positions - other.positions).max() > 0.1
@@ -119,8 +126,10 @@ def test_a_clip_moving_where_the_training_motion_never_did_keeps_the_learned_pri
     path = data_dir / "bvh" / "test_freebvh.bvh"
     assert share_outside(model.style_clip_features(path), model.motion_norm.constant()) > 10 * MAX_OUTSIDE
     embedding = model.style_embedding(str(path))
-    for used, learned in zip(model.choice_prior(str(path), embedding), model.numpy_model.choice_prior_of(embedding)):
-        np.testing.assert_array_equal(used, learned)
+    mean, factor = model.choice_prior(str(path), embedding)
+    learned = model.numpy_model.choice_prior_of(embedding)
+    np.testing.assert_array_equal(mean, learned[0])
+    np.testing.assert_array_equal(factor, np.diag(learned[1]))
 
 
 def test_the_posterior_reads_constant_dimensions_as_their_mean_and_the_rest_clamped() -> None:
