@@ -381,15 +381,20 @@ def _worker_signals() -> None:
 def _end_workers(pool: ProcessPoolExecutor | _Inline) -> None:
     """Stop a pool at once (queued takes dropped, running ones killed), so no worker outlives an interrupted run.
     SIGKILL, not SIGTERM: a worker caught between fork and its initializer still has the parent's handler, which
-    would print a traceback; the parent removes whatever a worker was writing."""
+    would print a traceback; the parent removes whatever a worker was writing. The pool's manager thread is joined
+    last (it ends once it sees the workers gone): left running, it could close its wake-up pipe while the
+    interpreter's exit writes to it, which prints an "Exception ignored" traceback."""
     if isinstance(pool, _Inline):
         return
     processes = list((pool._processes or {}).values())  # no public way to end running workers before 3.14
+    manager = pool._executor_manager_thread  # shutdown(wait=False) forgets it, so a later shutdown cannot join it
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.kill()
     for process in processes:
         process.join()
+    if manager is not None:
+        manager.join()
 
 
 class _Inline:
