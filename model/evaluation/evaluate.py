@@ -57,19 +57,20 @@ class EvalOptions:
 def mean_of_draws(
     model: PretrainedModel,
     takes: Sequence[EvalTake],
-    styled: tuple[np.ndarray, Priors],
+    embeddings: np.ndarray,
+    priors: Priors,
     first: list[dict[str, float]],
     draws: int,
 ) -> list[dict[str, float]]:
-    """Each take's style statistics averaged over `draws` draws of the choices (the first draw's, `first`, then
-    seeds d * len(takes) + i): what the exemplar sets in a stochastic model is the expected style, and one 120 s draw
-    scatters around it (a deterministic model's draws are all alike)."""
+    """Each take's style statistics (take i generated with embeddings[i] and priors[i]) averaged over `draws` draws of
+    the choices (the first draw's, `first`, then seeds d * len(takes) + i): what the exemplar sets in a stochastic
+    model is the expected style, and one 120 s draw scatters around it (a deterministic model's draws are alike)."""
     if draws < 1:
         raise GesturecastError(f"draws must be >= 1, got {draws}")
     rows = [first]
     for d in range(1, draws if model.choice_schedule(0) is not None else 1):
         seeds = [d * len(takes) + i for i in range(len(takes))]
-        made = generate_batch(model, [t.audio for t in takes], styled[0], seeds, styled[1])
+        made = generate_batch(model, [t.audio for t in takes], embeddings, seeds, priors)
         rows.append([style_statistics(model, f) for f in made])
     return [{key: float(np.mean([row[i][key] for row in rows])) for key in first[i]} for i in range(len(takes))]
 
@@ -93,13 +94,13 @@ def evaluate(
     exemplars = choose_exemplars(takes)
     distributions = [model.style_distribution(str(t.bvh)) for t in takes]
     priors = [model.choice_prior(str(t.bvh), mu) for t, (mu, _) in zip(takes, distributions)]  # each clip's own
-    styled = np.stack([distributions[e][0] for e in exemplars]), [priors[e] for e in exemplars]
-    generated = generate_batch(model, [t.audio for t in takes], styled[0], priors=styled[1])
+    embeddings, shown = np.stack([distributions[e][0] for e in exemplars]), [priors[e] for e in exemplars]
+    generated = generate_batch(model, [t.audio for t in takes], embeddings, priors=shown)
     truth = [t.truth.astype(np.float64) for t in takes]
     truth_statistics = [style_statistics(model, f) for f in truth]
     drawn = [style_statistics(model, f) for f in generated]
     fidelity = style_fidelity(takes, exemplars, truth_statistics, drawn)
-    mean_drawn = mean_of_draws(model, takes, styled, drawn, options.draws)
+    mean_drawn = mean_of_draws(model, takes, embeddings, shown, drawn, options.draws)
     fidelity["draws"] = {
         "draws": options.draws,
         "r_all": {

@@ -228,7 +228,7 @@ class PretrainedModel:
         style, a blend of styles, a clip whose motion lies outside the training motion's) the learned prior of the
         embedding, whose factor is diagonal."""
         if not blend:
-            self.style_distribution(style)
+            self.style_distribution(style)  # a clip not read yet is read and encoded, its prior fitted
             if style in self.clip_priors:
                 return self.clip_priors[style]
         mean, scale = self.numpy_model.choice_prior_of(embedding)

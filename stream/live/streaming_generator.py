@@ -219,7 +219,7 @@ class StreamingGenerator:
         self._initial_style = style
         self._initial_embedding = model.style_embedding(style, seed=seed, temperature=temperature)
         self._choices = model.choice_schedule(seed)
-        self._initial_prior = self._prior_of(style, self._initial_embedding, ())
+        self._initial_prior = model.choice_prior(style, self._initial_embedding)
         self._initial_energy = energy
         self._energy = EnergyRamp(model.fps, energy)
         self._energy_scaler = EnergyScaler(
@@ -291,15 +291,6 @@ class StreamingGenerator:
             return embedding.copy()
         return np.concatenate([embedding, prior_latent(*self._prior, self._choices.noise)])
 
-    def _prior_of(
-        self, style: str, embedding: np.ndarray, blend: Sequence[tuple[str, float]]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The choice prior (mean, factor) of a style (`PretrainedModel.choice_prior`: a BVH exemplar's own), or empty
-        arrays for a model without a choice latent."""
-        if self._choices is None:
-            return np.zeros(0, np.float32), np.zeros(0, np.float32)
-        return self.model.choice_prior(style, embedding, blend)
-
     @property
     def paused(self) -> bool:
         """Whether the pose is held (see `set_paused`)."""
@@ -309,14 +300,14 @@ class StreamingGenerator:
         """Crossfade to a named style or a BVH exemplar (its mu), optionally blended with other styles,
         linearly over `frames` frames (default `crossfade_frames`; 0 switches at the next frame)."""
         target = self.model.style_embedding(name_or_bvh, list(blend))
-        prior = self._prior_of(name_or_bvh, target, blend)
+        prior = self.model.choice_prior(name_or_bvh, target, blend)
         self._style, self._blend, self._label = name_or_bvh, tuple(blend), name_or_bvh
         self._fade(target, prior, frames)
 
     def vary(self, seed: int, temperature: float = 1.0) -> None:
         """Crossfade to a new sample of the current style (mu + temperature * sigma * eps, seeded)."""
         target = self.model.style_embedding(self._style, list(self._blend), seed=seed, temperature=temperature)
-        self._fade(target, self._prior_of(self._style, target, self._blend), None)
+        self._fade(target, self.model.choice_prior(self._style, target, self._blend), None)
 
     def set_paused(self, paused: bool) -> None:
         """Hold the pose (audio is still consumed and the model still steps, so time runs on and the
