@@ -100,8 +100,8 @@ class GeneratorConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weights of each loss term (MAE terms, facing term, speed, acceleration, place, turn, mirror and side profiles,
-    KL) and the KL annealing length in steps."""
+    """Weights of each loss term (MAE terms, facing term, speed, acceleration, place, turn and mirror profiles, KL) and
+    the KL annealing length in steps."""
 
     local_pos: float = 1.0
     local_rot: float = 1.0
@@ -116,7 +116,6 @@ class LossConfig:
     place_profile: float = 0.0
     turn_profile: float = 0.0
     mirror_profile: float = 0.0
-    side_profile: float = 0.0
     kl: float = 0.01
     kl_anneal_steps: int = 10000
     #: KL weight of the choice latent (annealed like `kl`), per segment.

@@ -1,8 +1,7 @@
 """The training objective of the paper's Eq. 2: MAE terms on local and world (FK) poses and their
 velocities, finite-difference velocity terms, a facing-direction term, and the annealed KL term; plus
 optional profile terms (not in the paper, off by default): speed and acceleration (`motion_profiles`),
-place and turn (`pose_profiles`), how left and right joints move together (`mirror_agreement`) and how their motion
-is shared between the two sides (`side_share`).
+place and turn (`pose_profiles`), and how left and right joints move together (`mirror_agreement`).
 
 Local terms compare normalised features, so each is on the scale of one standard deviation. World
 terms are in skeleton units divided by the training data's spread of root-space joint positions and
@@ -113,15 +112,6 @@ def mirror_agreement(world: Tensor, left: list[int], right: list[int], fps: floa
     return dot / norms
 
 
-def side_share(world: Tensor, left: list[int], right: list[int], fps: float) -> Tensor:
-    """Per window and left/right joint pair (B, P): the right joint's share of the pair's path length over the window
-    (world positions (B, T, J, 3)): 1 when only the right one moves, 0.5 when both move alike. The synth's
-    `handedness` statistic is this for the hands; neither the per-joint profiles nor `mirror_agreement` (a cosine,
-    blind to which side moves more) can see it."""
-    path = torch.sqrt(_diff(world, fps).square().sum(dim=-1) + 1e-8).sum(dim=1)
-    return path[:, right] / (path[:, left] + path[:, right])
-
-
 def turn_speeds(raw: Tensor, layout: FeatureLayout, fps: float) -> Tensor:
     """Turning speed (B, T-1, J) of each joint's local rotation between frames, from the rotations that decoding
     uses (the 6-D features, not the angular-velocity ones a model can predict inconsistently with them):
@@ -215,14 +205,6 @@ class GestureLoss:
             _mae(
                 mirror_agreement(pred_world, self.left, self.right, self.fps, self.lateral),
                 mirror_agreement(target_world, self.left, self.right, self.fps, self.lateral),
-            )
-            if self.left
-            else pred.new_zeros(())
-        )
-        terms["side_profile"] = (
-            _mae(
-                side_share(pred_world, self.left, self.right, self.fps),
-                side_share(target_world, self.left, self.right, self.fps),
             )
             if self.left
             else pred.new_zeros(())

@@ -1,4 +1,4 @@
-"""The profile loss terms (speed, acceleration, place, turn, mirror, side) and the Gaussian KLs on hand-made inputs with
+"""The profile loss terms (speed, acceleration, place, turn, mirror) and the Gaussian KLs on hand-made inputs with
 known answers, and which prior the choice KL goes towards."""
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from gesturecast.model.training.losses import (
     mirror_agreement,
     motion_profiles,
     pose_profiles,
-    side_share,
     turn_speeds,
 )
 from gesturecast.model.training.train import TrainingSetup
@@ -112,20 +111,6 @@ def test_mirror_agreement_of_mirrored_parallel_and_independent_hands() -> None:
         world = torch.stack([left, right], dim=1)[None]  # (1, T, 2, 3)
         value = mirror_agreement(world, [0], [1], FPS, lateral_axis=0)
         assert value.shape == (1, 1) and abs(value.item() - expected) < 1e-6, name
-
-
-def test_side_share_of_one_sided_even_and_uneven_motion() -> None:
-    """Joint 0 (left) and joint 1 (right) move along x by sines of the given amplitudes: the right one's share of the
-    path is its amplitude's share, whatever the direction or the phase."""
-    t = torch.arange(61, dtype=torch.float64) / FPS
-    wave = torch.sin(2.0 * torch.pi * t)
-    zero = torch.zeros_like(wave)
-    for left_amp, right_amp, expected in ((0.0, 1.0, 1.0), (1.0, 0.0, 0.0), (1.0, 1.0, 0.5), (1.0, 3.0, 0.75)):
-        left = torch.stack([left_amp * wave, zero, zero], dim=-1)
-        right = torch.stack([zero, -right_amp * torch.cos(2.0 * torch.pi * t), zero], dim=-1)
-        world = torch.stack([left, right], dim=1)[None]  # (1, T, 2, 3)
-        value = side_share(world, [0], [1], FPS)
-        assert value.shape == (1, 1) and abs(value.item() - expected) < 2e-3, (left_amp, right_amp)
 
 
 def test_gaussian_kl_is_zero_for_the_prior_itself_and_equals_the_standard_kl_against_n01() -> None:

@@ -133,7 +133,6 @@ def test_training_lowers_the_loss_and_logs_every_term(trained_run):
         "place_profile",
         "turn_profile",
         "mirror_profile",
-        "side_profile",
         "facing",
         "kl",
         "loss",
