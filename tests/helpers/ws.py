@@ -13,14 +13,18 @@ from gesturecast.stream.wire.frame import Frame
 from gesturecast.stream.wire.ws_server import WebSocketServer
 
 
-def publish_paced(server: WebSocketServer, frames: Iterator[Frame], fps: float = 30.0) -> int:
+def publish_paced(
+    server: WebSocketServer, frames: Iterator[Frame], fps: float = 30.0, published_at: list[float] | None = None
+) -> int:
     """Publish at `fps` to absolute deadlines, stamping each frame with perf_counter() to measure delay; returns
-    how many frames were published."""
+    how many frames were published. `published_at`, when given, gets each frame's stamp."""
     start, count = time.perf_counter(), 0
     for count, frame in enumerate(frames, 1):
         time.sleep(max(0.0, start + (count - 1) / fps - time.perf_counter()))
         frame.time = time.perf_counter()
         server.publish(frame)
+        if published_at is not None:
+            published_at.append(frame.time)
     return count
 
 

@@ -213,18 +213,22 @@ def test_fuzzing_leaves_the_stream_and_other_clients_untouched(info: StreamInfo)
     """10,000 hostile messages plus raw malformed frames from another process, while a watching client must
     see every frame in order. The rate limit is lifted so every message reaches the parser (the worst case).
     A frame can only go missing when the server loop falls a whole frame period behind: the loop must never
-    be busy that long; if the OS deschedules the process (a shared, overloaded machine), that is reported."""
+    be busy that long. Two causes outside the server are excused and reported: the OS descheduling the server
+    (a shared, overloaded machine), and the publisher itself falling behind and catching up with frames less
+    than half a period apart, which the server rightly coalesces into the newest."""
     controls: list[Control] = []
     context = multiprocessing.get_context("spawn")
     queue = context.Queue()
     attack_over = threading.Event()
+    published_at: list[float] = []
     with WebSocketServer("127.0.0.1", 0, info=info, on_control=controls.append, control_rate=1e9) as server:
         url = f"ws://127.0.0.1:{server.port}/"
         stalls = LoopStalls(server)
 
         def publish_during_attack() -> int:
             frames = synthetic_frames(info, 10**6)
-            return publish_paced(server, itertools.takewhile(lambda _: not attack_over.is_set(), frames))
+            until_over = itertools.takewhile(lambda _: not attack_over.is_set(), frames)
+            return publish_paced(server, until_over, FPS, published_at)
 
         async def scenario() -> tuple[list[int], int, int]:
             watcher = await connect(url, compression=None, proxy=None)
@@ -255,15 +259,17 @@ def test_fuzzing_leaves_the_stream_and_other_clients_untouched(info: StreamInfo)
         stalls.stop()
         stats = server.stats
     missing = sorted(set(range(published)) - set(received))
-    excused = stalls.descheduled_frames(FPS)
+    descheduled = stalls.descheduled_frames(FPS)
+    caught_up = [i for i in missing if i + 1 < len(published_at) and published_at[i + 1] - published_at[i] < 0.5 / FPS]
     cpu_per_message = stalls.cpu_seconds / FUZZ_MESSAGES
     print(
         f"fuzz: {published} frames published during the attack, the watcher missed {len(missing)} "
-        f"(frame periods the OS descheduled the server: {excused}); server CPU {cpu_per_message * 1e6:.0f} us "
-        f"per hostile message"
+        f"(frame periods the OS descheduled the server: {descheduled}; frames the late publisher followed within "
+        f"half a period: {len(caught_up)}); server CPU {cpu_per_message * 1e6:.0f} us per hostile message"
     )
     assert received == sorted(received) and received[-1] == published - 1 and published >= 30
-    assert len(missing) <= excused, f"the watching client saw a gap that the machine's load does not explain: {missing}"
+    unexplained = len(missing) - len(caught_up)
+    assert unexplained <= descheduled, f"the watching client saw a gap the machine's load does not explain: {missing}"
     assert len(missing) == stats.frames_coalesced
     assert cpu_per_message < 300e-6, "hostile messages cost the server too much CPU"
     assert joints == info.joint_count
