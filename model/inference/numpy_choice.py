@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from gesturecast.model.core.errors import GesturecastError
+from gesturecast.model.features.hand_share import HAND_DIMS, HAND_LOGVAR, segment_hand_share
 from gesturecast.model.inference.numpy_step import CheckedWeights, elu
 from gesturecast.model.inference.numpy_style import same_conv
 from gesturecast.model.nets.config import ModelConfig
@@ -55,9 +56,19 @@ class NumpyChoiceEncoder:
             )
             for i, channels_in in ((1, pose_dim), (2, channels))
         ]
+        self.learned = g.choice_dim - g.hand_choice
         self.head = (
-            take("choice_encoder.head.weight", 2 * g.choice_dim, channels, transpose=True),
-            take("choice_encoder.head.bias", 2 * g.choice_dim),
+            take("choice_encoder.head.weight", 2 * self.learned, channels, transpose=True),
+            take("choice_encoder.head.bias", 2 * self.learned),
+        )
+        self.hands = (
+            (
+                take("choice_encoder.hand_dims", 2, HAND_DIMS).astype(np.int64),
+                take("choice_encoder.hand_mean", 2, HAND_DIMS),
+                take("choice_encoder.hand_std", 2, HAND_DIMS),
+            )
+            if g.hand_choice
+            else None
         )
 
     def encode(self, clip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +89,11 @@ class NumpyChoiceEncoder:
         sizes[-1] = frames - (count - 1) * self.segment
         pooled = padded.reshape(count, self.segment, -1).sum(axis=1) / sizes[:, None]
         out = pooled @ self.head[0] + self.head[1]
-        return out[:, : self.dim].copy(), out[:, self.dim :].copy()
+        mu, logvar = out[:, : self.learned], out[:, self.learned :]
+        if self.hands is None:
+            return mu.copy(), logvar.copy()
+        share = segment_hand_share(clip, *self.hands, self.segment).astype(np.float32)
+        return np.concatenate([mu, share[:, None]], 1), np.pad(logvar, ((0, 0), (0, 1)), constant_values=HAND_LOGVAR)
 
 
 def share_outside(clip: np.ndarray, constant: np.ndarray) -> float:

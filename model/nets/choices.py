@@ -21,9 +21,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from gesturecast.model.features.hand_share import HAND_DIMS, HAND_LOGVAR, segment_hand_share
 
 
 class ChoiceTerms(NamedTuple):
@@ -60,14 +63,26 @@ class ChoicePrior(nn.Module):
 
 class ChoiceEncoder(nn.Module):
     """Posterior q(z_k | motion of segment k): two convolutions over the target motion, averaged per segment, a Linear
-    to (mu, logvar). Training only: live, z is drawn from the prior."""
+    to (mu, logvar). Training only: live, z is drawn from the prior. With `hand`, the last of the `dim` values is not
+    learned but measured: the segment's hand share (model/features/hand_share.py), read through the buffers set by
+    `read_hands`, with the fixed small log variance HAND_LOGVAR."""
 
-    def __init__(self, pose_dim: int, channels: int, dim: int, segment: int) -> None:
+    def __init__(self, pose_dim: int, channels: int, dim: int, segment: int, hand: bool = False) -> None:
         super().__init__()
-        self.segment = segment
+        self.segment, self.hand = segment, hand
         self.conv_1 = nn.Conv1d(pose_dim, channels, 5, padding=2)
         self.conv_2 = nn.Conv1d(channels, channels, 5, padding=2)
-        self.head = nn.Linear(channels, 2 * dim)
+        self.head = nn.Linear(channels, 2 * (dim - hand))
+        if hand:
+            self.register_buffer("hand_dims", torch.zeros(2, HAND_DIMS, dtype=torch.long))
+            self.register_buffer("hand_mean", torch.zeros(2, HAND_DIMS))
+            self.register_buffer("hand_std", torch.ones(2, HAND_DIMS))
+
+    def read_hands(self, dims: np.ndarray, mean: np.ndarray, std: np.ndarray) -> None:
+        """Set where the hand share is read: feature indices (2, HAND_DIMS) and the normaliser's mean and std there."""
+        self.hand_dims.copy_(torch.as_tensor(dims, dtype=torch.long))
+        self.hand_mean.copy_(torch.as_tensor(mean, dtype=self.hand_mean.dtype))
+        self.hand_std.copy_(torch.as_tensor(std, dtype=self.hand_std.dtype))
 
     def forward(self, motion: Tensor) -> tuple[Tensor, Tensor]:
         """Normalised target motion (B, T, D) -> (mu, logvar), each (B, ceil(T / segment), dim)."""
@@ -79,4 +94,7 @@ class ChoiceEncoder(nn.Module):
         sizes[-1] = frames - (count - 1) * self.segment
         pooled = padded.reshape(batch, count, self.segment, channels).sum(dim=2) / sizes[None, :, None]
         mu, logvar = self.head(pooled).chunk(2, dim=-1)
-        return mu, logvar
+        if not self.hand:
+            return mu, logvar
+        share = segment_hand_share(motion, self.hand_dims, self.hand_mean, self.hand_std, self.segment)
+        return torch.cat([mu, share[..., None].to(mu.dtype)], -1), F.pad(logvar, (0, 1), value=HAND_LOGVAR)

@@ -85,12 +85,16 @@ class GeneratorConfig:
     choice_channels: int = 128
     #: Width of the learned prior of the choice latent given the style (ChoicePrior); 0 draws from N(0, I).
     choice_prior_channels: int = 0
+    #: Whether the last of the choice_dim values is the segment's measured hand share (model/features/hand_share.py)
+    #: instead of a learned one, so the generator is told which hand moves.
+    hand_choice: bool = False
 
     def __post_init__(self) -> None:
         _require(self.gru_size >= 1 and self.layers >= 1, "generator.gru_size and generator.layers must be >= 1")
         _require(0.0 <= self.dropout < 1.0, "generator.dropout must be in [0, 1)")
         _require(self.choice_dim >= 0, "generator.choice_dim must be >= 0")
         _require(self.choice_prior_channels >= 0, "generator.choice_prior_channels must be >= 0")
+        _require(not self.hand_choice or self.choice_dim >= 2, "generator.hand_choice needs choice_dim >= 2")
         _require(
             min(self.choice_frames, self.choice_blend, self.choice_channels) >= 1
             and self.choice_blend <= self.choice_frames,

@@ -246,7 +246,9 @@ class GestureModel(StreamingModule[GestureState]):
         )
         g = cfg.generator
         self.choice_encoder = (
-            ChoiceEncoder(pose_dim, g.choice_channels, g.choice_dim, g.choice_frames) if g.choice_dim > 0 else None
+            ChoiceEncoder(pose_dim, g.choice_channels, g.choice_dim, g.choice_frames, g.hand_choice)
+            if g.choice_dim > 0
+            else None
         )
         self.choice_prior = (
             ChoicePrior(cfg.style_encoder.latent_dim, g.choice_prior_channels, g.choice_dim)

@@ -23,6 +23,7 @@ from gesturecast.model.core.atomic import atomic_write
 from gesturecast.model.core.errors import GesturecastError, InputFileError
 from gesturecast.model.core.interrupts import interrupt_on_signals, signals_deferred
 from gesturecast.model.core.progress import Progress
+from gesturecast.model.features.hand_share import hand_reading
 from gesturecast.model.features.motion_features import FeatureLayout, Normalizer, rest_pose
 from gesturecast.model.geometry.skeleton import Skeleton
 from gesturecast.model.inference.torch_step import weights_mismatch
@@ -195,6 +196,8 @@ def _train(
     setup = TrainingSetup.from_data(PreparedData.load(data_dir))
     torch.manual_seed(tc.seed + rank)
     model = GestureModel(cfg, setup.layout.dim)
+    if cfg.generator.hand_choice and model.choice_encoder is not None:
+        model.choice_encoder.read_hands(*hand_reading(setup.skeleton.names, setup.layout, setup.motion_norm))
     if init is not None:
         if resume:
             raise GesturecastError("--init starts a new run from other weights; it cannot be combined with --resume")

@@ -11,6 +11,7 @@ import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.features.audio_io import load_audio
+from gesturecast.model.features.hand_share import HAND_DIMS, HAND_LOGVAR, segment_hand_share
 from gesturecast.model.features.motion_decoding import features_to_motion
 from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.geometry.skeleton import restore_joints
@@ -34,8 +35,13 @@ POSE_DIM = 40
 
 
 def _model(seed: int) -> GestureModel:
+    """The default config's networks at random weights, the hand share read from random feature dimensions."""
     torch.manual_seed(seed)
-    return GestureModel(load_config("default"), POSE_DIM).eval()
+    model = GestureModel(load_config("default"), POSE_DIM).eval()
+    rng = np.random.default_rng(seed)
+    dims = rng.choice(POSE_DIM, size=(2, HAND_DIMS), replace=False)
+    model.choice_encoder.read_hands(dims, rng.standard_normal(dims.shape), rng.uniform(0.5, 2.0, dims.shape))
+    return model
 
 
 def _weights(model: GestureModel) -> dict[str, np.ndarray]:
@@ -53,6 +59,14 @@ def test_numpy_choice_encoder_is_torchs(frames: int) -> None:
     assert got_mu.dtype == np.float32 and got_mu.shape == (segments, model.cfg.generator.choice_dim)
     np.testing.assert_allclose(got_mu, mu[0].numpy(), rtol=1e-4, atol=2e-5)
     np.testing.assert_allclose(got_logvar, logvar[0].numpy(), rtol=1e-4, atol=2e-5)
+    encoder = model.choice_encoder
+    hands = segment_hand_share(
+        clip,
+        *(b.numpy() for b in (encoder.hand_dims, encoder.hand_mean, encoder.hand_std)),
+        model.cfg.generator.choice_frames,
+    )
+    np.testing.assert_allclose(got_mu[:, -1], hands, rtol=1e-5, atol=1e-6)
+    assert (got_logvar[:, -1] == np.float32(HAND_LOGVAR)).all()
 
 
 def test_a_clip_of_the_wrong_width_is_a_clear_error() -> None:

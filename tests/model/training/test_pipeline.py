@@ -14,8 +14,9 @@ import torch
 from bvh import Bvh  # an independent BVH reader from PyPI
 
 from gesturecast.model.core.errors import InputFileError
+from gesturecast.model.features.hand_share import hand_reading
 from gesturecast.model.features.transcripts import Word, read_words
-from gesturecast.model.geometry.bvh import read_bvh
+from gesturecast.model.geometry.bvh import read_bvh, write_bvh
 from gesturecast.model.inference.pretrained import PretrainedModel
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.training.dataset import PreparedData
@@ -180,6 +181,27 @@ def test_checkpoint_loads_without_torch_objects_and_has_styles(trained_run):
     assert rest.shape == (model.layout.dim,) and np.abs(rest).max() > 0.1
     assert np.abs(model.motion_norm.invert(rest.astype(np.float64))[model.layout.velocities]).max() < 1e-4
     assert all(isinstance(w, np.ndarray) for w in model.weights.values())  # read as arrays, no torch objects
+
+
+def test_the_checkpoint_reads_the_hands_and_an_exemplar_brings_its_hand(synth_take, trained_run, tmp_path):
+    """Training set where the hand share is read (the arms' angular velocities, with the data's normaliser); an
+    exemplar whose left arm is held still gets a choice prior favouring the right hand, and its mirror the left."""
+    model = PretrainedModel.load(trained_run / "model.pt")
+    dims, mean, std = hand_reading(model.skeleton.names, model.layout, model.motion_norm)
+    np.testing.assert_array_equal(model.weights["choice_encoder.hand_dims"], dims)
+    np.testing.assert_allclose(model.weights["choice_encoder.hand_mean"], mean, rtol=1e-6)
+    np.testing.assert_allclose(model.weights["choice_encoder.hand_std"], std, rtol=1e-6)
+    take = read_bvh(synth_take / f"{TAKE}.bvh")
+    means = {}
+    for held, name in (("Left", "right.bvh"), ("Right", "left.bvh")):
+        still = take.rotations.copy()
+        for joint in ("UpperArm", "LowerArm"):
+            index = take.skeleton.index(f"{held}{joint}")
+            still[:, index] = still[:1, index]
+        write_bvh(tmp_path / name, dataclasses.replace(take, rotations=still))
+        style = str(tmp_path / name)
+        means[name] = model.choice_prior(style, model.style_distribution(style)[0])[0][-1]
+    assert means["right.bvh"] > 1.0 and means["left.bvh"] < -1.0, means
 
 
 def test_generate_writes_a_valid_bvh(data_dir, trained_run, tmp_path):
