@@ -58,11 +58,11 @@ def segment_hand_share(features: Any, dims: Any, mean: Any, std: Any, segment: i
     """Normalised pose features (..., T, D) -> (..., ceil(T / segment)): per segment, HAND_GAIN * (right share of
     the two arms' summed angular speed - 0.5). `dims` (2, HAND_DIMS) from `hand_feature_dims`; `mean` and `std`
     (2, HAND_DIMS) are the normaliser's statistics of those dimensions. The last segment may be shorter."""
-    xp = namespace(features, mean, std)
-    features, mean, std = xp.asarrays(features, mean, std)
     if segment < 1:
         raise GesturecastError(f"segment must be >= 1 frame, got {segment}")
-    speeds = speed_by_side(features[..., dims] * std + mean, xp)
+    xp = namespace(features, mean, std)
+    features, mean, std = xp.asarrays(features, mean, std)
+    speeds = _speed_by_side(features[..., dims] * std + mean, xp)
     frames = speeds.shape[-2]
     count = -(-frames // segment)
     if count * segment > frames:
@@ -72,7 +72,7 @@ def segment_hand_share(features: Any, dims: Any, mean: Any, std: Any, segment: i
     return HAND_GAIN * (pooled[..., 1] / (pooled[..., 0] + pooled[..., 1]) - 0.5)
 
 
-def speed_by_side(raw: Any, xp: Any) -> Any:
+def _speed_by_side(raw: Any, xp: Any) -> Any:
     """Raw angular velocities (..., T, 2, HAND_DIMS) -> each side's summed joint angular speed (..., T, 2)."""
     turning = raw.reshape(*raw.shape[:-1], len(HAND_JOINTS), 3)
     return xp.sum(xp.sqrt(xp.sum(turning * turning, axis=-1)), axis=-1)

@@ -15,6 +15,9 @@ style's choices lie: live, z = mean(style) + scale(style) * noise, with the seed
 choice KL towards it instead of N(0, I), `loss.choice_prior_kl`, which also rewards the style code for predicting
 where the choices lie) and fitted once more to the final posteriors when training ends
 (model/training/choice_prior.py).
+
+With `generator.hand_choice` the last value of z_k is no latent but the segment's measured hand share
+(model/features/hand_share.py): the generator is told which hand moves, and the prior learns how often each does.
 """
 
 from __future__ import annotations
