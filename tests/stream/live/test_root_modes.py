@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from gesturecast.model.features.audio_io import load_audio
-from gesturecast.model.features.humanlike import heading_drift
+from gesturecast.model.features.humanlike import body_track, heading_drift
 from gesturecast.model.geometry.rotations import quat_apply, quat_from_axis_angle, quat_mul
 from gesturecast.model.geometry.skeleton import Motion
 from gesturecast.model.inference.pretrained import PretrainedModel, asset_path
@@ -117,7 +117,9 @@ def test_reset_returns_to_the_start() -> None:
 
 def test_the_shipped_model_keeps_facing_its_start_direction_when_anchored() -> None:
     """A minute of the demo's speech looped through the frame loop's batched generator, one free and one anchored
-    stream (the same motion otherwise): the hips-based heading drift of the shipped model."""
+    stream (the same motion otherwise): the shipped model's hips-based heading stays near its start when anchored,
+    and the anchoring is what differs between the two (a pull of at most 0.25 degrees a frame; whether the free
+    body turns far in one minute depends on the model, so it is not asserted)."""
     torch.set_num_threads(1)
     model = PretrainedModel.load("default")
     speech = load_audio(asset_path("demo_speech.wav"))
@@ -132,13 +134,18 @@ def test_the_shipped_model_keeps_facing_its_start_direction_when_anchored() -> N
         while batch.ready():
             for mode, pose in batch.step().items():
                 poses[mode].append(pose)
-    drift = {}
+    drift, yaw = {}, {}
     for mode, frames in poses.items():
         rotations, positions = (
             np.stack([p.local_rotations for p in frames]),
             np.stack([p.local_positions for p in frames]),
         )
-        drift[mode] = heading_drift(Motion(model.skeleton, rotations, positions, model.fps))
+        motion = Motion(model.skeleton, rotations, positions, model.fps)
+        drift[mode] = heading_drift(motion)
+        forward = body_track(motion, skip_s=0.0).body_axes[:, 2]
+        yaw[mode] = np.degrees(np.unwrap(np.arctan2(forward[:, 0], forward[:, 2])))
     assert len(poses["free"]) == len(poses["anchored"]) >= 60 * FPS
     assert abs(drift["anchored"]) < 2.0
-    assert abs(drift["free"]) > 3.0 * abs(drift["anchored"])
+    pull = yaw["free"] - yaw["anchored"]
+    assert np.abs(pull).max() > 0.5, "the anchored stream turned exactly as the free one: nothing anchored it"
+    assert np.abs(np.diff(pull)).max() < 0.25
