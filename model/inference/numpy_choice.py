@@ -47,7 +47,7 @@ class NumpyChoiceEncoder:
         if g.choice_dim < 1:
             raise GesturecastError(f"config '{config.name}' has no choice latent")
         take = CheckedWeights(weights, config.name).take
-        self.pose_dim, self.segment, self.dim = pose_dim, g.choice_frames, g.choice_dim
+        self.pose_dim, self.segment = pose_dim, g.choice_frames
         channels = g.choice_channels
         self.convs = [
             (
