@@ -3,7 +3,8 @@
 The graph is one frame of `GestureModel.step` with every bit of state as an explicit tensor:
 
 inputs   audio         (B, 81)              normalised audio feature frame (speech_features -> audio_norm)
-         style         (B, 64)              style embedding (FiLM is computed from it inside the graph)
+         style         (B, latent + choice) the condition: the style embedding and this frame's choice latent
+                                            (FiLM is computed from it inside the graph)
          speech_hist_1 (B, 81, k1 - 1)      the previous k1 - 1 audio frames, oldest first
          speech_hist_2 (B, C, k2 - 1)       the previous k2 - 1 first-convolution activations, oldest first
          hidden        (layers, B, H)       the generator's GRU hiddens
@@ -86,7 +87,7 @@ class StepGraph(nn.Module):
         x = torch.cat([encoder.out(F.elu(h2)), prev_pose], dim=-1)
         new_hidden = []
         for layer, (cell, film) in enumerate(zip(generator.cells, generator.film)):
-            gamma, beta = film(generator.condition(style)).chunk(2, dim=-1)
+            gamma, beta = film(style).chunk(2, dim=-1)  # the full condition: no shape test for the tracer to warn on
             h = _gru_cell(cell, x, hidden[layer])
             new_hidden.append(h)
             x = (1.0 + gamma) * h + beta

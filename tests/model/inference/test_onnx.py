@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -20,7 +21,13 @@ from gesturecast.model.features.motion_decoding import features_to_world  # noqa
 from gesturecast.model.features.speech_features import SpeechFeatureConfig, speech_features  # noqa: E402
 from gesturecast.model.geometry.bvh import read_bvh  # noqa: E402
 from gesturecast.model.inference.backends import make_step_backend  # noqa: E402
-from gesturecast.model.inference.onnx_export import INPUT_NAMES, OUTPUT_NAMES, StepGraph, state_shapes  # noqa: E402
+from gesturecast.model.inference.onnx_export import (  # noqa: E402
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    StepGraph,
+    export_step_bytes,
+    state_shapes,
+)
 from gesturecast.model.inference.onnx_runtime import OnnxStepBackend  # noqa: E402
 from gesturecast.model.inference.pretrained import PretrainedModel  # noqa: E402
 from gesturecast.model.inference.torch_step import TorchStepBackend  # noqa: E402
@@ -118,7 +125,7 @@ def test_step_graph_in_torch_equals_the_ring_buffer_step(model):
     rest = torch.from_numpy(model.initial_pose())
     state = model.model.init_state(2, style, rest)
     inputs = {name: torch.zeros(shape) for name, shape in shapes.items()}
-    inputs["style"] = style
+    inputs["style"] = model.model.generator.condition(style)  # the graph's input: the style and the choice latent
     inputs["prev_pose"] = rest.expand(2, -1).clone()  # the rest pose, as init_state starts
     with torch.no_grad():
         for _ in range(40):
@@ -159,6 +166,15 @@ def test_exporting_leaves_the_torch_model_as_it_was(model):
     make_step_backend(model, "onnx")
     assert not any(module.training for module in model.model.modules())
     torch.testing.assert_close(step(), before, atol=0.0, rtol=0.0)
+
+
+def test_exporting_warns_of_nothing(model):
+    """A user's export-onnx prints no tracer warnings (a shape test in the traced graph made one)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        export_step_bytes(model)
+    assert model.model.generator.choice_dim > 0  # the graph's style input is the full condition
+    assert [str(w.message)[:80] for w in caught] == []
 
 
 def test_onnx_backend_errors_are_clear(model, tmp_path):
