@@ -1,20 +1,30 @@
-"""fp32 torch inference with pre-transposed weights: the generator's GRU cells and output Linear repacked.
+"""fp32 torch inference: the generator's large GRU cells and output Linear repacked with pre-transposed weights, and
+the frame step in the fewest torch calls (`PackedStep`, what the torch fp32 step backend runs).
 
 At batch 1 a generator step is a handful of matrix-vector products over ≈42 MB of weights (paper size,
 docs/design.md, "Performance"). torch's GRUCell and Linear multiply by W^T of a row-major (out, in) weight; stored as
 a contiguous (in, out) matrix instead, the same product runs faster (`gesturecast bench` measures both;
-docs/performance.md has the figures). The math is GRUCell's, gate for gate, so results agree with the original to
-float32 rounding (checked by tests/model/inference/test_packed.py).
+docs/performance.md has the figures). At the default size the products are small and torch's per-call overhead is
+the cost, so small layers stay torch's own (GRUCell's gates are one fused call) and the step skips the modules'
+calls. The math is GestureModel.step's, gate for gate, so results agree with the original to float32 rounding
+(checked by tests/model/inference/test_packed.py).
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.nets.states import ConvState, GestureState
+
+#: Layers with fewer weights than this stay torch's own modules: below it, on the CPUs measured, torch's fused GRU
+#: cell (one call) beats the packed cell's products and gate calls (docs/performance.md).
+PACK_MIN_WEIGHTS = 1 << 21
 
 
 class PackedGRUCell(nn.Module):
@@ -52,12 +62,87 @@ class PackedLinear(nn.Module):
         return torch.addmm(self.bias, x, self.weight_t)
 
 
+def _large(module: nn.Module) -> bool:
+    """Whether `module` has at least PACK_MIN_WEIGHTS weights (biases not counted)."""
+    return sum(p.numel() for name, p in module.named_parameters() if "weight" in name) >= PACK_MIN_WEIGHTS
+
+
 def pack_model(model: GestureModel) -> GestureModel:
-    """An eval-mode copy of `model` whose generator GRU cells and output Linear are packed (the
-    original is untouched; already quantised or packed modules are kept as they are)."""
+    """An eval-mode copy of `model` whose large generator GRU cells and output Linear are packed (the original is
+    untouched; small, already quantised or packed modules are kept as they are)."""
     packed = copy.deepcopy(model).eval()
     generator = packed.generator
-    generator.cells = nn.ModuleList(PackedGRUCell(c) if type(c) is nn.GRUCell else c for c in generator.cells)
-    if type(generator.out) is nn.Linear:
+    generator.cells = nn.ModuleList(
+        PackedGRUCell(c) if type(c) is nn.GRUCell and _large(c) else c for c in generator.cells
+    )
+    if type(generator.out) is nn.Linear and _large(generator.out):
         generator.out = PackedLinear(generator.out)
     return packed
+
+
+def _fused_cell(cell: nn.GRUCell) -> Callable[[Tensor, Tensor], Tensor]:
+    """`cell` as torch's fused GRU cell function of (x, h): the module's math without its call."""
+    weights = tuple(p.detach() for p in (cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh))
+    return lambda x, h: torch.gru_cell(x, h, *weights)
+
+
+def _transposed(linear: nn.Linear | PackedLinear) -> tuple[Tensor, Tensor]:
+    """A Linear's weight as a contiguous (in, out) matrix, and its bias."""
+    if isinstance(linear, PackedLinear):
+        return linear.weight_t, linear.bias
+    return linear.weight.detach().t().contiguous(), linear.bias.detach()
+
+
+class PackedStep:
+    """`GestureModel.step` of an fp32 model in eval mode in the fewest torch calls: the convolutions' and Linears'
+    weights as (in, out) matrices, small GRU cells through torch's fused cell function and large ones packed, FiLM as
+    one fused multiply-add. At the default size a step's cost is torch's per-call overhead, which the modules' own
+    calls raise by a third; the same state and math as `model.step`, so the two agree to float32 rounding."""
+
+    def __init__(self, model: GestureModel) -> None:
+        encoder, generator = model.speech_encoder, model.generator
+        self._convs = [
+            (
+                conv.kernel_size,
+                conv.conv.weight.detach().reshape(conv.conv.out_channels, -1).t().contiguous(),
+                conv.conv.bias.detach(),
+            )
+            for conv in (encoder.conv_1, encoder.conv_2)
+        ]
+        self._speech_out = _transposed(encoder.out)
+        self._cells = [_fused_cell(c) if type(c) is nn.GRUCell else c for c in generator.cells]
+        self._pose_out = _transposed(generator.out)
+
+    @staticmethod
+    def packable(model: GestureModel) -> bool:
+        """Whether `model`'s step layers are fp32 torch modules or packed ones (not int8 ones)."""
+        generator, encoder = model.generator, model.speech_encoder
+        return (
+            all(type(c) in (nn.GRUCell, PackedGRUCell) for c in generator.cells)
+            and type(generator.out) in (nn.Linear, PackedLinear)
+            and type(encoder.out) is nn.Linear
+        )
+
+    def _conv(self, index: int, x: Tensor, state: ConvState) -> Tensor:
+        """CausalConv1d.step: the ring written in its two slots, one product over the window."""
+        kernel, weight_t, bias = self._convs[index]
+        p, ring = state.pos, state.buffer
+        ring[:, :, p] = x
+        ring[:, :, p + kernel] = x
+        state.pos = (p + 1) % kernel
+        return torch.addmm(bias, ring[:, :, p + 1 : p + 1 + kernel].reshape(x.shape[0], -1), weight_t)
+
+    def __call__(self, frame: Tensor, state: GestureState) -> Tensor:
+        """One audio feature frame (B, in_dim) -> y_t (B, D), advancing `state` as GestureModel.step does."""
+        hidden = F.elu(self._conv(0, frame, state.speech.conv_1))
+        hidden = F.elu(self._conv(1, hidden, state.speech.conv_2))
+        generator = state.generator
+        x = torch.cat([torch.addmm(self._speech_out[1], hidden, self._speech_out[0]), generator.prev], dim=-1)
+        hiddens = []
+        for layer, cell in enumerate(self._cells):
+            h = cell(x, generator.hidden[layer])
+            hiddens.append(h)
+            x = torch.addcmul(h + generator.beta[layer], h, generator.gamma[layer])  # (1 + gamma) h + beta
+        y = torch.addmm(self._pose_out[1], x, self._pose_out[0])
+        generator.hidden, generator.prev = torch.stack(hiddens), y
+        return y

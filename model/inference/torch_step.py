@@ -10,6 +10,7 @@ import torch
 
 from gesturecast.model.core.errors import GesturecastError
 from gesturecast.model.core.threads import threads_for_torch
+from gesturecast.model.inference.packed import PackedStep
 from gesturecast.model.nets.checkpoint import as_tensors
 from gesturecast.model.nets.config import ModelConfig
 from gesturecast.model.nets.networks import GestureModel
@@ -63,11 +64,17 @@ def _tensor(x: np.ndarray) -> torch.Tensor:
 
 class TorchStepBackend:
     """A torch GestureModel stepped on numpy arrays: conditions, rest pose and audio frames in, poses out (the
-    state's leaves stay tensors), without autograd history."""
+    state's leaves stay tensors), without autograd history; an fp32 model's frame steps run `PackedStep`."""
 
     def __init__(self, model: GestureModel) -> None:
         self.model = model
+        self._packed = PackedStep(model) if PackedStep.packable(model) else None
         threads_for_torch()
+
+    @property
+    def uses_lean_step(self) -> bool:
+        """Whether `step` runs PackedStep (an fp32 model) rather than the modules' own step (an int8 one)."""
+        return self._packed is not None
 
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
         """GestureModel.init_state of `batch` streams with this style (or condition) and y_{-1} = y0."""
@@ -82,5 +89,8 @@ class TorchStepBackend:
     def step(self, audio_frame: np.ndarray, state: GestureState) -> tuple[np.ndarray, GestureState]:
         """One audio feature frame (B, in_dim) -> pose features y_t (B, D), as GestureModel.step."""
         with torch.no_grad():
-            y, state = self.model.step(_tensor(audio_frame), state)
+            if self._packed is None:
+                y, state = self.model.step(_tensor(audio_frame), state)
+            else:
+                y = self._packed(_tensor(audio_frame), state)
         return y.numpy(), state

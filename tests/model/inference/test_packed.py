@@ -1,13 +1,17 @@
-"""The packed fp32 torch inference copy (pre-transposed generator weights) against the original networks."""
+"""The packed fp32 torch inference copy (pre-transposed generator weights) and its lean frame step against the
+original networks."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
 
+from gesturecast.model.inference import packed as packing
 from gesturecast.model.inference.int8 import is_quantized, quantize_model
-from gesturecast.model.inference.packed import PackedGRUCell, PackedLinear, pack_model
+from gesturecast.model.inference.packed import PackedGRUCell, PackedLinear, PackedStep, pack_model
+from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.model.nets.config import load_config
 from gesturecast.model.nets.networks import GestureModel
 
@@ -21,6 +25,12 @@ def model() -> GestureModel:
     return GestureModel(load_config("default"), POSE_DIM).eval()
 
 
+@pytest.fixture
+def pack_everything(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Pack every layer, as the paper size's are (the default size's are below the threshold)."""
+    monkeypatch.setattr(packing, "PACK_MIN_WEIGHTS", 0)
+
+
 def test_packed_cell_is_the_gru_cell_math() -> None:
     torch.manual_seed(0)
     cell = nn.GRUCell(40, 32)
@@ -30,7 +40,14 @@ def test_packed_cell_is_the_gru_cell_math() -> None:
     torch.testing.assert_close(PackedLinear(linear)(h), linear(h), rtol=0, atol=2e-6)
 
 
-def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel) -> None:
+def test_only_large_layers_are_packed(model: GestureModel) -> None:
+    default = pack_model(model)
+    assert all(type(c) is nn.GRUCell for c in default.generator.cells) and type(default.generator.out) is nn.Linear
+    paper = GestureModel(load_config("paper"), POSE_DIM)
+    assert all(type(c) is PackedGRUCell for c in pack_model(paper).generator.cells)
+
+
+def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel, pack_everything: None) -> None:
     packed = pack_model(model)
     assert all(type(c) is PackedGRUCell for c in packed.generator.cells) and type(packed.generator.out) is PackedLinear
     assert all(type(c) is nn.GRUCell for c in model.generator.cells)  # the original is untouched
@@ -45,7 +62,35 @@ def test_packed_model_steps_like_the_original_over_300_frames(model: GestureMode
     assert (stepped - reference).abs().max().item() < 1e-4  # autoregressive over 300 frames: float32 rounding only
 
 
-def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -> None:
+@pytest.mark.parametrize("packed_cells", [False, True], ids=["fused cells", "packed cells"])
+def test_lean_step_equals_the_model_step_over_300_frames_with_a_restyle(
+    model: GestureModel, monkeypatch: pytest.MonkeyPatch, packed_cells: bool
+) -> None:
+    """The torch backend's step (PackedStep) against GestureModel.step on the same state, both kinds of cell."""
+    if packed_cells:
+        monkeypatch.setattr(packing, "PACK_MIN_WEIGHTS", 0)
+    backend = TorchStepBackend(pack_model(model))
+    assert backend.uses_lean_step
+    rng = np.random.default_rng(4)
+    cond = model.generator.cond_dim
+    first, second = rng.standard_normal((2, 2, cond)).astype(np.float32)
+    y0 = np.zeros(POSE_DIM, np.float32)
+    lean, modules = backend.init_state(2, first, y0), backend.init_state(2, first, y0)
+    worst = 0.0
+    for t in range(300):
+        if t == 150:
+            backend.restyle(lean, second)
+            backend.restyle(modules, second)
+        frame = rng.standard_normal((2, model.speech_encoder.in_dim)).astype(np.float32)
+        got, _ = backend.step(frame, lean)
+        with torch.no_grad():
+            want, _ = backend.model.step(torch.from_numpy(frame), modules)
+        worst = max(worst, float(np.abs(got - want.numpy()).max()))
+    assert worst < 1e-4  # autoregressive over 300 frames: float32 rounding only
+
+
+def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel, pack_everything: None) -> None:
     packed = pack_model(quantize_model(model))
     assert is_quantized(packed.generator)
     assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
+    assert not PackedStep.packable(packed) and not TorchStepBackend(packed).uses_lean_step
