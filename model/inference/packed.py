@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.nets.states import ConvState, GestureState
+from gesturecast.model.nets.states import ConvState, GeneratorState, GestureState
 
 #: Layers with fewer weights than this stay torch's own modules: below it, on the CPUs measured, torch's fused GRU
 #: cell (one call) beats the packed cell's products and gate calls (docs/performance.md).
@@ -112,6 +112,9 @@ class PackedStep:
         self._speech_out = _transposed(encoder.out)
         self._cells = [_fused_cell(c) if type(c) is nn.GRUCell else c for c in generator.cells]
         self._pose_out = _transposed(generator.out)
+        self._generator = generator
+        films = [_transposed(film) for film in generator.film]  # one product for every layer's FiLM
+        self._film = (torch.cat([w for w, _ in films], dim=1), torch.cat([b for _, b in films]))
 
     @staticmethod
     def packable(model: GestureModel) -> bool:
@@ -123,6 +126,14 @@ class PackedStep:
             and type(encoder.out) is nn.Linear
         )
 
+    def restyle(self, state: GeneratorState, style: Tensor) -> None:
+        """GestureGenerator.restyle: the FiLM of another style or condition (B, ·) or (·,) into `state`, every layer's
+        from one product."""
+        batch, layers, size = state.prev.shape[0], len(self._cells), self._generator.gru_size
+        films = torch.addmm(self._film[1], self._generator.batch_condition(style, batch), self._film[0])
+        films = films.view(batch, layers, 2, size).permute(2, 1, 0, 3)  # (gamma or beta, layer, B, H)
+        state.gamma, state.beta = films[0].contiguous(), films[1].contiguous()
+
     def _conv(self, index: int, x: Tensor, state: ConvState) -> Tensor:
         """CausalConv1d.step: the ring written in its two slots, one product over the window."""
         kernel, weight_t, bias = self._convs[index]
@@ -132,17 +143,24 @@ class PackedStep:
         state.pos = (p + 1) % kernel
         return torch.addmm(bias, ring[:, :, p + 1 : p + 1 + kernel].reshape(x.shape[0], -1), weight_t)
 
-    def __call__(self, frame: Tensor, state: GestureState) -> Tensor:
-        """One audio feature frame (B, in_dim) -> y_t (B, D), advancing `state` as GestureModel.step does."""
+    def speech(self, frame: Tensor, state: GestureState) -> Tensor:
+        """SpeechEncoder.step: one audio feature frame (B, in_dim) -> its speech embedding (B, out_dim)."""
         hidden = F.elu(self._conv(0, frame, state.speech.conv_1))
         hidden = F.elu(self._conv(1, hidden, state.speech.conv_2))
-        generator = state.generator
-        x = torch.cat([torch.addmm(self._speech_out[1], hidden, self._speech_out[0]), generator.prev], dim=-1)
+        return torch.addmm(self._speech_out[1], hidden, self._speech_out[0])
+
+    def generator(self, speech: Tensor, state: GeneratorState) -> Tensor:
+        """GestureGenerator.step: a speech embedding (B, S) -> y_t (B, D); the new hiddens and y_t go into `state`."""
+        x = torch.cat([speech, state.prev], dim=-1)
         hiddens = []
         for layer, cell in enumerate(self._cells):
-            h = cell(x, generator.hidden[layer])
+            h = cell(x, state.hidden[layer])
             hiddens.append(h)
-            x = torch.addcmul(h + generator.beta[layer], h, generator.gamma[layer])  # (1 + gamma) h + beta
+            x = torch.addcmul(h + state.beta[layer], h, state.gamma[layer])  # (1 + gamma) h + beta
         y = torch.addmm(self._pose_out[1], x, self._pose_out[0])
-        generator.hidden, generator.prev = torch.stack(hiddens), y
+        state.hidden, state.prev = torch.stack(hiddens), y
         return y
+
+    def __call__(self, frame: Tensor, state: GestureState) -> Tensor:
+        """One audio feature frame (B, in_dim) -> y_t (B, D), advancing `state` as GestureModel.step does."""
+        return self.generator(self.speech(frame, state), state.generator)

@@ -72,9 +72,9 @@ class TorchStepBackend:
         threads_for_torch()
 
     @property
-    def uses_lean_step(self) -> bool:
-        """Whether `step` runs PackedStep (an fp32 model) rather than the modules' own step (an int8 one)."""
-        return self._packed is not None
+    def lean_step(self) -> PackedStep | None:
+        """The PackedStep that `step` runs for an fp32 model; None for an int8 one (the modules' own step)."""
+        return self._packed
 
     def init_state(self, batch: int, style_embedding: np.ndarray, y0: np.ndarray) -> GestureState:
         """GestureModel.init_state of `batch` streams with this style (or condition) and y_{-1} = y0."""
@@ -84,7 +84,10 @@ class TorchStepBackend:
     def restyle(self, state: GestureState, style_embedding: np.ndarray) -> GestureState:
         """GestureModel.restyle: another style or condition (B, ·) or (·,), the motion state kept."""
         with torch.no_grad():
-            return self.model.restyle(state, _tensor(style_embedding))
+            if self._packed is None:
+                return self.model.restyle(state, _tensor(style_embedding))
+            self._packed.restyle(state.generator, _tensor(style_embedding))
+            return state
 
     def step(self, audio_frame: np.ndarray, state: GestureState) -> tuple[np.ndarray, GestureState]:
         """One audio feature frame (B, in_dim) -> pose features y_t (B, D), as GestureModel.step."""

@@ -170,6 +170,11 @@ class GestureGenerator(StreamingModule[GeneratorState]):
             choice = style.new_zeros(*style.shape[:-1], self.choice_dim)
         return torch.cat([style, choice], dim=-1)
 
+    def batch_condition(self, style: Tensor, batch: int) -> Tensor:
+        """The FiLM input of `batch` streams (batch, cond_dim) from a style embedding or condition, (·,) or (batch, ·);
+        another shape is a GesturecastError."""
+        return _rows(self.condition(style), batch, self.cond_dim, "style condition")
+
     def film_params(self, condition: Tensor) -> tuple[Tensor, Tensor]:
         """Condition (B, cond_dim), or a style embedding (see `condition`) -> (gamma, beta), each (layers, B, H);
         computed once per style and choice, not per frame."""
@@ -209,7 +214,7 @@ class GestureGenerator(StreamingModule[GeneratorState]):
     def init_state(self, batch: int, style: Tensor, y0: Tensor) -> GeneratorState:
         """Zero hiddens, y_{-1} = y0 (the normalised rest pose of `PretrainedModel.initial_pose`) and FiLM
         cached from `style`."""
-        gamma, beta = self.film_params(_rows(self.condition(style), batch, self.cond_dim, "style condition"))
+        gamma, beta = self.film_params(self.batch_condition(style, batch))
         return GeneratorState(
             hidden=new_zeros(self, len(self.cells), batch, self.gru_size),
             prev=_rows(y0, batch, self.pose_dim, "initial pose features").clone(),
@@ -219,9 +224,7 @@ class GestureGenerator(StreamingModule[GeneratorState]):
 
     def restyle(self, state: GeneratorState, style: Tensor) -> GeneratorState:
         """Replace the cached FiLM with that of a new style or condition (B, ·) or (·,), keeping the motion state."""
-        state.gamma, state.beta = self.film_params(
-            _rows(self.condition(style), state.prev.shape[0], self.cond_dim, "style condition")
-        )
+        state.gamma, state.beta = self.film_params(self.batch_condition(style, state.prev.shape[0]))
         return state
 
     def step(self, speech: Tensor, state: GeneratorState) -> tuple[Tensor, GeneratorState]:

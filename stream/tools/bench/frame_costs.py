@@ -46,11 +46,11 @@ def component_costs(
         feats = model.audio_features(speech.push(chunk))
         now = _clock(timings, "audio_features", start)
         step_start = now
-        if isinstance(backend, TorchStepBackend):
+        if isinstance(backend, TorchStepBackend) and backend.lean_step is not None:  # torch fp32: its two halves
             with torch.no_grad():
-                embedded, _ = backend.model.speech_encoder.step(torch.from_numpy(feats), state.speech)
+                embedded = backend.lean_step.speech(torch.from_numpy(feats), state)
                 now = _clock(timings, "speech_encoder", now)
-                y = backend.model.generator.step(embedded, state.generator)[0].numpy()
+                y = backend.lean_step.generator(embedded, state.generator).numpy()
                 now = _clock(timings, "generator", now)
         elif isinstance(backend, NumpyStepModel):  # the int8 step too
             embedded = backend.speech_step(feats, state)

@@ -66,11 +66,12 @@ def test_packed_model_steps_like_the_original_over_300_frames(model: GestureMode
 def test_lean_step_equals_the_model_step_over_300_frames_with_a_restyle(
     model: GestureModel, monkeypatch: pytest.MonkeyPatch, packed_cells: bool
 ) -> None:
-    """The torch backend's step (PackedStep) against GestureModel.step on the same state, both kinds of cell."""
+    """The torch backend's step and restyle (PackedStep) against GestureModel's on the same state, both kinds of
+    cell."""
     if packed_cells:
         monkeypatch.setattr(packing, "PACK_MIN_WEIGHTS", 0)
     backend = TorchStepBackend(pack_model(model))
-    assert backend.uses_lean_step
+    assert backend.lean_step is not None
     rng = np.random.default_rng(4)
     cond = model.generator.cond_dim
     first, second = rng.standard_normal((2, 2, cond)).astype(np.float32)
@@ -80,7 +81,8 @@ def test_lean_step_equals_the_model_step_over_300_frames_with_a_restyle(
     for t in range(300):
         if t == 150:
             backend.restyle(lean, second)
-            backend.restyle(modules, second)
+            with torch.no_grad():
+                backend.model.restyle(modules, torch.from_numpy(second))
         frame = rng.standard_normal((2, model.speech_encoder.in_dim)).astype(np.float32)
         got, _ = backend.step(frame, lean)
         with torch.no_grad():
@@ -93,4 +95,4 @@ def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel, p
     packed = pack_model(quantize_model(model))
     assert is_quantized(packed.generator)
     assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
-    assert not PackedStep.packable(packed) and not TorchStepBackend(packed).uses_lean_step
+    assert not PackedStep.packable(packed) and TorchStepBackend(packed).lean_step is None
