@@ -138,13 +138,17 @@ class NumpyStepModel:
             )
             for i, size in enumerate(sizes)
         ]
-        self.film = [
-            (
-                take(f"generator.film.{i}.weight", 2 * g.gru_size, self.cond_dim, transpose=True),
-                take(f"generator.film.{i}.bias", 2 * g.gru_size),
-            )
-            for i in range(g.layers)
-        ]
+        # every layer's FiLM (cond_dim, layers * 2H) in one product: gamma then beta of layer 0, then layer 1's
+        self.film = (
+            np.concatenate(
+                [
+                    take(f"generator.film.{i}.weight", 2 * g.gru_size, self.cond_dim, transpose=True)
+                    for i in range(g.layers)
+                ],
+                axis=1,
+            ),
+            np.concatenate([take(f"generator.film.{i}.bias", 2 * g.gru_size) for i in range(g.layers)]),
+        )
         self.pose_out = (
             take("generator.out.weight", pose_dim, g.gru_size, transpose=True),
             take("generator.out.bias", pose_dim),
@@ -174,8 +178,10 @@ class NumpyStepModel:
 
     def film_params(self, condition: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Condition (B, cond_dim) -> (gamma, beta), each (layers, B, H), as GestureGenerator.film_params."""
-        films = np.stack([product(condition, weight_t) + bias for weight_t, bias in self.film])
-        return films[..., : self.gru_size].copy(), films[..., self.gru_size :].copy()
+        batch, layers = condition.shape[0], len(self.cells)
+        films = (product(condition, self.film[0]) + self.film[1]).reshape(batch, layers, 2, self.gru_size)
+        films = films.transpose(2, 1, 0, 3)  # (gamma or beta, layer, B, H)
+        return np.ascontiguousarray(films[0]), np.ascontiguousarray(films[1])
 
     def choice_prior_of(self, style: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation (..., choice_dim) of the choice latent's prior for style embeddings
