@@ -3,13 +3,17 @@ against the same inference copy stepped by its modules (`GestureModel.step` and 
 frames in one process on the same audio, so both see the same machine; prints p50 / p99 per variant and of the
 step alone.
 
-    taskset -c 0 python scripts/torch_step_ab.py [--model default] [--frames 100 --rounds 12]
+    taskset -c 0 python scripts/torch_step_ab.py [--model default|paper|CHECKPOINT] [--frames 100 --rounds 12]
+
+A config name (`paper`, `small`, a TOML) gets random weights, as `gesturecast bench` gives it.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,7 +27,7 @@ from gesturecast.model.nets.networks import GestureModel
 from gesturecast.stream.live.batched import BatchedGenerator
 from gesturecast.stream.live.engine import fill_many
 from gesturecast.stream.live.streaming_generator import StreamingGenerator
-from gesturecast.stream.tools.bench.inputs import frame_chunks, synthetic_speech
+from gesturecast.stream.tools.bench.inputs import checkpoint_for, frame_chunks, synthetic_speech
 from gesturecast.stream.tools.bench.rig import FrameRig
 
 
@@ -52,12 +56,13 @@ class ModuleStep:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--model", default="default")
+    parser.add_argument("--model", default="default", help="a checkpoint, default, or a config (random weights)")
     parser.add_argument("--frames", type=int, default=100, help="frames per block")
     parser.add_argument("--rounds", type=int, default=12, help="blocks per variant (the first two warm up)")
     args = parser.parse_args()
     set_threads(1)
-    model = PretrainedModel.load(args.model)
+    with tempfile.TemporaryDirectory(prefix="gesturecast-ab-") as workdir:
+        model = PretrainedModel.load(checkpoint_for(args.model, Path(workdir))[0])
     lean = TorchStepBackend(model.inference_model)
     backends = {"modules": ModuleStep(lean.model), "PackedStep": lean}
     cfg = SpeechFeatureConfig(fps=int(model.fps))
