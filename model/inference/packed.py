@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gesturecast.model.nets.networks import GestureModel
-from gesturecast.model.nets.states import ConvState, GeneratorState, GestureState
+from gesturecast.model.nets.states import GeneratorState, GestureState
 
 #: Layers with fewer weights than this stay torch's own modules: below it, on the CPUs measured, torch's fused GRU
 #: cell (one call) beats the packed cell's products and gate calls (docs/performance.md).
@@ -94,21 +94,15 @@ def _transposed(linear: nn.Linear | PackedLinear) -> tuple[Tensor, Tensor]:
 
 
 class PackedStep:
-    """`GestureModel.step` of an fp32 model in eval mode in the fewest torch calls: the convolutions' and Linears'
-    weights as (in, out) matrices, small GRU cells through torch's fused cell function and large ones packed, FiLM as
-    one fused multiply-add. At the default size a step's cost is torch's per-call overhead, which the modules' own
-    calls raise by a third; the same state and math as `model.step`, so the two agree to float32 rounding."""
+    """`GestureModel.step` of an fp32 model in eval mode in the fewest torch calls: the causal convolutions' own ring
+    steps, the Linears' weights as (in, out) matrices, small GRU cells through torch's fused cell function and large
+    ones packed, FiLM as one fused multiply-add. At the default size a step's cost is torch's per-call overhead, which
+    the modules' own calls raise by a third; the same state and math as `model.step`, so the two agree to float32
+    rounding."""
 
     def __init__(self, model: GestureModel) -> None:
         encoder, generator = model.speech_encoder, model.generator
-        self._convs = [
-            (
-                conv.kernel_size,
-                conv.conv.weight.detach().reshape(conv.conv.out_channels, -1).t().contiguous(),
-                conv.conv.bias.detach(),
-            )
-            for conv in (encoder.conv_1, encoder.conv_2)
-        ]
+        self._convs = (encoder.conv_1, encoder.conv_2)
         self._speech_out = _transposed(encoder.out)
         self._cells = [_fused_cell(c) if type(c) is nn.GRUCell else c for c in generator.cells]
         self._pose_out = _transposed(generator.out)
@@ -134,19 +128,10 @@ class PackedStep:
         films = films.view(batch, layers, 2, size).permute(2, 1, 0, 3)  # (gamma or beta, layer, B, H)
         state.gamma, state.beta = films[0].contiguous(), films[1].contiguous()
 
-    def _conv(self, index: int, x: Tensor, state: ConvState) -> Tensor:
-        """CausalConv1d.step: the ring written in its two slots, one product over the window."""
-        kernel, weight_t, bias = self._convs[index]
-        p, ring = state.pos, state.buffer
-        ring[:, :, p] = x
-        ring[:, :, p + kernel] = x
-        state.pos = (p + 1) % kernel
-        return torch.addmm(bias, ring[:, :, p + 1 : p + 1 + kernel].reshape(x.shape[0], -1), weight_t)
-
     def speech(self, frame: Tensor, state: GestureState) -> Tensor:
         """SpeechEncoder.step: one audio feature frame (B, in_dim) -> its speech embedding (B, out_dim)."""
-        hidden = F.elu(self._conv(0, frame, state.speech.conv_1))
-        hidden = F.elu(self._conv(1, hidden, state.speech.conv_2))
+        hidden = F.elu(self._convs[0].step(frame, state.speech.conv_1)[0])
+        hidden = F.elu(self._convs[1].step(hidden, state.speech.conv_2)[0])
         return torch.addmm(self._speech_out[1], hidden, self._speech_out[0])
 
     def generator(self, speech: Tensor, state: GeneratorState) -> Tensor:
