@@ -1,13 +1,13 @@
-"""fp32 torch inference: the generator's large GRU cells and output Linear repacked with pre-transposed weights, and
-the frame step in the fewest torch calls (`PackedStep`, what the torch fp32 step backend runs).
+"""fp32 torch inference: the generator's GRU cells and output Linear repacked with pre-transposed weights, and the
+frame step in the fewest torch calls (`PackedStep`, what the torch fp32 step backend runs).
 
-At batch 1 a generator step is a handful of matrix-vector products over ≈42 MB of weights (paper size,
-docs/design.md, "Performance"). torch's GRUCell and Linear multiply by W^T of a row-major (out, in) weight; stored as
-a contiguous (in, out) matrix instead, the same product runs faster (`gesturecast bench` measures both;
-docs/performance.md has the figures). At the default size the products are small and torch's per-call overhead is
-the cost, so small layers stay torch's own (GRUCell's gates are one fused call) and the step skips the modules'
-calls. The math is GestureModel.step's, gate for gate, so results agree with the original to float32 rounding
-(checked by tests/model/inference/test_packed.py).
+At batch 1 a generator step is a handful of matrix-vector products that read every weight once (≈42 MB at the paper
+size, docs/design.md, "Performance"). torch's GRUCell and Linear multiply by W^T of a row-major (out, in) weight;
+stored as a contiguous (in, out) matrix instead, the same product runs faster, most of all inside a frame, where the
+rest of the frame's work has pushed the weights out of the cache (docs/performance.md has the figures); torch's fused
+GRU cell function takes the transposes' views, so a cell is still one call. At the default size torch's per-call
+overhead is the rest of the cost, so the step skips the modules' calls. The math is GestureModel.step's, gate for
+gate, so results agree with the original to float32 rounding (checked by tests/model/inference/test_packed.py).
 """
 
 from __future__ import annotations
@@ -22,14 +22,10 @@ from torch import Tensor, nn
 from gesturecast.model.nets.networks import GestureModel
 from gesturecast.model.nets.states import GeneratorState, GestureState
 
-#: Layers with fewer weights than this stay torch's own modules: below it, on the CPUs measured, torch's fused GRU
-#: cell (one call) beats the packed cell's products and gate calls (docs/performance.md).
-PACK_MIN_WEIGHTS = 1 << 21
-
 
 class PackedGRUCell(nn.Module):
-    """Inference twin of an nn.GRUCell: r, z, n gates from x @ W_ih^T and h @ W_hh^T with both
-    transposes stored contiguously; forward(x (B, in), h (B, H)) -> h' (B, H)."""
+    """Inference twin of an nn.GRUCell with both weights stored transposed (contiguous (in, 3H) matrices):
+    forward(x (B, in), h (B, H)) -> h' (B, H), torch's fused cell function given the transposes' views."""
 
     def __init__(self, cell: nn.GRUCell) -> None:
         super().__init__()
@@ -39,14 +35,14 @@ class PackedGRUCell(nn.Module):
         self.register_buffer("bias_ih", cell.bias_ih.detach().clone())
         self.register_buffer("bias_hh", cell.bias_hh.detach().clone())
 
+    def weights(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """(W_ih, W_hh, b_ih, b_hh) as torch.gru_cell takes them, the weights as views of the stored transposes (so
+        its products multiply by a contiguous (in, out) matrix)."""
+        return self.weight_ih_t.t(), self.weight_hh_t.t(), self.bias_ih, self.bias_hh
+
     def forward(self, x: Tensor, h: Tensor) -> Tensor:
         """h' = (1 - z) n + z h, as torch.nn.GRUCell."""
-        input_r, input_z, input_n = torch.addmm(self.bias_ih, x, self.weight_ih_t).chunk(3, dim=1)
-        hidden_r, hidden_z, hidden_n = torch.addmm(self.bias_hh, h, self.weight_hh_t).chunk(3, dim=1)
-        reset = torch.sigmoid(input_r + hidden_r)
-        update = torch.sigmoid(input_z + hidden_z)
-        new = torch.tanh(input_n + reset * hidden_n)
-        return new + update * (h - new)
+        return torch.gru_cell(x, h, *self.weights())
 
 
 class PackedLinear(nn.Module):
@@ -62,49 +58,42 @@ class PackedLinear(nn.Module):
         return torch.addmm(self.bias, x, self.weight_t)
 
 
-def _large(module: nn.Module) -> bool:
-    """Whether `module` has at least PACK_MIN_WEIGHTS weights (biases not counted)."""
-    return sum(p.numel() for name, p in module.named_parameters() if "weight" in name) >= PACK_MIN_WEIGHTS
-
-
 def pack_model(model: GestureModel) -> GestureModel:
-    """An eval-mode copy of `model` whose large generator GRU cells and output Linear are packed (the original is
-    untouched; small, already quantised or packed modules are kept as they are)."""
+    """An eval-mode copy of `model` whose generator GRU cells and output Linear are packed (the original is
+    untouched; already quantised or packed modules are kept as they are)."""
     packed = copy.deepcopy(model).eval()
     generator = packed.generator
-    generator.cells = nn.ModuleList(
-        PackedGRUCell(c) if type(c) is nn.GRUCell and _large(c) else c for c in generator.cells
-    )
-    if type(generator.out) is nn.Linear and _large(generator.out):
+    generator.cells = nn.ModuleList(PackedGRUCell(c) if type(c) is nn.GRUCell else c for c in generator.cells)
+    if type(generator.out) is nn.Linear:
         generator.out = PackedLinear(generator.out)
     return packed
 
 
-def _fused_cell(cell: nn.GRUCell) -> Callable[[Tensor, Tensor], Tensor]:
-    """`cell` as torch's fused GRU cell function of (x, h): the module's math without its call."""
-    weights = tuple(p.detach() for p in (cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh))
+def _cell_function(cell: PackedGRUCell) -> Callable[[Tensor, Tensor], Tensor]:
+    """`cell` as a function of (x, h): torch's fused cell function on its weights, without the module's call."""
+    weights = cell.weights()
     return lambda x, h: torch.gru_cell(x, h, *weights)
 
 
-def _transposed(linear: nn.Linear | PackedLinear) -> tuple[Tensor, Tensor]:
-    """A Linear's weight as a contiguous (in, out) matrix, and its bias."""
+def _transposed(linear: nn.Linear | nn.Conv1d | PackedLinear) -> tuple[Tensor, Tensor]:
+    """A Linear's (or a convolution's kernel's, flattened channel-major) weight as a contiguous (in, out) matrix,
+    and its bias."""
     if isinstance(linear, PackedLinear):
         return linear.weight_t, linear.bias
-    return linear.weight.detach().t().contiguous(), linear.bias.detach()
+    return linear.weight.detach().reshape(linear.weight.shape[0], -1).t().contiguous(), linear.bias.detach()
 
 
 class PackedStep:
     """`GestureModel.step` of an fp32 model in eval mode in the fewest torch calls: the causal convolutions' own ring
-    steps, the Linears' weights as (in, out) matrices, small GRU cells through torch's fused cell function and large
-    ones packed, FiLM as one fused multiply-add. At the default size a step's cost is torch's per-call overhead, which
-    the modules' own calls raise by a third; the same state and math as `model.step`, so the two agree to float32
-    rounding."""
+    windows, the Linears' weights as (in, out) matrices, the GRU cells packed and each one fused call, FiLM as one
+    fused multiply-add. At the default size a step's cost is torch's per-call overhead, which the modules' own calls
+    raise by a third; the same state and math as `model.step`, so the two agree to float32 rounding."""
 
     def __init__(self, model: GestureModel) -> None:
         encoder, generator = model.speech_encoder, model.generator
-        self._convs = (encoder.conv_1, encoder.conv_2)
+        self._convs = [(conv, *_transposed(conv.conv)) for conv in (encoder.conv_1, encoder.conv_2)]
         self._speech_out = _transposed(encoder.out)
-        self._cells = [_fused_cell(c) if type(c) is nn.GRUCell else c for c in generator.cells]
+        self._cells = [_cell_function(c if type(c) is PackedGRUCell else PackedGRUCell(c)) for c in generator.cells]
         self._pose_out = _transposed(generator.out)
         self._generator = generator
         films = [_transposed(film) for film in generator.film]  # one product for every layer's FiLM
@@ -130,8 +119,9 @@ class PackedStep:
 
     def speech(self, frame: Tensor, state: GestureState) -> Tensor:
         """SpeechEncoder.step: one audio feature frame (B, in_dim) -> its speech embedding (B, out_dim)."""
-        hidden = F.elu(self._convs[0].step(frame, state.speech.conv_1)[0])
-        hidden = F.elu(self._convs[1].step(hidden, state.speech.conv_2)[0])
+        hidden = frame
+        for (conv, weight, bias), conv_state in zip(self._convs, (state.speech.conv_1, state.speech.conv_2)):
+            hidden = F.elu(torch.addmm(bias, conv.window(hidden, conv_state), weight))
         return torch.addmm(self._speech_out[1], hidden, self._speech_out[0])
 
     def generator(self, speech: Tensor, state: GeneratorState) -> Tensor:

@@ -49,15 +49,19 @@ class CausalConv1d(StreamingModule[ConvState]):
         """A stream that has seen only zeros (the same zeros the sequence forward pads with)."""
         return ConvState(buffer=new_zeros(self, batch, self.conv.in_channels, 2 * self.kernel_size), pos=0)
 
-    def step(self, x: Tensor, state: ConvState) -> tuple[Tensor, ConvState]:
-        """(B, C_in) -> (B, C_out): write x into the ring (two slots), one matmul over the k-frame window."""
+    def window(self, x: Tensor, state: ConvState) -> Tensor:
+        """Write x (B, C_in) into the ring (two slots, so the last k frames lie side by side) and return those k
+        frames as (B, C_in * k), channel-major as the kernel's weight is laid out."""
         k, p = self.kernel_size, state.pos
         state.buffer[:, :, p] = x
         state.buffer[:, :, p + k] = x
-        window = state.buffer[:, :, p + 1 : p + 1 + k].reshape(x.shape[0], -1)
-        weight = self.conv.weight.reshape(self.conv.out_channels, -1)
         state.pos = (p + 1) % k
-        return F.linear(window, weight, self.conv.bias), state
+        return state.buffer[:, :, p + 1 : p + 1 + k].reshape(x.shape[0], -1)
+
+    def step(self, x: Tensor, state: ConvState) -> tuple[Tensor, ConvState]:
+        """(B, C_in) -> (B, C_out): one matmul over the k-frame window."""
+        weight = self.conv.weight.reshape(self.conv.out_channels, -1)
+        return F.linear(self.window(x, state), weight, self.conv.bias), state
 
 
 class SpeechEncoder(StreamingModule[SpeechState]):

@@ -8,12 +8,11 @@ import pytest
 import torch
 from torch import nn
 
-from gesturecast.model.inference import packed as packing
 from gesturecast.model.inference.int8 import is_quantized, quantize_model
 from gesturecast.model.inference.packed import PackedGRUCell, PackedLinear, PackedStep, pack_model
 from gesturecast.model.inference.torch_step import TorchStepBackend
 from gesturecast.model.nets.config import load_config
-from gesturecast.model.nets.networks import GestureModel
+from gesturecast.model.nets.networks import CausalConv1d, GestureModel
 
 POSE_DIM = 48
 
@@ -25,12 +24,6 @@ def model() -> GestureModel:
     return GestureModel(load_config("default"), POSE_DIM).eval()
 
 
-@pytest.fixture
-def pack_everything(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Pack every layer, as the paper size's are (the default size's are below the threshold)."""
-    monkeypatch.setattr(packing, "PACK_MIN_WEIGHTS", 0)
-
-
 def test_packed_cell_is_the_gru_cell_math() -> None:
     torch.manual_seed(0)
     cell = nn.GRUCell(40, 32)
@@ -40,14 +33,27 @@ def test_packed_cell_is_the_gru_cell_math() -> None:
     torch.testing.assert_close(PackedLinear(linear)(h), linear(h), rtol=0, atol=2e-6)
 
 
-def test_only_large_layers_are_packed(model: GestureModel) -> None:
-    default = pack_model(model)
-    assert all(type(c) is nn.GRUCell for c in default.generator.cells) and type(default.generator.out) is nn.Linear
-    paper = GestureModel(load_config("paper"), POSE_DIM)
-    assert all(type(c) is PackedGRUCell for c in pack_model(paper).generator.cells)
+def test_every_fp32_cell_and_the_output_layer_are_packed(model: GestureModel) -> None:
+    for networks in (model, GestureModel(load_config("paper"), POSE_DIM)):
+        packed = pack_model(networks)
+        assert all(type(c) is PackedGRUCell for c in packed.generator.cells)
+        assert type(packed.generator.out) is PackedLinear
 
 
-def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel, pack_everything: None) -> None:
+def test_the_ring_window_is_what_the_convolution_multiplies() -> None:
+    """CausalConv1d.window (what PackedStep multiplies by its own copy of the kernel) against the sequence forward."""
+    torch.manual_seed(1)
+    conv = CausalConv1d(5, 3, 4)
+    frames = torch.randn(2, 5, 12)
+    with torch.no_grad():
+        offline = conv(frames)
+        state = conv.init_state(2)
+        weight = conv.conv.weight.reshape(3, -1)
+        stepped = torch.stack([conv.window(frames[:, :, t], state) @ weight.t() + conv.conv.bias for t in range(12)], 2)
+    torch.testing.assert_close(stepped, offline, rtol=0, atol=1e-5)
+
+
+def test_packed_model_steps_like_the_original_over_300_frames(model: GestureModel) -> None:
     packed = pack_model(model)
     assert all(type(c) is PackedGRUCell for c in packed.generator.cells) and type(packed.generator.out) is PackedLinear
     assert all(type(c) is nn.GRUCell for c in model.generator.cells)  # the original is untouched
@@ -62,15 +68,13 @@ def test_packed_model_steps_like_the_original_over_300_frames(model: GestureMode
     assert (stepped - reference).abs().max().item() < 1e-4  # autoregressive over 300 frames: float32 rounding only
 
 
-@pytest.mark.parametrize("packed_cells", [False, True], ids=["fused cells", "packed cells"])
+@pytest.mark.parametrize("packed_first", [True, False], ids=["packed copy", "original modules"])
 def test_lean_step_equals_the_model_step_over_300_frames_with_a_restyle(
-    model: GestureModel, monkeypatch: pytest.MonkeyPatch, packed_cells: bool
+    model: GestureModel, packed_first: bool
 ) -> None:
-    """The torch backend's step and restyle (PackedStep) against GestureModel's on the same state, both kinds of
-    cell."""
-    if packed_cells:
-        monkeypatch.setattr(packing, "PACK_MIN_WEIGHTS", 0)
-    backend = TorchStepBackend(pack_model(model))
+    """The torch backend's step and restyle (PackedStep) against GestureModel's on the same state, from the packed
+    inference copy and from the original modules (which PackedStep packs itself)."""
+    backend = TorchStepBackend(pack_model(model) if packed_first else model)
     assert backend.lean_step is not None
     rng = np.random.default_rng(4)
     cond = model.generator.cond_dim
@@ -91,7 +95,7 @@ def test_lean_step_equals_the_model_step_over_300_frames_with_a_restyle(
     assert worst < 1e-4  # autoregressive over 300 frames: float32 rounding only
 
 
-def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel, pack_everything: None) -> None:
+def test_packing_a_quantized_model_keeps_its_int8_modules(model: GestureModel) -> None:
     packed = pack_model(quantize_model(model))
     assert is_quantized(packed.generator)
     assert not any(isinstance(m, (PackedGRUCell, PackedLinear)) for m in packed.modules())
