@@ -128,10 +128,10 @@ class PackedStep:
         """GestureGenerator.step: a speech embedding (B, S) -> y_t (B, D); the new hiddens and y_t go into `state`."""
         x = torch.cat([speech, state.prev], dim=-1)
         hiddens = []
-        for layer, cell in enumerate(self._cells):
-            h = cell(x, state.hidden[layer])
+        for cell, h, gamma, beta in zip(self._cells, state.hidden, state.gamma, state.beta):
+            h = cell(x, h)
             hiddens.append(h)
-            x = torch.addcmul(h + state.beta[layer], h, state.gamma[layer])  # (1 + gamma) h + beta
+            x = torch.addcmul(h + beta, h, gamma)  # (1 + gamma) h + beta
         y = torch.addmm(self._pose_out[1], x, self._pose_out[0])
         state.hidden, state.prev = torch.stack(hiddens), y
         return y
