@@ -96,8 +96,11 @@ class PackedStep:
         self._cells = [_cell_function(c if type(c) is PackedGRUCell else PackedGRUCell(c)) for c in generator.cells]
         self._pose_out = _transposed(generator.out)
         self._generator = generator
-        films = [_transposed(film) for film in generator.film]  # one product for every layer's FiLM
-        self._film = (torch.cat([w for w, _ in films], dim=1), torch.cat([b for _, b in films]))
+        # one product for every layer's FiLM, its columns ordered (gamma or beta, layer, H)
+        films = [_transposed(film) for film in generator.film]
+        weight = torch.stack([w for w, _ in films], dim=1).unflatten(2, (2, -1)).transpose(1, 2).flatten(1)
+        bias = torch.stack([b for _, b in films]).unflatten(1, (2, -1)).transpose(0, 1).flatten()
+        self._film = (weight.contiguous(), bias.contiguous())
 
     @staticmethod
     def packable(model: GestureModel) -> bool:
@@ -112,10 +115,10 @@ class PackedStep:
     def restyle(self, state: GeneratorState, style: Tensor) -> None:
         """GestureGenerator.restyle: the FiLM of another style or condition (B, ·) or (·,) into `state`, every layer's
         from one product."""
-        batch, layers, size = state.prev.shape[0], len(self._cells), self._generator.gru_size
+        batch, layers = state.prev.shape[0], len(self._cells)
         films = torch.addmm(self._film[1], self._generator.batch_condition(style, batch), self._film[0])
-        films = films.view(batch, layers, 2, size).permute(2, 1, 0, 3)  # (gamma or beta, layer, B, H)
-        state.gamma, state.beta = films[0].contiguous(), films[1].contiguous()
+        films = films.view(batch, 2 * layers, -1).transpose(0, 1)  # (gammas then betas, B, H)
+        state.gamma, state.beta = films[:layers], films[layers:]
 
     def speech(self, frame: Tensor, state: GestureState) -> Tensor:
         """SpeechEncoder.step: one audio feature frame (B, in_dim) -> its speech embedding (B, out_dim)."""
